@@ -1,0 +1,76 @@
+"""The Kuc-Nam-Lee experiment run in-process, without ROS: the reference for the ROS run.
+
+The ROS nodes call exactly the same core objects (:class:`ManipulatorPlant`,
+:class:`KucLearningController`) in the same order, so a lockstep ROS run reproduces the batch
+run's numbers to rounding.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ilc_ros.core.laws import KucGains, KucLearningController
+from ilc_ros.core.metrics import record_metrics
+from ilc_ros.core.plant import ManipulatorPlant, PayloadSchedule
+from ilc_ros.core.puma560 import build_model, PUMA560_KUC
+from ilc_ros.core.trajectory import sample_reference
+
+
+@dataclass(frozen=True)
+class KucExperiment:
+    """Settings of one learning experiment; defaults are the paper's section IV."""
+
+    trajectory: str = 'kuc1991'
+    t_f: float = 6.0                 # s
+    dt: float = 0.005                # s
+    substeps: int = 1
+    gains: KucGains = field(default_factory=lambda: KucGains.create(
+        K=(100.0, 200.0, 100.0), L=(30.0, 70.0, 30.0), beta=0.6, shift=1))
+    payload: PayloadSchedule = PayloadSchedule(mass=5.0, first_trial=51)
+    disturbance: object = None       # callable T_a(t) or None
+    n_iterations: int = 80
+    learning: bool = True
+
+    def reference(self):
+        """The sampled desired trajectory."""
+        return sample_reference(self.trajectory, self.t_f, self.dt)
+
+
+def make_plant(exp, trial=1):
+    """A plant for ``exp`` with the payload of trial number ``trial``."""
+    return ManipulatorPlant(build_model(exp.payload.mass_at(trial)), PUMA560_KUC.torque_limits,
+                            exp.dt, exp.substeps, exp.disturbance)
+
+
+def run_trial(plant, controller, learn=True):
+    """Run one trial from the reference's initial state; returns (record, applied torques)."""
+    ref = controller.reference
+    plant.reset(ref.q[0], ref.dq[0])
+    controller.begin_trial()
+    n = ref.n_samples
+    applied = np.zeros((n, ref.n_joints))
+    for k in range(n):
+        tau = controller.command(k, plant.q, plant.dq)
+        if k < n - 1:
+            applied[k + 1], _ = plant.step(tau)
+    return controller.finish_trial(learn=learn), applied
+
+
+def run_batch(exp, progress=None):
+    """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts.
+
+    ``progress(iteration, metrics)`` is called after every trial when given.
+    """
+    ref = exp.reference()
+    controller = KucLearningController(ref, exp.gains)
+    plant = make_plant(exp, 1)
+    results = []
+    for trial in range(1, exp.n_iterations + 1):
+        plant.set_model(build_model(exp.payload.mass_at(trial)))
+        record, _ = run_trial(plant, controller, learn=exp.learning)
+        metrics = record_metrics(record, PUMA560_KUC.torque_limits)
+        metrics['iteration'] = record.iteration
+        results.append(metrics)
+        if progress is not None:
+            progress(trial, metrics)
+    return results

@@ -1,0 +1,229 @@
+"""The learning controller of Kuc, Nam and Lee (1991): PD feedback plus learned feedforward.
+
+Per sample k of trial i (eq. 4 and 8 of the paper, discrete form)::
+
+    T_e^i(k) = K (q_d(k) - q^i(k)) + L (dq_d(k) - dq^i(k))
+    T^i(k)   = T_e^i(k) + H^i(k)
+    H^{i+1}(k) = H^i(k) + beta T_e^i(k + shift)
+
+With the torque held over each sample, the command at sample k first shows in the state at
+k + 1, so ``shift = 1`` is the faithful sampled-data form of the continuous rule; ``shift = 0``
+is the literal same-sample update (its first sample never learns: q(0) = q_d(0) makes
+T_e(0) = 0). Near the end of the trial, where ``k + shift > N``, the last error T_e(N) is used.
+K, L and beta are diagonal (per-joint vectors).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
+
+
+def _vector(name, value, n):
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.size == 1 and n > 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise IlcConfigError(f'{name} must have {n} values (one per joint); got {arr.size}')
+    if not np.all(np.isfinite(arr)):
+        raise IlcConfigError(f'{name} must be finite; got {arr.tolist()}')
+    return arr
+
+
+@dataclass(frozen=True)
+class KucGains:
+    """Gains of the learning controller.
+
+    Attributes
+    ----------
+    K : ndarray, shape (n,)
+        Position gains (N m/rad), > 0.
+    L : ndarray, shape (n,)
+        Velocity gains (N m s/rad), > 0.
+    beta : ndarray, shape (n,)
+        Training factor per joint, in (0, 2) (Appendix A).
+    shift : int
+        Time shift of the update in samples (>= 0): 1 = sampled-data form, 0 = same sample.
+    """
+
+    K: np.ndarray
+    L: np.ndarray
+    beta: np.ndarray
+    shift: int = 1
+
+    @classmethod
+    def create(cls, K, L, beta, shift=1, n=3):
+        """Validate and build; raises :class:`IlcConfigError` naming the offending gain."""
+        K = _vector('K', K, n)
+        L = _vector('L', L, n)
+        beta = _vector('beta', beta, n)
+        if np.any(K <= 0):
+            raise IlcConfigError(f'K must be positive definite (every K_jj > 0); got {K.tolist()}')
+        if np.any(L <= 0):
+            raise IlcConfigError(f'L must be positive definite (every L_jj > 0); got {L.tolist()}')
+        if np.any(beta <= 0) or np.any(beta >= 2):
+            raise IlcConfigError(f'beta must lie in (0, 2) for the learning to converge; '
+                                 f'got {beta.tolist()}')
+        if int(shift) != shift or shift < 0:
+            raise IlcConfigError(f'shift must be an integer >= 0 (samples); got {shift}')
+        for arr in (K, L, beta):
+            arr.setflags(write=False)
+        return cls(K=K, L=L, beta=beta, shift=int(shift))
+
+
+def kuc_update(H, Te, beta, shift):
+    """Learning update ``H^{i+1}(k) = H^i(k) + beta T_e^i(min(k + shift, N))``.
+
+    Parameters
+    ----------
+    H, Te : ndarray, shape (n_samples, n)
+        Feedforward used in trial i and the feedback torque measured in it (N m).
+    beta : ndarray, shape (n,)
+    shift : int
+
+    Returns
+    -------
+    ndarray, shape (n_samples, n)
+        The feedforward for trial i + 1.
+    """
+    if H.shape != Te.shape:
+        raise IlcDimensionError(f'H and T_e must share a shape; got {H.shape} and {Te.shape}')
+    if shift == 0:
+        shifted = Te
+    else:
+        shifted = np.concatenate((Te[shift:], np.repeat(Te[-1:], min(shift, len(Te)), axis=0)))
+        shifted = shifted[:len(Te)]
+    return H + beta * shifted
+
+
+@dataclass
+class TrialRecord:
+    """What one completed trial measured, all with shape (n_samples, n)."""
+
+    iteration: int
+    e: np.ndarray        # q_d - q (rad)
+    de: np.ndarray       # dq_d - dq (rad/s)
+    H: np.ndarray        # feedforward used (N m)
+    Te: np.ndarray       # feedback torque (N m)
+    T: np.ndarray        # commanded torque T_e + H (N m)
+
+
+class KucLearningController:
+    """Sample-by-sample Kuc-Nam-Lee controller with its per-trial buffers.
+
+    Drive it with :meth:`begin_trial`, then :meth:`command` for k = 0..N in order, then
+    :meth:`finish_trial` (learn) or :meth:`abort_trial` (discard). Gains given to
+    :meth:`set_gains` take effect at the next :meth:`begin_trial`, never mid-trial.
+
+    Parameters
+    ----------
+    reference : Reference
+        The desired trajectory, N + 1 samples.
+    gains : KucGains
+    H : ndarray, shape (n_samples, n), optional
+        Learned feedforward to start from (default 0, as H^1 = 0 in the paper).
+    iteration : int
+        Number of the next trial (1-based).
+    """
+
+    def __init__(self, reference, gains, H=None, iteration=1):
+        self.reference = reference
+        shape = (reference.n_samples, reference.n_joints)
+        if H is None:
+            H = np.zeros(shape)
+        H = np.array(H, dtype=float)
+        if H.shape != shape:
+            raise IlcDimensionError(f'H must have shape {shape}; got {H.shape}')
+        if not np.all(np.isfinite(H)):
+            raise IlcValueError('H contains NaN or Inf')
+        self.H = H
+        self.iteration = int(iteration)
+        self.gains = gains
+        self._pending_gains = None
+        self._buf = {name: np.zeros(shape) for name in ('e', 'de', 'Te', 'T')}
+        self._next_k = None        # None: no trial running
+
+    @property
+    def in_trial(self):
+        """Whether a trial is running."""
+        return self._next_k is not None
+
+    @property
+    def next_sample(self):
+        """Index of the sample the running trial expects next (None outside a trial)."""
+        return self._next_k
+
+    @property
+    def trial_complete(self):
+        """Whether every sample 0..N of the running trial has been commanded."""
+        return self._next_k == self.reference.n_samples
+
+    def set_gains(self, gains):
+        """Schedule new gains for the next trial boundary."""
+        if self.in_trial:
+            self._pending_gains = gains
+        else:
+            self.gains = gains
+
+    @property
+    def gains_pending(self):
+        """Whether new gains wait for the next trial boundary."""
+        return self._pending_gains is not None
+
+    def begin_trial(self):
+        """Start a trial: swap in pending gains, clear the buffers."""
+        if self._pending_gains is not None:
+            self.gains = self._pending_gains
+            self._pending_gains = None
+        self._next_k = 0
+
+    def command(self, k, q, dq):
+        """Torque command for sample k of the running trial (N m), shape (n,).
+
+        ``q`` (rad) and ``dq`` (rad/s) must be finite, shape (n,); ``k`` must be the next
+        sample. Raises :class:`IlcValueError` otherwise, and then nothing is stored.
+        """
+        if self._next_k is None:
+            raise IlcValueError('no trial is running')
+        if k != self._next_k:
+            raise IlcValueError(f'sample {k} out of order: expected sample {self._next_k}')
+        g = self.gains
+        e = self.reference.q[k] - q
+        de = self.reference.dq[k] - dq
+        Te = g.K * e + g.L * de
+        T = Te + self.H[k]
+        if not np.all(np.isfinite(T)):
+            raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
+        b = self._buf
+        b['e'][k] = e
+        b['de'][k] = de
+        b['Te'][k] = Te
+        b['T'][k] = T
+        self._next_k = k + 1
+        return T
+
+    def finish_trial(self, learn=True):
+        """Close the completed trial and (if ``learn``) update H; returns its record."""
+        if not self.trial_complete:
+            raise IlcValueError(
+                f'trial {self.iteration} is incomplete ({self._next_k} of '
+                f'{self.reference.n_samples} samples); it is not learned from')
+        b = self._buf
+        record = TrialRecord(iteration=self.iteration, e=b['e'].copy(), de=b['de'].copy(),
+                             H=self.H, Te=b['Te'].copy(), T=b['T'].copy())
+        if learn:
+            self.H = kuc_update(self.H, record.Te, self.gains.beta, self.gains.shift)
+        self.iteration += 1
+        self._next_k = None
+        return record
+
+    def abort_trial(self):
+        """Discard the running trial; H and the iteration number stay as they were."""
+        self._next_k = None
+
+    def reset(self):
+        """Forget what was learned: H = 0, iteration 1."""
+        self.H = np.zeros_like(self.H)
+        self.iteration = 1
+        self._next_k = None

@@ -1,0 +1,154 @@
+"""Rigid-body plant: zero-order-hold torque, RK4 integration, actuator limits, disturbances.
+
+The plant is ``D(q) ddq + B(q, dq) + G(q) + T_a(t) = T`` (eq. 1 of Kuc, Nam and Lee), solved for
+``ddq`` with Pinocchio's ABA. The commanded torque is clipped to the actuator limits, whatever it
+is, and held over each sample period ``dt``; ``substeps`` RK4 steps integrate one period.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+
+
+@dataclass(frozen=True)
+class SinusoidalDisturbance:
+    """Repetitive disturbance torque ``T_a(t) = offset + amplitude * sin(2 pi f t + phase)``.
+
+    All fields are per-joint tuples (N m, N m, Hz, rad); ``t`` is time since the trial start (s),
+    so the disturbance repeats identically every trial.
+    """
+
+    amplitude: tuple
+    frequency: tuple
+    phase: tuple
+    offset: tuple
+
+    def __call__(self, t):
+        """Disturbance torque (N m) at trial time ``t`` (s)."""
+        return (np.asarray(self.offset) + np.asarray(self.amplitude)
+                * np.sin(2.0 * np.pi * np.asarray(self.frequency) * t + np.asarray(self.phase)))
+
+    @property
+    def is_zero(self):
+        """Whether the disturbance vanishes identically."""
+        return not (np.any(self.amplitude) or np.any(self.offset))
+
+
+@dataclass(frozen=True)
+class PayloadSchedule:
+    """A payload of ``mass`` kg from trial ``first_trial`` (1-based) on; none before."""
+
+    mass: float = 0.0
+    first_trial: int = 0     # 0: never
+
+    def mass_at(self, trial):
+        """Payload mass (kg) during trial number ``trial`` (1-based)."""
+        if self.first_trial > 0 and trial >= self.first_trial:
+            return float(self.mass)
+        return 0.0
+
+
+class ManipulatorPlant:
+    """A Pinocchio manipulator integrated with RK4 under a held, saturated torque.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The arm (nq == nv, revolute joints).
+    torque_limits : array_like, shape (n,)
+        Symmetric actuator limits (N m), > 0.
+    dt : float
+        Sample period (s) over which each command is held.
+    substeps : int
+        RK4 steps per sample period (>= 1).
+    disturbance : callable or None
+        ``T_a(t)`` in N m, with ``t`` the time since the trial start (s).
+    """
+
+    def __init__(self, model, torque_limits, dt, substeps=1, disturbance=None):
+        self.model = model
+        self.data = model.createData()
+        n = model.nv
+        self.torque_limits = np.asarray(torque_limits, dtype=float).reshape(-1)
+        if self.torque_limits.shape != (n,) or not np.all(self.torque_limits > 0):
+            raise IlcValueError(f'torque_limits must be {n} positive values; '
+                                f'got {self.torque_limits.tolist()}')
+        if not (np.isfinite(dt) and dt > 0):
+            raise IlcValueError(f'dt must be finite and > 0; got {dt}')
+        if int(substeps) != substeps or substeps < 1:
+            raise IlcValueError(f'substeps must be an integer >= 1; got {substeps}')
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        if disturbance is not None and getattr(disturbance, 'is_zero', False):
+            disturbance = None
+        self.disturbance = disturbance
+        self.q = np.zeros(n)
+        self.dq = np.zeros(n)
+        self.t = 0.0
+
+    def set_model(self, model):
+        """Swap the model (e.g. a payload change); only between trials."""
+        self.model = model
+        self.data = model.createData()
+
+    def reset(self, q0, dq0):
+        """Put the arm at ``(q0, dq0)`` and the trial clock at 0."""
+        self.q = np.array(q0, dtype=float).reshape(-1)
+        self.dq = np.array(dq0, dtype=float).reshape(-1)
+        if self.q.shape != (self.model.nq,) or self.dq.shape != (self.model.nv,):
+            raise IlcDimensionError(f'initial state must have {self.model.nq} joints')
+        self.t = 0.0
+
+    def saturate(self, tau_cmd):
+        """Clip a commanded torque to the actuator limits; returns (applied, saturated_mask)."""
+        lim = self.torque_limits
+        applied = np.minimum(np.maximum(tau_cmd, -lim), lim)
+        return applied, np.abs(tau_cmd) > lim
+
+    def step(self, tau_cmd):
+        """Hold ``tau_cmd`` (saturated) over one sample period and integrate.
+
+        Returns
+        -------
+        applied : ndarray, shape (n,)
+            The torque actually applied (N m), after the actuator limits.
+        saturated : ndarray of bool, shape (n,)
+            Joints whose command exceeded its limit.
+        """
+        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        if tau_cmd.shape != self.torque_limits.shape:
+            raise IlcDimensionError(f'torque command must have shape {self.torque_limits.shape};'
+                                    f' got {tau_cmd.shape}')
+        if not np.all(np.isfinite(tau_cmd)):
+            raise IlcValueError('torque command contains NaN or Inf')
+        applied, saturated = self.saturate(tau_cmd)
+        h = self.dt / self.substeps
+        q, dq, t = self.q, self.dq, self.t
+        for _ in range(self.substeps):
+            q, dq = self._rk4(q, dq, applied, t, h)
+            t += h
+        self.q, self.dq = q, dq
+        self.t = self.t + self.dt
+        return applied, saturated
+
+    def _rk4(self, q, v, tau, t, h):
+        model, data = self.model, self.data
+        dist = self.disturbance
+        half = 0.5 * h
+        if dist is None:
+            tau1 = tau2 = tau4 = tau
+        else:
+            tau1, tau2, tau4 = tau - dist(t), tau - dist(t + half), tau - dist(t + h)
+        a1 = pin.aba(model, data, q, v, tau1).copy()
+        v2 = v + half * a1
+        a2 = pin.aba(model, data, q + half * v, v2, tau2).copy()
+        v3 = v + half * a2
+        a3 = pin.aba(model, data, q + half * v2, v3, tau2).copy()
+        v4 = v + h * a3
+        a4 = pin.aba(model, data, q + h * v3, v4, tau4).copy()
+        q_next = q + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4)
+        v_next = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
+        return q_next, v_next

@@ -1,0 +1,106 @@
+"""Desired trajectories, sampled on a uniform grid.
+
+A :class:`Reference` holds ``n_samples = round(t_f / dt) + 1`` samples, k = 0..N, at times
+``t_k = k dt`` (s, relative to the trial start), with positions (rad), velocities (rad/s) and
+accelerations (rad/s^2), each of shape ``(n_samples, n_joints)``.
+"""
+
+from dataclasses import dataclass
+import hashlib
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A sampled desired trajectory (arrays are read-only)."""
+
+    dt: float
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+
+    def __post_init__(self):
+        if not (np.isfinite(self.dt) and self.dt > 0.0):
+            raise IlcValueError(f'reference dt must be finite and > 0; got {self.dt}')
+        shapes = {a.shape for a in (self.q, self.dq, self.ddq)}
+        if len(shapes) != 1 or self.q.ndim != 2 or self.q.shape[0] < 2:
+            raise IlcDimensionError(
+                'reference q, dq, ddq must share one shape (n_samples >= 2, n_joints); '
+                f'got {[a.shape for a in (self.q, self.dq, self.ddq)]}')
+        for name in ('q', 'dq', 'ddq'):
+            arr = np.array(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(arr)):
+                raise IlcValueError(f'reference {name} contains NaN or Inf')
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n_samples(self):
+        """Number of samples N + 1 (the trial runs from sample 0 to sample N)."""
+        return self.q.shape[0]
+
+    @property
+    def n_joints(self):
+        """Number of joints."""
+        return self.q.shape[1]
+
+    @property
+    def t_f(self):
+        """Trial duration (s)."""
+        return self.dt * (self.n_samples - 1)
+
+    @property
+    def times(self):
+        """Sample times relative to the trial start (s), shape (n_samples,)."""
+        return np.arange(self.n_samples) * self.dt
+
+    def fingerprint(self):
+        """Return a short hash identifying the trajectory and its sample time."""
+        h = hashlib.sha256()
+        h.update(np.float64(self.dt).tobytes())
+        for arr in (self.q, self.dq):
+            h.update(np.ascontiguousarray(np.round(arr, 9)).tobytes())
+        return h.hexdigest()[:16]
+
+
+def kuc_trajectory(t):
+    """Desired joint trajectory of Kuc, Nam and Lee, section IV.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Time since the trial start (s), 0 <= t <= 6 in the paper.
+
+    Returns
+    -------
+    q, dq, ddq : ndarray, shape (n, 3)
+        Position (rad), velocity (rad/s), acceleration (rad/s^2).
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    w = 4.0 * np.pi / 3.0
+    amp = np.array([np.pi / 3, -np.pi / 3, np.pi / 2])
+    offset = np.array([0.0, -np.pi / 4, 0.0])
+    c = np.cos(w * t)[:, None]
+    s = np.sin(w * t)[:, None]
+    return amp * c + offset, -w * amp * s, -w * w * amp * c
+
+
+TRAJECTORIES = {'kuc1991': kuc_trajectory}
+
+
+def sample_reference(name='kuc1991', t_f=6.0, dt=0.005):
+    """Sample a named trajectory on ``t_k = k dt``, k = 0..round(t_f/dt)."""
+    if name not in TRAJECTORIES:
+        raise IlcValueError(f'unknown trajectory {name!r}; known: {sorted(TRAJECTORIES)}')
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise IlcValueError(f'dt must be finite and > 0; got {dt}')
+    if not (np.isfinite(t_f) and t_f >= dt):
+        raise IlcValueError(f't_f must be finite and >= dt; got t_f={t_f}, dt={dt}')
+    n = int(round(t_f / dt))
+    if abs(n * dt - t_f) > 1e-9 * max(1.0, t_f):
+        raise IlcValueError(f't_f ({t_f} s) must be a whole number of samples dt ({dt} s)')
+    q, dq, ddq = TRAJECTORIES[name](np.arange(n + 1) * dt)
+    return Reference(dt=float(dt), q=q, dq=dq, ddq=ddq)
