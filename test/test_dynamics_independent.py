@@ -253,7 +253,7 @@ def test_wrist_centre_frame(model_data):
 
 
 def test_gravity_at_zero_configuration(model_data, payload):
-    """At q = 0: G = (0, -g(m2 x2 + m3 a2 + mp (a2 + a3)), g mp 0.0203), joint 1 carries none."""
+    """At q = 0: G = (0, -g (m2 x2 + m3 a2 + mp (a2 + a3)), -g mp a3); joint 1 carries none."""
     model, data = model_data
     q = np.zeros(3)
     # COM x-coordinates in the base at q = 0: link 2 at 0.068, link 3 at 0.4318 (its COM lies

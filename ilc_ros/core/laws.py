@@ -203,8 +203,11 @@ class KucLearningController:
         self._next_k = k + 1
         return T
 
-    def finish_trial(self, learn=True):
-        """Close the completed trial and (if ``learn``) update H; returns its record."""
+    def close_trial(self):
+        """End the completed trial and return its :class:`TrialRecord`; H is not changed yet.
+
+        Use :meth:`learn` once the trial is known to be good (e.g. the plant confirmed it).
+        """
         if not self.trial_complete:
             raise IlcValueError(
                 f'trial {self.iteration} is incomplete ({self._next_k} of '
@@ -212,10 +215,21 @@ class KucLearningController:
         b = self._buf
         record = TrialRecord(iteration=self.iteration, e=b['e'].copy(), de=b['de'].copy(),
                              H=self.H, Te=b['Te'].copy(), T=b['T'].copy())
-        if learn:
-            self.H = kuc_update(self.H, record.Te, self.gains.beta, self.gains.shift)
-        self.iteration += 1
         self._next_k = None
+        return record
+
+    def learn(self, record, update=True):
+        """Apply the update law for a closed trial (``update=False``: count it, keep H)."""
+        if update:
+            g = self.gains
+            self.H = kuc_update(record.H, record.Te, g.beta, g.shift)
+        self.iteration = record.iteration + 1
+        return self.H
+
+    def finish_trial(self, learn=True):
+        """:meth:`close_trial` and :meth:`learn` in one step; returns the record."""
+        record = self.close_trial()
+        self.learn(record, update=learn)
         return record
 
     def abort_trial(self):

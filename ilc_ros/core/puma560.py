@@ -102,13 +102,14 @@ def build_model(payload_mass=0.0, params=PUMA560_KUC):
     for i, (row, link) in enumerate(zip(params.mdh, params.links)):
         parent = model.addJoint(parent, pin.JointModelRZ(), mdh_placement(row),
                                 params.joint_names[i])
+        joint_frame = model.addJointFrame(parent, -1)
         inertia = pin.Inertia(link.mass, np.array(link.com, dtype=float),
                               np.diag(np.array(link.inertia_diag, dtype=float)))
         if i == 2 and payload_mass > 0.0:
             inertia = inertia + pin.Inertia(payload_mass, wrist_centre_in_frame3(params),
                                             np.zeros((3, 3)))
         model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
-    model.addFrame(pin.Frame('wrist_centre', parent, model.getFrameId(params.joint_names[-1]),
+    model.addFrame(pin.Frame('wrist_centre', parent, joint_frame,
                              mdh_placement(params.frame4), pin.FrameType.OP_FRAME))
     model.armature = np.array(params.armature, dtype=float)
     model.gravity = pin.Motion(np.array([0.0, 0.0, -GRAVITY]), np.zeros(3))

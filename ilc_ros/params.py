@@ -1,0 +1,183 @@
+"""Parameter tables: every node parameter with its default, description, range and check.
+
+A :class:`ParamSpec` row becomes a declared ROS parameter with a descriptor (description, range,
+read-only flag). Checks return a reason naming the parameter, used both at start-up (the node
+refuses to start) and for every later set (rclpy returns the reason, the old value stays).
+This module imports rclpy lazily so its tables can be read without ROS.
+"""
+
+from dataclasses import dataclass
+import math
+
+from ilc_ros.core.puma560 import JOINT_NAMES, PUMA560_KUC
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name, default (typed literal), description, constraints."""
+
+    name: str
+    default: object
+    description: str
+    read_only: bool = False
+    low: float = None          # inclusive bounds for scalars (also put in the descriptor)
+    high: float = None
+    open_low: bool = False     # exclude ``low`` itself
+    choices: tuple = None
+    length: int = None         # exact length of an array parameter
+    positive_elements: bool = False
+    element_open_range: tuple = None
+
+
+def check_value(spec, value):
+    """Return None if ``value`` is valid for ``spec``, else a reason naming the parameter."""
+    name = spec.name
+    if isinstance(spec.default, (list, tuple)):
+        values = list(value) if isinstance(value, (list, tuple)) or hasattr(value, '__len__') \
+            else None
+        if values is None:
+            return f'{name} must be a list; got {value!r}'
+        if spec.length is not None and len(values) != spec.length:
+            return (f'{name} must have {spec.length} values (one per joint); '
+                    f'got {len(values)}')
+        if values and isinstance(spec.default[0], float):
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+                return f'{name} must be finite numbers; got {list(values)}'
+            if spec.positive_elements and any(v <= 0 for v in values):
+                return f'{name} must be positive (every element > 0); got {list(values)}'
+            if spec.element_open_range is not None:
+                lo, hi = spec.element_open_range
+                if any(not lo < v < hi for v in values):
+                    return f'{name} must lie in ({lo}, {hi}); got {list(values)}'
+            if spec.low is not None and any(v < spec.low for v in values):
+                return f'{name} must be >= {spec.low}; got {list(values)}'
+        return None
+    if isinstance(spec.default, float) and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
+        if not math.isfinite(value):
+            return f'{name} must be finite; got {value}'
+    if spec.low is not None:
+        if spec.open_low and value <= spec.low:
+            return f'{name} must be > {spec.low}; got {value}'
+        if value < spec.low:
+            return f'{name} must be >= {spec.low}; got {value}'
+    if spec.high is not None and value > spec.high:
+        return f'{name} must be <= {spec.high}; got {value}'
+    if spec.choices is not None and value not in spec.choices:
+        return f'{name} must be one of {list(spec.choices)}; got {value!r}'
+    return None
+
+
+_N = len(JOINT_NAMES)
+_JOINTS = ParamSpec('joint_names', list(JOINT_NAMES),
+                    'Names of the simulated joints, in model order.', read_only=True)
+
+PLANT_PARAMS = (
+    _JOINTS,
+    ParamSpec('trajectory', 'kuc1991', 'Desired trajectory (section IV of Kuc, Nam, Lee).',
+              choices=('kuc1991',)),
+    ParamSpec('t_f', 6.0, 'Trial duration t_f (s); a whole number of samples dt.',
+              low=0.0, open_low=True, high=3600.0),
+    ParamSpec('dt', 0.005, 'Sample time (s): the command is held (ZOH) over each sample.',
+              low=0.0, open_low=True, high=1.0),
+    ParamSpec('substeps', 1, 'RK4 steps per sample period (1 as in the paper).',
+              low=1, high=10000),
+    ParamSpec('mode', 'lockstep',
+              'lockstep: step when the command for the current sample arrives; realtime: step '
+              'on a wall timer at dt, holding the latest command.',
+              choices=('lockstep', 'realtime')),
+    ParamSpec('command_timeout', 2.0,
+              'Lockstep: seconds (wall) to wait for a command before aborting the trial.',
+              low=0.0, open_low=True, high=3600.0),
+    ParamSpec('n_trials', 80, 'Trials to run, then stop (0: run until stopped).',
+              low=0, high=1000000),
+    ParamSpec('exit_when_done', False, 'Shut the node down after the last trial.'),
+    ParamSpec('min_subscribers', 1,
+              'Wait until /joint_states has this many subscribers and /joint_commands a '
+              'publisher before the first trial.', low=0, high=100),
+    ParamSpec('startup_timeout', 60.0,
+              'Seconds (wall) to wait for subscribers before starting anyway (0: forever).',
+              low=0.0, high=3600.0),
+    ParamSpec('payload_mass', 5.0, 'Payload (kg), a point mass at the wrist centre.',
+              low=0.0, high=100.0),
+    ParamSpec('payload_first_trial', 51, 'First trial with the payload (0: never).',
+              low=0, high=1000000),
+    ParamSpec('disturbance_amplitude', [0.0] * _N,
+              'Repetitive disturbance T_a = offset + amplitude sin(2 pi f t + phase): '
+              'amplitude per joint (N m).', length=_N),
+    ParamSpec('disturbance_frequency', [0.0] * _N, 'Disturbance frequency per joint (Hz).',
+              length=_N, low=0.0),
+    ParamSpec('disturbance_phase', [0.0] * _N, 'Disturbance phase per joint (rad).', length=_N),
+    ParamSpec('disturbance_offset', [0.0] * _N, 'Disturbance offset per joint (N m).',
+              length=_N),
+    ParamSpec('torque_limits', list(PUMA560_KUC.torque_limits),
+              'Actuator torque limits (N m), enforced on every command.', read_only=True,
+              length=_N, positive_elements=True),
+)
+
+CONTROLLER_PARAMS = (
+    _JOINTS,
+    ParamSpec('K', [100.0, 200.0, 100.0], 'Position gains K (N m/rad), diagonal, > 0.',
+              length=_N, positive_elements=True),
+    ParamSpec('L', [30.0, 70.0, 30.0], 'Velocity gains L (N m s/rad), diagonal, > 0.',
+              length=_N, positive_elements=True),
+    ParamSpec('beta', [0.6, 0.6, 0.6], 'Training factor beta per joint, in (0, 2).',
+              length=_N, element_open_range=(0.0, 2.0)),
+    ParamSpec('shift', 1,
+              'Update time shift (samples): H(k) += beta T_e(k + shift); 1 is the sampled-data '
+              'form, 0 the literal same-sample rule.', low=0, high=100),
+    ParamSpec('learning_enabled', True, 'Learn after each trial (false: PD feedback only).'),
+    ParamSpec('memory_path', '', 'Memory file (.npz); empty: keep the memory in RAM only.'),
+    ParamSpec('memory_mode', 'auto',
+              'auto: resume from memory_path if it exists, else start fresh; resume: the file '
+              'must exist; new: the file must not exist.', choices=('auto', 'resume', 'new'),
+              read_only=True),
+    ParamSpec('memory_keep_trials', 0,
+              'Keep per-sample arrays of only the last N trials in the memory (0: all).',
+              low=0, high=1000000),
+    ParamSpec('publish_effort_controller', False,
+              'Also publish std_msgs/Float64MultiArray on /effort_controller/commands.'),
+    ParamSpec('check_convergence', True,
+              'Evaluate the Theorem\'s sufficient conditions at start and on gain changes.'),
+    ParamSpec('pending_timeout', 5.0,
+              'Seconds (wall) a sample waits for its trial\'s reference or status before it is '
+              'dropped with an error.', low=0.0, open_low=True, high=3600.0),
+)
+
+RECORDER_PARAMS = (
+    ParamSpec('bag_path', '', 'Bag folder to create (empty: bags/<time>_ilc).'),
+    ParamSpec('chunk_size', 262144, 'MCAP chunk size (bytes).', low=1024, high=1 << 30),
+)
+
+
+def descriptor(spec):
+    """rclpy ``ParameterDescriptor`` for a spec (imports rclpy)."""
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
+    text = spec.description
+    if spec.choices:
+        text += f' One of {list(spec.choices)}.'
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
+    if spec.low is not None and spec.high is not None and not spec.open_low:
+        if isinstance(spec.default, bool):
+            pass
+        elif isinstance(spec.default, int):
+            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
+                                            step=0)]
+        elif isinstance(spec.default, float):
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    if spec.open_low or (spec.low is not None and spec.high is None):
+        d.additional_constraints = check_bounds_text(spec)
+    return d
+
+
+def check_bounds_text(spec):
+    """Human-readable constraint text for the descriptor."""
+    lo = '(' if spec.open_low else '['
+    hi = 'inf)' if spec.high is None else f'{spec.high}]'
+    return f'in {lo}{spec.low}, {hi}'
+
+
+def spec_table(specs):
+    """``{name: spec}``."""
+    return {s.name: s for s in specs}
