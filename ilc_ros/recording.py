@@ -20,14 +20,17 @@ import re
 import sys
 import time
 
-from ilc_ros import __version__
-from ilc_ros.core.errors import BagError
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Header, Message, Schema
-from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer as McapWriter
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 import yaml
+
+from ilc_ros import __version__
+from ilc_ros.core.errors import BagError
 
 __all__ = ['BagReader', 'BagWriter', 'decode_message', 'encode_message', 'message_definition',
            'normalize_msgtype', 'open_bag', 'qos_profile']
@@ -127,7 +130,8 @@ def _definition(msgtype, prefixes):
             if dep not in seen:
                 seen.add(dep)
                 dep_pkg, dep_name = dep.split('/')
-                text += f'\n{_SEPARATOR}\nMSG: {dep}\n' + expand(dep_pkg, dep_name, f'{pkg}/{name}')
+                sub = expand(dep_pkg, dep_name, f'{pkg}/{name}')
+                text += f'\n{_SEPARATOR}\nMSG: {dep}\n{sub}'
         return text
 
     return expand(*_split_type(msgtype), None)
@@ -353,17 +357,17 @@ class BagWriter:
 
     @property
     def topics(self):
-        """dict of str to str: topic name -> ``pkg/msg/Type``."""
+        """Map of topic name to ``pkg/msg/Type``."""
         return {name: entry[0] for name, entry in self._topics.items()}
 
     @property
     def message_counts(self):
-        """dict of str to int: messages written per topic."""
+        """Map of topic name to the number of messages written."""
         return dict(self._counts)
 
     @property
     def message_count(self):
-        """int: messages written in total."""
+        """Total number of messages written."""
         return sum(self._counts.values())
 
     def add_topic(self, name, msgtype, qos=None):
@@ -583,7 +587,6 @@ class _McapFile:
         self.embedded_metadata = None
         self.summary = None
         if self.truncated:
-            self.counts = {}
             for _schema, channel, _msg in self._scan():
                 self.counts[channel.id] = self.counts.get(channel.id, 0) + 1
             if not allow_truncated:
@@ -631,17 +634,29 @@ class _McapFile:
         self.counts = dict(stats.channel_message_counts) if stats else {}
 
     def _scan(self):
-        """Yield (schema, channel, message) in file order from every complete chunk."""
+        """Yield (schema, channel, message) in file order, stopping at a torn or bad record."""
+        readers = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read,
+                   Opcode.CHANNEL: Channel.read, Opcode.CHUNK: Chunk.read}
         with open(self.path, 'rb') as fh:
-            records = StreamReader(fh, emit_chunks=True, record_size_limit=self.size).records
+            fh.seek(len(MCAP_MAGIC))
             while True:
+                head = fh.read(9)
+                length = int.from_bytes(head[1:], 'little') if len(head) == 9 else -1
+                if length < 0 or length > self.size - fh.tell() or head[0] in (
+                        Opcode.DATA_END, Opcode.FOOTER):
+                    return          # end of the data section, or the truncation point
+                body = fh.read(length)
+                if head[0] != Opcode.MESSAGE and head[0] not in readers:
+                    continue
                 try:
-                    record = next(records)
-                    items = ([record] if not isinstance(record, Chunk)
-                             else breakup_chunk(record, validate_crc=True))
-                except StopIteration:
-                    return
-                except Exception:   # noqa: B902 -- truncated or torn record: stop cleanly
+                    stream = ReadDataStream(io.BytesIO(body))
+                    if head[0] == Opcode.MESSAGE:
+                        items = [Message.read(stream, length)]
+                    else:
+                        items = [readers[head[0]](stream)]
+                    if head[0] == Opcode.CHUNK:
+                        items = breakup_chunk(items[0], validate_crc=True)
+                except Exception:   # noqa: B902 -- corrupt record (CRC, compression): stop
                     return
                 for item in items:
                     if isinstance(item, Header):
@@ -677,7 +692,18 @@ class BagReader:
         Bag folder (with or without metadata.yaml) or ``.mcap`` file.
     allow_truncated : bool, optional
         Read files without footer (killed recorder) up to their last complete chunk instead of
-        raising.
+        raising. Such files are scanned instead of indexed: :meth:`messages` sorts them in
+        memory.
+
+    Attributes
+    ----------
+    metadata : dict or None
+        The ``rosbag2_bagfile_information`` mapping of metadata.yaml (None for a bare file).
+        During a recording, or after a kill, its counts lag behind the MCAP file.
+    custom_data : dict of str to str
+        From metadata.yaml, or for a bare file from its embedded ``rosbag2`` metadata record.
+    truncated : bool
+        Whether a file lacked its footer (only possible with ``allow_truncated``).
 
     Raises
     ------
@@ -719,6 +745,9 @@ class BagReader:
             storage = self.metadata.get('storage_identifier', 'mcap')
             if storage != 'mcap':
                 raise BagError(f'{self.path} uses storage {storage!r}; only mcap is supported')
+            if str(self.metadata.get('compression_mode') or 'none').lower() != 'none':
+                raise BagError(f'{self.path} is a compressed bag (compression_mode '
+                               f"{self.metadata['compression_mode']!r}); decompress it first")
             files = [self.path / Path(p).name
                      for p in self.metadata.get('relative_file_paths') or []]
             missing = [str(f) for f in files if not f.is_file()]
@@ -733,13 +762,13 @@ class BagReader:
 
     @property
     def topics(self):
-        """dict of str to str: topic name -> ``pkg/msg/Type``."""
+        """Map of topic name to ``pkg/msg/Type``."""
         return {ch.topic: f.schemas[ch.schema_id].name
                 for f in self._files for ch in f.channels.values()}
 
     @property
     def message_counts(self):
-        """dict of str to int: readable messages per topic."""
+        """Map of topic name to the number of readable messages."""
         counts = dict.fromkeys(self.topics, 0)
         for f in self._files:
             for cid, n in f.counts.items():
@@ -748,7 +777,7 @@ class BagReader:
 
     @property
     def message_count(self):
-        """int: readable messages in total."""
+        """Total number of readable messages."""
         return sum(self.message_counts.values())
 
     def _iter(self, topics):

@@ -10,9 +10,6 @@ import subprocess
 import sys
 import textwrap
 
-from ilc_ros.core.errors import BagError
-from ilc_ros.recording import (BagWriter, decode_message, encode_message, message_definition,
-                               open_bag)
 from mcap.reader import make_reader
 from mcap.writer import Writer as McapWriter
 import numpy as np
@@ -20,6 +17,10 @@ import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_typestore, Stores
 import yaml
+
+from ilc_ros.core.errors import BagError
+from ilc_ros.recording import (BagWriter, decode_message, encode_message, message_definition,
+                               open_bag, qos_profile)
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000
@@ -317,11 +318,8 @@ def test_bag_roundtrip_rosbags_mcap_and_reader(tmp_path, flavor):
     assert open_bag(bag).metadata['message_count'] == len(recs)
     raw = list(open_bag(bag).raw_messages(topics='/joint_states'))
     assert len(raw) == 20 and all(isinstance(r[3], bytes) for r in raw)
-    assert raw[1][3] == rosbags_cdr('sensor_msgs/msg/JointState', recs_of(recs, '/joint_states')[1])
-
-
-def recs_of(recs, topic):
-    return [r[3] for r in recs if r[0] == topic]
+    joint_states = [r[3] for r in recs if r[0] == '/joint_states']
+    assert raw[1][3] == rosbags_cdr('sensor_msgs/msg/JointState', joint_states[1])
 
 
 def test_encoding_matches_rclpy_and_rosbags():
@@ -376,6 +374,47 @@ def test_writer_errors(tmp_path):
     with pytest.raises(BagError, match='closed'):
         writer.write_message('/a', {'data': [1.0]}, 2)
     assert open_bag(tmp_path / 'b1').message_counts == {'/a': 0}
+
+
+def test_flush_makes_data_durable_while_open(tmp_path):
+    bag = tmp_path / 'open'
+
+    def snapshot():
+        """Metadata count and messages readable from a copy of the file as it is on disk."""
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())
+        copy = tmp_path / 'copy.mcap'
+        copy.write_bytes((bag / 'open_0.mcap').read_bytes())
+        reader = open_bag(copy, allow_truncated=True)
+        assert reader.truncated
+        return info['rosbag2_bagfile_information']['message_count'], reader.message_count
+
+    writer = BagWriter(bag, chunk_size=1 << 20, flush_interval=3600)
+    writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+    for i in range(3):
+        writer.write_message('/clock', {'clock': {'sec': i}}, T0 + i)
+    assert snapshot() == (0, 0)                  # still in the open chunk
+    writer.flush()
+    assert snapshot() == (3, 3)
+    writer.close()
+
+    every = tmp_path / 'every'
+    with BagWriter(every, flush_interval=0.0) as writer:   # each write closes a chunk
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        for i in range(5):
+            writer.write_message('/clock', {'clock': {'sec': i}}, T0 + i)
+    with open(every / 'every_0.mcap', 'rb') as fh:
+        assert make_reader(fh).get_summary().statistics.chunk_count == 5
+
+
+def test_qos_profile_normalization():
+    profile = qos_profile({'reliability': 2, 'durability': 'TRANSIENT_LOCAL', 'deadline': 0.25,
+                           'lifespan': {'sec': 1, 'nsec': 5}, 'depth': '5'})
+    assert profile['reliability'] == 'best_effort' and profile['durability'] == 'transient_local'
+    assert profile['deadline'] == {'sec': 0, 'nsec': 250_000_000}
+    assert profile['lifespan'] == {'sec': 1, 'nsec': 5} and profile['depth'] == 5
+    assert profile['history'] == 'keep_last' and profile['liveliness'] == 'automatic'
+    with pytest.raises(BagError, match='reliability'):
+        qos_profile({'reliability': 'sometimes'})
 
 
 # ----------------------------------------------------------------------------- truncation
@@ -484,3 +523,17 @@ def test_reader_errors(tmp_path):
         open_bag(tmp_path / 'json.mcap')
     plain_mcap(tmp_path / 'ok.mcap', 'ros2', 'cdr')          # the same file, valid: readable
     assert [m[3].data for m in open_bag(tmp_path / 'ok.mcap').messages()] == ['']
+
+
+def test_module_does_not_import_rclpy(tmp_path):
+    code = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from ilc_ros.recording import BagWriter, open_bag
+        with BagWriter({str(tmp_path / 'b')!r}) as writer:
+            writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+            writer.write_message('/clock', {{'clock': {{'sec': 4}}}}, 5)
+        assert [m[3].clock.sec for m in open_bag({str(tmp_path / 'b')!r}).messages()] == [4]
+        assert 'rclpy' not in sys.modules, 'rclpy was imported'
+        """)
+    subprocess.run([sys.executable, '-c', code], check=True, env=dict(os.environ))

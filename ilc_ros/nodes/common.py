@@ -7,6 +7,7 @@ import sys
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
 from ilc_ros.core.errors import IlcConfigError, IlcError
@@ -70,6 +71,17 @@ class ParameterTable:
 
     def __getitem__(self, name):
         return self.values[name]
+
+
+def use_sim_time(node):
+    """Run the node on sim time (/clock) unless its parameters say otherwise."""
+    if 'use_sim_time' not in node._parameter_overrides:
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+
+
+def steady_timer(node, period, callback):
+    """A timer on the steady (wall) clock: it fires even while sim time stands still."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def make_executor(context=None, kind=None):

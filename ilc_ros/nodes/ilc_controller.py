@@ -43,7 +43,7 @@ from ilc_ros.core.laws import KucGains, KucLearningController
 from ilc_ros.core.memory import LearningMemory, load_memory, save_memory
 from ilc_ros.core.metrics import METRIC_NAMES, record_metrics
 from ilc_ros.core.puma560 import build_model, PUMA560_KUC
-from ilc_ros.nodes.common import ParameterTable, run
+from ilc_ros.nodes.common import ParameterTable, run, steady_timer, use_sim_time
 from ilc_ros.params import CONTROLLER_PARAMS
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
@@ -70,10 +70,8 @@ class IlcControllerNode(Node):
     NODE_NAME = 'ilc_controller'
 
     def __init__(self, **kwargs):
-        kwargs.setdefault('parameter_overrides', [])
         super().__init__(self.NODE_NAME, **kwargs)
-        if not self.has_parameter('use_sim_time'):
-            self.declare_parameter('use_sim_time', True)
+        use_sim_time(self)
         self.params = ParameterTable(self, CONTROLLER_PARAMS, _controller_cross_check,
                                      on_change=self._params_changed)
         p = self.params
@@ -90,7 +88,7 @@ class IlcControllerNode(Node):
         self.pending_refs = deque()
         self._reset_requested = False
         self._skip_trial = False
-        self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0}
+        self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0}
 
         self.pub_cmd = self.create_publisher(JointState, '/joint_commands', qos.STREAM)
         self.pub_effort = None
@@ -105,7 +103,7 @@ class IlcControllerNode(Node):
                                  qos.PER_TRIAL)
         self.create_service(Trigger, '~/save_memory', self._srv_save)
         self.create_service(Trigger, '~/reset_memory', self._srv_reset)
-        self.create_timer(0.1, self._expire_pending)
+        steady_timer(self, 0.1, self._expire_pending)
         start = 1 if self.memory is None else self.memory.iteration
         self.get_logger().info(
             f'controller ready: K {self.gains.K.tolist()}, L {self.gains.L.tolist()}, beta '
@@ -361,6 +359,7 @@ class IlcControllerNode(Node):
             self._reject(str(exc))
             return
         self.pub_cmd.publish(conv.joint_state_msg(stamp, self.names, effort=tau))
+        self.stats['commands'] += 1
         if self.pub_effort is not None:
             self.pub_effort.publish(conv.float_array_msg(tau))
         if self.ctrl.trial_complete:
@@ -379,7 +378,8 @@ class IlcControllerNode(Node):
         except OSError as exc:
             self.get_logger().error(f'could not save the memory: {exc}')
         self.stats['learned'] += 1
-        values = {'iteration': record.iteration, 'start_ns': start_ns, 'learned': learn}
+        values = {'iteration': record.iteration, 'start_ns': start_ns, 'learned': learn,
+                  'commands_published': self.stats['commands']}
         for name in METRIC_NAMES:
             values[name] = metrics[name]
         values.update(K=g.K.tolist(), L=g.L.tolist(), beta=g.beta.tolist(), shift=g.shift)

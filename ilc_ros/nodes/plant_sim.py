@@ -38,7 +38,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.plant import ManipulatorPlant, PayloadSchedule, SinusoidalDisturbance
 from ilc_ros.core.puma560 import build_model
 from ilc_ros.core.trajectory import sample_reference
-from ilc_ros.nodes.common import ParameterTable, run
+from ilc_ros.nodes.common import ParameterTable, run, steady_timer
 from ilc_ros.params import PLANT_PARAMS
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -74,6 +74,8 @@ class PlantSimNode(Node):
         self.trial = 0                 # number of the running (or last) trial, 1-based
         self.n_complete = 0
         self.n_aborted = 0
+        self.n_states = 0              # /joint_states messages published
+        self.n_commands = 0            # valid /joint_commands messages received
         self.next_start_ns = 0
         self.k = None                  # sample published last in the running trial
         self._config = None
@@ -81,7 +83,7 @@ class PlantSimNode(Node):
         self._t_wait_start = time.monotonic()
         self._t_published = None
         self._held = None              # realtime: latest command (stamp_ns, effort)
-        self._watch = self.create_timer(0.05, self._watchdog)
+        self._watch = steady_timer(self, 0.05, self._watchdog)
         self._tick_timer = None
         self.get_logger().info(
             f'plant ready: mode {self._config["mode"]}, dt {self._config["dt"]} s, t_f '
@@ -142,7 +144,7 @@ class PlantSimNode(Node):
         self._publish_sample()
         if cfg['mode'] == 'realtime' and self._tick_timer is None:
             self._tick_period = cfg['dt']
-            self._tick_timer = self.create_timer(cfg['dt'], self._tick)
+            self._tick_timer = steady_timer(self, cfg['dt'], self._tick)
             self._tick_times = []
 
     def _sample_ns(self, k):
@@ -153,6 +155,7 @@ class PlantSimNode(Node):
         self.pub_clock.publish(conv.clock_msg(ns))
         self.pub_state.publish(conv.joint_state_msg(ns, self.names, self.plant.q, self.plant.dq,
                                                     self._applied))
+        self.n_states += 1
         self._t_published = time.monotonic()
 
     def _apply(self, effort):
@@ -182,7 +185,8 @@ class PlantSimNode(Node):
         if self.done:
             return
         values = {'trials': self.trial, 'complete': self.n_complete,
-                  'aborted': self.n_aborted}
+                  'aborted': self.n_aborted, 'states_published': self.n_states,
+                  'commands_received': self.n_commands}
         self.pub_status.publish(conv.diagnostic_msg(self.next_start_ns, [
             (OK, 'plant_sim/run', 'done', 'puma560', values)]))
         self.get_logger().info(f'all {self.trial} trials ran ({self.n_complete} complete, '
@@ -218,6 +222,7 @@ class PlantSimNode(Node):
             self._end_trial(f'rejected command: {exc}')
             return
         effort = fields['effort']
+        self.n_commands += 1
         expected = self._sample_ns(self.k)
         if self._config['mode'] == 'realtime':
             if stamp < expected:

@@ -1,0 +1,418 @@
+"""Analyse a recorded bag: per-iteration table and a figure like Figs. 3-6 of Kuc, Nam and Lee.
+
+Everything is recomputed from the bag alone: the reference (/ilc/reference), the measured
+samples (/joint_states), the commands (/joint_commands), the plant's verdict on each trial
+(/ilc/trial_status) and the gains each trial ran with (/ilc/metrics). The feedback torque is
+``T_e = K e + L de`` with the trial's gains, the feedforward ``H = T - T_e``.
+
+    ilc_analyze BAG [--figure out.png] [--csv out.csv] [--allow-truncated]
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import os
+import sys
+
+import numpy as np
+
+from ilc_ros.core.errors import BagError
+from ilc_ros.core.metrics import METRIC_NAMES, trial_metrics
+from ilc_ros.core.puma560 import PUMA560_KUC
+
+NS = 1_000_000_000
+
+
+@dataclass
+class TrialData:
+    """One trial as recovered from a bag (arrays of shape (n_samples, n_joints))."""
+
+    index: int                    # 1-based order in the bag (the plant's trial number)
+    start_ns: int
+    dt_ns: int
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    q: np.ndarray                 # NaN where a sample is missing
+    dq: np.ndarray
+    T: np.ndarray                 # commanded torque, NaN where missing
+    applied: np.ndarray           # torque the plant applied over the previous sample
+    status: str = 'unknown'       # complete | aborted: ... | unknown
+    payload_mass: float = float('nan')
+    iteration: int = None         # the controller's iteration number, if it learned from it
+    gains: dict = None
+    reported: dict = None         # the controller's own figures (from /ilc/metrics)
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def complete(self):
+        """Whether every sample and command is present and the plant reported it complete."""
+        return (self.status == 'complete' and not np.isnan(self.q).any()
+                and not np.isnan(self.T).any())
+
+    @property
+    def times(self):
+        """Sample times since the trial start (s)."""
+        return np.arange(len(self.q_d)) * self.dt_ns / NS
+
+
+@dataclass
+class BagAnalysis:
+    """All trials of a bag plus its metadata."""
+
+    path: str
+    trials: list
+    custom_data: dict
+    joint_names: list
+    truncated: bool = False
+
+    def completed(self):
+        """Trials the controller learned from (complete, with an iteration number)."""
+        return [t for t in self.trials if t.complete and t.iteration is not None]
+
+    def series(self, name):
+        """A metric over the completed trials: ``(iterations (m,), values (m, n))``."""
+        done = self.completed()
+        return (np.array([t.iteration for t in done]),
+                np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
+
+
+def _stamp(header_stamp):
+    return int(header_stamp.sec) * NS + int(header_stamp.nanosec)
+
+
+def _values(status):
+    from ilc_ros.conversions import parse_value
+    return {kv.key: parse_value(kv.value) for kv in status.values}
+
+
+def load_bag(path, allow_truncated=False):
+    """Read a bag and rebuild every trial; raises :class:`BagError` on unusable input."""
+    from ilc_ros.recording import open_bag
+    reader = open_bag(path, allow_truncated=allow_truncated)
+    needed = {'/ilc/reference', '/joint_states', '/joint_commands'}
+    missing = needed - set(reader.topics)
+    if missing:
+        raise BagError(f'{path} is not an ilc_ros bag: topics {sorted(missing)} are missing')
+    trials, states, commands, statuses, metrics = [], [], [], {}, {}
+    names = None
+    for topic, _, _, msg in reader.messages(sorted(needed | {'/ilc/trial_status',
+                                                             '/ilc/metrics'})):
+        if topic == '/ilc/reference':
+            names = list(msg.joint_names)
+            pts = msg.points
+            dt_ns = _stamp(pts[1].time_from_start)
+            trials.append(TrialData(
+                index=len(trials) + 1, start_ns=_stamp(msg.header.stamp), dt_ns=dt_ns,
+                q_d=np.array([p.positions for p in pts], dtype=float),
+                dq_d=np.array([p.velocities for p in pts], dtype=float),
+                q=np.full((len(pts), len(names)), np.nan), dq=np.full((len(pts), len(names)),
+                                                                     np.nan),
+                T=np.full((len(pts), len(names)), np.nan),
+                applied=np.full((len(pts), len(names)), np.nan)))
+        elif topic == '/joint_states':
+            states.append((_stamp(msg.header.stamp), list(msg.name), msg.position,
+                           msg.velocity, msg.effort))
+        elif topic == '/joint_commands':
+            commands.append((_stamp(msg.header.stamp), list(msg.name), msg.effort))
+        else:
+            for status in msg.status:
+                values = _values(status)
+                start = values.get('start_ns')
+                if status.name == 'plant_sim/trial':
+                    statuses[start] = (status.message, values)
+                elif status.name == 'ilc_controller/iteration':
+                    metrics[start] = values
+    if not trials:
+        raise BagError(f'{path} holds no /ilc/reference: no trial to analyse')
+    starts = np.array([t.start_ns for t in trials])
+
+    def locate(stamp):
+        i = int(np.searchsorted(starts, stamp, side='right')) - 1
+        if i < 0:
+            return None, None
+        tr = trials[i]
+        k, rem = divmod(stamp - tr.start_ns, tr.dt_ns)
+        if rem or k >= len(tr.q_d):
+            return None, None
+        return tr, int(k)
+
+    def order(msg_names):
+        return [msg_names.index(n) for n in names] if msg_names != names else slice(None)
+
+    for stamp, msg_names, pos, vel, eff in states:
+        tr, k = locate(stamp)
+        if tr is None or set(msg_names) != set(names):
+            continue
+        idx = order(msg_names)
+        tr.q[k] = np.asarray(pos)[idx]
+        tr.dq[k] = np.asarray(vel)[idx]
+        if len(eff) == len(names):
+            tr.applied[k] = np.asarray(eff)[idx]
+    for stamp, msg_names, eff in commands:
+        tr, k = locate(stamp)
+        if tr is None or set(msg_names) != set(names) or len(eff) != len(names):
+            continue
+        tr.T[k] = np.asarray(eff)[order(msg_names)]
+    custom = dict(reader.custom_data or {})
+    default_gains = _gains_from_custom(custom)
+    last_gains = default_gains
+    for tr in trials:
+        if tr.start_ns in statuses:
+            message, values = statuses[tr.start_ns]
+            tr.status = message
+            tr.payload_mass = float(values.get('payload_mass', np.nan))
+        rep = metrics.get(tr.start_ns)
+        if rep is not None:
+            tr.iteration = int(rep['iteration'])
+            tr.reported = rep
+            last_gains = {g: np.asarray(rep[g], dtype=float) for g in ('K', 'L')}
+        tr.gains = last_gains
+        if tr.gains is not None and not np.isnan(tr.q).all():
+            e = tr.q_d - tr.q
+            de = tr.dq_d - tr.dq
+            Te = tr.gains['K'] * e + tr.gains['L'] * de
+            H = tr.T - Te
+            tr.metrics = trial_metrics(e, de, H, Te, tr.T, PUMA560_KUC.torque_limits)
+            tr.metrics.update(e=e, de=de, H=H, Te=Te)
+    return BagAnalysis(path=str(path), trials=trials, custom_data=custom, joint_names=names,
+                       truncated=getattr(reader, 'truncated', False))
+
+
+def _gains_from_custom(custom):
+    try:
+        p = json.loads(custom.get('ilc_controller.parameters', ''))
+        return {'K': np.asarray(p['K'], dtype=float), 'L': np.asarray(p['L'], dtype=float)}
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def format_table(analysis):
+    """Per-iteration table (text)."""
+    names = analysis.joint_names
+    n = len(names)
+    j = ' '.join
+    head = (f'{"trial":>5} {"iter":>4} {"load":>4} {"status":<9} '
+            + j(f'{"rms_e" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"rms_de" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"sumH2_" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"sumTe2_" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"peakT" + str(i + 1):>7}' for i in range(n)) + ' '
+            + j(f'{"sat" + str(i + 1):>5}' for i in range(n)))
+    lines = ['units: rms_e rad, rms_de rad/s, sums N^2 m^2 over samples 0..N, peak |T| N m, '
+             'sat = samples over the torque limit', head]
+    for tr in analysis.trials:
+        status = 'complete' if tr.complete else ('aborted' if tr.status.startswith('aborted')
+                                                 else 'partial')
+        it = '-' if tr.iteration is None else str(tr.iteration)
+        load = '-' if np.isnan(tr.payload_mass) else f'{tr.payload_mass:g}'
+        m = tr.metrics
+        if not m or not tr.complete:
+            lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} ({tr.status})')
+            continue
+        lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} '
+                     + j(f'{v:9.3e}' for v in m['rms_e']) + ' '
+                     + j(f'{v:9.3e}' for v in m['rms_de']) + ' '
+                     + j(f'{v:9.3e}' for v in m['sum_H2']) + ' '
+                     + j(f'{v:9.3e}' for v in m['sum_Te2']) + ' '
+                     + j(f'{v:7.2f}' for v in m['peak_torque']) + ' '
+                     + j(f'{int(v):5d}' for v in m['saturated_samples']))
+    return '\n'.join(lines)
+
+
+def write_csv(analysis, path):
+    """One row per trial, one column per metric and joint."""
+    cols = ['trial', 'iteration', 'payload_mass', 'status']
+    n = len(analysis.joint_names)
+    cols += [f'{m}_{i + 1}' for m in METRIC_NAMES for i in range(n)]
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(','.join(cols) + '\n')
+        for tr in analysis.trials:
+            row = [str(tr.index), '' if tr.iteration is None else str(tr.iteration),
+                   f'{tr.payload_mass:g}', 'complete' if tr.complete else 'incomplete']
+            for m in METRIC_NAMES:
+                vals = tr.metrics.get(m) if tr.complete else None
+                row += [repr(float(v)) for v in vals] if vals is not None else [''] * n
+            f.write(','.join(row) + '\n')
+
+
+def paper_claims(analysis, payload_trial=None, settle=10):
+    """Check the paper's claims on the learned trials; returns a dict of numbers and verdicts.
+
+    * rms position and velocity errors after 30 iterations below 1% of iteration 1;
+    * role exchange (Fig. 4): sum H^2 rises, sum T_e^2 falls;
+    * payload (Fig. 6): the errors jump at the first payload trial and fall back within about
+      ``settle`` iterations (to below 10% of the jump).
+    """
+    it, e = analysis.series('rms_e')
+    _, de = analysis.series('rms_de')
+    _, h2 = analysis.series('sum_H2')
+    _, te2 = analysis.series('sum_Te2')
+    out = {}
+    if len(it) == 0:
+        return out
+    by_it = {int(i): k for k, i in enumerate(it)}
+    first = by_it.get(1, 0)
+    if 30 in by_it:
+        k = by_it[30]
+        out['ratio_e_30'] = e[k] / e[first]
+        out['ratio_de_30'] = de[k] / de[first]
+        out['claim_1pct_after_30'] = bool(np.all(out['ratio_e_30'] < 0.01)
+                                          and np.all(out['ratio_de_30'] < 0.01))
+        out['role_exchange'] = bool(np.all(h2[k] > te2[k]) and np.all(te2[k] < te2[first])
+                                    and np.all(h2[k] > h2[first]))
+    if payload_trial is None:
+        loads = [t.iteration for t in analysis.completed()
+                 if not np.isnan(t.payload_mass) and t.payload_mass > 0]
+        payload_trial = min(loads) if loads else None
+    if payload_trial and payload_trial in by_it and payload_trial - 1 in by_it:
+        k0, k1 = by_it[payload_trial - 1], by_it[payload_trial]
+        out['payload_trial'] = payload_trial
+        out['jump_e'] = e[k1] / e[k0]
+        out['jump_de'] = de[k1] / de[k0]
+        after = payload_trial + settle
+        if after in by_it:
+            k2 = by_it[after]
+            out['recovered_e'] = e[k2] / e[k1]
+            out['recovered_de'] = de[k2] / de[k1]
+            out['claim_payload_recovers'] = bool(np.all(out['jump_e'] > 1)
+                                                 and np.all(out['recovered_e'] < 0.1)
+                                                 and np.all(out['recovered_de'] < 0.1))
+    return out
+
+
+def plot(analysis, path, title=None):
+    """Draw Figs. 3-6 of the paper from the bag into one PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    done = analysis.completed()
+    if not done:
+        raise BagError(f'{analysis.path}: no completed trial to plot')
+    by_it = {t.iteration: t for t in done}
+    names = analysis.joint_names
+    n = len(names)
+    colors = plt.get_cmap('tab10').colors
+    fig = plt.figure(figsize=(15, 15), constrained_layout=True)
+    grid = fig.add_gridspec(4, n)
+    first = done[0]
+    late = by_it.get(30) or done[min(29, len(done) - 1)]
+    payload_it = next((t.iteration for t in done if t.payload_mass > 0), None)
+    t_s = first.times
+    for j in range(n):
+        for row, (key, dkey, unit) in enumerate((('q', 'q_d', 'rad'), ('dq', 'dq_d', 'rad/s'))):
+            ax = fig.add_subplot(grid[row, j])
+            ax.plot(t_s, getattr(first, dkey)[:, j], color='k', ls=':', lw=2, label='desired')
+            ax.plot(t_s, getattr(first, key)[:, j], color=colors[3], lw=1.2,
+                    label=f'iteration {first.iteration} (no learning)')
+            ax.plot(t_s, getattr(late, key)[:, j], color=colors[0], lw=1.2,
+                    label=f'iteration {late.iteration}')
+            ax.set_title(f'{names[j]}: {"position" if row == 0 else "velocity"} (Fig. 3)',
+                         fontsize=10)
+            ax.set_xlabel('t (s)')
+            ax.set_ylabel(unit)
+            ax.grid(alpha=0.3)
+            if j == 0 and row == 0:
+                ax.legend(fontsize=8, loc='lower left')
+        ax = fig.add_subplot(grid[2, j])
+        picks = [done[0].iteration, late.iteration]
+        if payload_it:
+            picks = [payload_it - 1, payload_it, min(payload_it + 10, done[-1].iteration),
+                     done[-1].iteration]
+        for c, it in enumerate(p for p in picks if p in by_it):
+            tr = by_it[it]
+            ax.plot(t_s, np.degrees(tr.metrics['e'][:, j]), lw=1.0, color=colors[c],
+                    label=f'iteration {it}' + (' (payload)' if tr.payload_mass > 0 else ''))
+        ax.set_title(f'{names[j]}: position error q_d - q' + (' around the payload (Fig. 5)'
+                                                               if payload_it else ''),
+                     fontsize=10)
+        ax.set_xlabel('t (s)')
+        ax.set_ylabel('deg')
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=8)
+    it, h2 = analysis.series('sum_H2')
+    _, te2 = analysis.series('sum_Te2')
+    _, e = analysis.series('rms_e')
+    _, de = analysis.series('rms_de')
+    ax = fig.add_subplot(grid[3, 0])
+    for j in range(n):
+        ax.semilogy(it, h2[:, j], color=colors[j], lw=1.5, label=f'sum H^2, {names[j]}')
+        ax.semilogy(it, te2[:, j], color=colors[j], lw=1.2, ls='--',
+                    label=f'sum T_e^2, {names[j]}')
+    ax.set_title('Fig. 4: role exchange', fontsize=10)
+    ax.set_xlabel('iteration')
+    ax.set_ylabel('N^2 m^2')
+    ax.legend(fontsize=7, ncol=2)
+    for col, (vals, label, unit) in enumerate(((e, 'rms position error', 'rad'),
+                                               (de, 'rms velocity error', 'rad/s')), start=1):
+        ax = fig.add_subplot(grid[3, min(col, n - 1)])
+        for j in range(n):
+            ax.semilogy(it, vals[:, j], color=colors[j], marker='.', ms=3, lw=1,
+                        label=names[j])
+        if payload_it:
+            ax.axvline(payload_it - 0.5, color='grey', ls='--', lw=1)
+            ax.text(payload_it, ax.get_ylim()[1], ' payload', va='top', fontsize=8,
+                    color='grey')
+        ax.set_title(f'Fig. 6: {label}', fontsize=10)
+        ax.set_xlabel('iteration')
+        ax.set_ylabel(unit)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which='both')
+    fig.suptitle(title or f'Kuc-Nam-Lee learning control, PUMA 560 joints 1-3 '
+                 f'({os.path.basename(analysis.path.rstrip(os.sep))})', fontsize=13)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None):
+    """Console script ``ilc_analyze``."""
+    parser = argparse.ArgumentParser(prog='ilc_analyze', description=__doc__.split('\n')[0])
+    parser.add_argument('bag', help='bag folder (with metadata.yaml) or .mcap file')
+    parser.add_argument('--figure', help='PNG to write (default: <bag>/figure.png)')
+    parser.add_argument('--csv', help='CSV table to write (default: <bag>/table.csv)')
+    parser.add_argument('--no-figure', action='store_true')
+    parser.add_argument('--allow-truncated', action='store_true',
+                        help='read a bag whose recorder was killed, up to its last chunk')
+    args = parser.parse_args(argv)
+    try:
+        analysis = load_bag(args.bag, allow_truncated=args.allow_truncated)
+        print(format_table(analysis))
+        claims = paper_claims(analysis)
+        if claims:
+            print(format_claims(claims))
+        base = args.bag if os.path.isdir(args.bag) else os.path.dirname(args.bag) or '.'
+        write_csv(analysis, args.csv or os.path.join(base, 'table.csv'))
+        if not args.no_figure:
+            out = plot(analysis, args.figure or os.path.join(base, 'figure.png'))
+            print(f'figure: {out}')
+    except BagError as exc:
+        print(f'ilc_analyze: error: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+def format_claims(c):
+    """The paper's claims, measured."""
+    pct = lambda a: '[' + ', '.join(f'{100 * x:.2f}%' for x in a) + ']'  # noqa: E731
+    lines = []
+    if 'ratio_e_30' in c:
+        lines.append(f'after 30 iterations: rms e = {pct(c["ratio_e_30"])}, rms de = '
+                     f'{pct(c["ratio_de_30"])} of iteration 1 -> paper claim (< 1%) '
+                     f'{"holds" if c["claim_1pct_after_30"] else "does NOT hold"}')
+        lines.append(f'role exchange (sum H^2 > sum T_e^2 at 30, T_e^2 fell, H^2 rose): '
+                     f'{"yes" if c["role_exchange"] else "no"}')
+    if 'jump_e' in c:
+        jump = ', '.join(f'{x:.3g}x' for x in c['jump_e'])
+        line = f'payload at iteration {c["payload_trial"]}: rms e jumps [{jump}]'
+        if 'recovered_e' in c:
+            line += (f'; 10 iterations later rms e = {pct(c["recovered_e"])}, rms de = '
+                     f'{pct(c["recovered_de"])} of the jump -> recovers: '
+                     f'{"yes" if c["claim_payload_recovers"] else "no"}')
+        lines.append(line)
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

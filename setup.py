@@ -1,0 +1,63 @@
+"""ament_python package ilc_ros (also installs with plain pip into a virtual environment)."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'ilc_ros'
+# Every executable: console scripts for pip/venv users, and ``lib/ilc_ros/<exe>`` for ros2 run.
+EXECUTABLES = {
+    'plant_sim': 'ilc_ros.nodes.plant_sim:main',
+    'ilc_controller': 'ilc_ros.nodes.ilc_controller:main',
+    'trial_recorder': 'ilc_ros.nodes.trial_recorder:main',
+    'ilc_experiment': 'ilc_ros.experiment:main',
+    'ilc_analyze': 'ilc_ros.analysis:main',
+    'ilc_replay': 'ilc_ros.replay:main',
+}
+
+
+def _launchers():
+    """Small same-named launchers for ``lib/ilc_ros/`` (pip ignores setup.cfg's scripts dir).
+
+    colcon overwrites them with its own console-script wrappers.
+    """
+    out_dir = os.path.join('build', 'ilc_ros_launchers')
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    for exe, target in EXECUTABLES.items():
+        module, func = target.split(':')
+        path = os.path.join(out_dir, exe)
+        with open(path, 'w') as f:
+            f.write('#!/usr/bin/env python3\n'
+                    f'"""ros2 run launcher for {exe}."""\n'
+                    'import sys\n\n'
+                    f'from {module} import {func}\n\n'
+                    f'sys.exit({func}())\n')
+        os.chmod(path, 0o755)
+        paths.append(path)
+    return paths
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+        ('lib/' + PACKAGE, _launchers()),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='ilc_ros developers',
+    maintainer_email='dev@ilc-ros.local',
+    description='Iterative learning control of robot manipulators as ROS 2 nodes.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{exe} = {target}' for exe, target in EXECUTABLES.items()],
+    },
+)
