@@ -87,7 +87,7 @@ class IlcControllerNode(Node):
         self.pending_states = deque()  # (wall time, stamp_ns, q, dq) waiting for a trial
         self.pending_refs = deque()
         self._reset_requested = False
-        self._skip_trial = False
+        self.last_rejection = None
         self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0}
 
         self.pub_cmd = self.create_publisher(JointState, '/joint_commands', qos.STREAM)
@@ -253,7 +253,6 @@ class IlcControllerNode(Node):
             self._apply_reset()
         self.trial = {'start_ns': start_ns, 'dt_ns': dt_ns,
                       'end_ns': start_ns + (reference.n_samples - 1) * dt_ns}
-        self._skip_trial = False
         self.ctrl.begin_trial()
         return True
 
@@ -327,6 +326,7 @@ class IlcControllerNode(Node):
 
     def _reject(self, why):
         self.stats['rejected_samples'] += 1
+        self.last_rejection = why
         self.get_logger().error(f'rejected /joint_states sample: {why}')
 
     def _process(self, stamp, q, dq):

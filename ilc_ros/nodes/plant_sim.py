@@ -18,8 +18,9 @@ Parameters
 Lockstep: sample k is published, and the plant integrates only when the command stamped t_k
 arrives; without one for ``command_timeout`` s the trial is aborted and the next one starts.
 Realtime: a wall timer steps the plant every dt with the latest command; late and missing
-commands are counted. Sim time never goes backwards: trial i + 1 starts one sample after the
-last sample of trial i.
+commands are counted. Sim time never goes backwards: trial i owns the time slot
+[start_i, start_i + t_f], and trial i + 1 starts one sample after that slot (also when trial i
+was aborted early), so stamps of two trials never mix.
 """
 
 import time
@@ -79,6 +80,7 @@ class PlantSimNode(Node):
         self.next_start_ns = 0
         self.k = None                  # sample published last in the running trial
         self._config = None
+        self.last_abort_reason = None
         self._configure()
         self._t_wait_start = time.monotonic()
         self._t_published = None
@@ -164,7 +166,9 @@ class PlantSimNode(Node):
 
     def _end_trial(self, reason=None):
         last_ns = self._sample_ns(self.k)
-        self.next_start_ns = last_ns + self.dt_ns
+        # Each trial owns the time slot [start, start + t_f]; the next starts one sample after
+        # it, also after an abort, so no stamp of the next trial falls inside this one.
+        self.next_start_ns = self._sample_ns(self.n_samples)
         values = {'trial': self.trial, 'start_ns': self.start_ns, 'end_ns': last_ns,
                   'samples': self.k + 1, 'n_samples': self.n_samples,
                   'payload_mass': self.payload.mass_at(self.trial), **self.stats}
@@ -175,6 +179,7 @@ class PlantSimNode(Node):
         else:
             self.n_aborted += 1
             values['reason'] = reason
+            self.last_abort_reason = reason
             status = (ERROR, 'plant_sim/trial', f'aborted: {reason}', 'puma560', values)
             self.get_logger().error(f'trial {self.trial} aborted at sample {self.k}: {reason}')
         self.pub_status.publish(conv.diagnostic_msg(last_ns, [status]))
