@@ -25,15 +25,14 @@ def _launchers():
     out_dir = os.path.join('build', 'ilc_ros_launchers')
     os.makedirs(out_dir, exist_ok=True)
     paths = []
-    for exe, target in EXECUTABLES.items():
-        module, func = target.split(':')
+    for exe in EXECUTABLES:
         path = os.path.join(out_dir, exe)
         with open(path, 'w') as f:
-            f.write('#!/usr/bin/env python3\n'
-                    f'"""ros2 run launcher for {exe}."""\n'
-                    'import sys\n\n'
-                    f'from {module} import {func}\n\n'
-                    f'sys.exit({func}())\n')
+            # <prefix>/lib/ilc_ros/<exe> -> the console script pip wrote to <prefix>/bin/<exe>,
+            # which carries the right interpreter (a venv's python).
+            f.write('#!/bin/sh\n'
+                    f'# ros2 run launcher for {exe} (pip installs; colcon writes its own).\n'
+                    f'exec "$(dirname "$0")/../../bin/{exe}" "$@"\n')
         os.chmod(path, 0o755)
         paths.append(path)
     return paths
@@ -56,7 +55,6 @@ setup(
     maintainer_email='dev@ilc-ros.local',
     description='Iterative learning control of robot manipulators as ROS 2 nodes.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [f'{exe} = {target}' for exe, target in EXECUTABLES.items()],
     },

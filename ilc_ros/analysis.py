@@ -241,7 +241,8 @@ def paper_claims(analysis, payload_trial=None, settle=10):
     * rms position and velocity errors after 30 iterations below 1% of iteration 1;
     * role exchange (Fig. 4): sum H^2 rises, sum T_e^2 falls;
     * payload (Fig. 6): the errors jump at the first payload trial and fall back within about
-      ``settle`` iterations (to below 10% of the jump).
+      ``settle`` iterations (rule used here: every rms error below 10% of its jump); also the
+      first iteration at which every rms error is again below 1% of iteration 1.
     """
     it, e = analysis.series('rms_e')
     _, de = analysis.series('rms_de')
@@ -260,6 +261,10 @@ def paper_claims(analysis, payload_trial=None, settle=10):
                                           and np.all(out['ratio_de_30'] < 0.01))
         out['role_exchange'] = bool(np.all(h2[k] > te2[k]) and np.all(te2[k] < te2[first])
                                     and np.all(h2[k] > h2[first]))
+    below = np.all(e / e[first] < 0.01, axis=1) & np.all(de / de[first] < 0.01, axis=1)
+    before = it < (payload_trial or np.inf) if payload_trial else np.ones(len(it), bool)
+    hits = it[below & before]
+    out['first_iteration_below_1pct'] = int(hits[0]) if len(hits) else None
     if payload_trial is None:
         loads = [t.iteration for t in analysis.completed()
                  if not np.isnan(t.payload_mass) and t.payload_mass > 0]
@@ -270,10 +275,14 @@ def paper_claims(analysis, payload_trial=None, settle=10):
         out['jump_e'] = e[k1] / e[k0]
         out['jump_de'] = de[k1] / de[k0]
         after = payload_trial + settle
+        back = it[(it >= payload_trial) & below]
+        out['first_iteration_below_1pct_with_payload'] = int(back[0]) if len(back) else None
         if after in by_it:
             k2 = by_it[after]
             out['recovered_e'] = e[k2] / e[k1]
             out['recovered_de'] = de[k2] / de[k1]
+            out['after_settle_vs_first_e'] = e[k2] / e[first]
+            out['after_settle_vs_first_de'] = de[k2] / de[first]
             out['claim_payload_recovers'] = bool(np.all(out['jump_e'] > 1)
                                                  and np.all(out['recovered_e'] < 0.1)
                                                  and np.all(out['recovered_de'] < 0.1))
@@ -313,7 +322,7 @@ def plot(analysis, path, title=None):
             ax.set_ylabel(unit)
             ax.grid(alpha=0.3)
             if j == 0 and row == 0:
-                ax.legend(fontsize=8, loc='lower left')
+                ax.legend(fontsize=8, loc='upper right', framealpha=0.9)
         ax = fig.add_subplot(grid[2, j])
         picks = [done[0].iteration, late.iteration]
         if payload_it:
@@ -336,6 +345,7 @@ def plot(analysis, path, title=None):
     _, e = analysis.series('rms_e')
     _, de = analysis.series('rms_de')
     ax = fig.add_subplot(grid[3, 0])
+    h2 = np.where(h2 > 0, h2, np.nan)      # H^1 = 0 has no place on a log axis
     for j in range(n):
         ax.semilogy(it, h2[:, j], color=colors[j], lw=1.5, label=f'sum H^2, {names[j]}')
         ax.semilogy(it, te2[:, j], color=colors[j], lw=1.2, ls='--',
@@ -401,6 +411,9 @@ def format_claims(c):
         lines.append(f'after 30 iterations: rms e = {pct(c["ratio_e_30"])}, rms de = '
                      f'{pct(c["ratio_de_30"])} of iteration 1 -> paper claim (< 1%) '
                      f'{"holds" if c["claim_1pct_after_30"] else "does NOT hold"}')
+        first_hit = c.get('first_iteration_below_1pct')
+        lines.append('first iteration with every rms error < 1% of iteration 1: '
+                     + (str(first_hit) if first_hit else 'none before the payload'))
         lines.append(f'role exchange (sum H^2 > sum T_e^2 at 30, T_e^2 fell, H^2 rose): '
                      f'{"yes" if c["role_exchange"] else "no"}')
     if 'jump_e' in c:
@@ -409,7 +422,12 @@ def format_claims(c):
         if 'recovered_e' in c:
             line += (f'; 10 iterations later rms e = {pct(c["recovered_e"])}, rms de = '
                      f'{pct(c["recovered_de"])} of the jump -> recovers: '
-                     f'{"yes" if c["claim_payload_recovers"] else "no"}')
+                     f'{"yes" if c["claim_payload_recovers"] else "no"} (rule: both < 10%); '
+                     f'vs iteration 1: rms e {pct(c["after_settle_vs_first_e"])}, rms de '
+                     f'{pct(c["after_settle_vs_first_de"])}')
+        back = c.get('first_iteration_below_1pct_with_payload')
+        line += ('; every rms error < 1% of iteration 1 again at iteration '
+                 + (str(back) if back else 'never (in this run)'))
         lines.append(line)
     return '\n'.join(lines)
 

@@ -1,0 +1,135 @@
+"""Lockstep closed-loop rate over DDS vs a bare rclpy ping-pong of the same messages.
+
+    python bench/bench_lockstep.py [--trials 5] [--executor events|single]
+
+Both are measured in the same run, on the same domain, with the same executor kind and QoS:
+- baseline: one process publishes a JointState (3 joints, position and velocity), a second
+  process answers each with a JointState (effort), the first waits for the answer before the
+  next one: round trips per second;
+- lockstep: plant_sim and ilc_controller as separate processes (the paper's experiment, 6 s
+  trials of 1201 samples): samples per second, from the wall time between trial ends.
+Prints both rates and their ratio (target >= 0.7).
+"""
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+
+def pingpong_rate(context, executor, n=3000):
+    """Round trips per second against bench/pingpong.py."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from ilc_ros import qos
+    node = rclpy.create_node('bench_ping', context=context)
+    pub = node.create_publisher(JointState, '/bench/ping', qos.STREAM)
+    got = []
+    node.create_subscription(JointState, '/bench/pong', got.append, qos.STREAM)
+    executor.add_node(node)
+    end = time.monotonic() + 20
+    while (node.count_subscribers('/bench/ping') == 0 or
+           node.count_publishers('/bench/pong') == 0) and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    msg = JointState(name=['joint1', 'joint2', 'joint3'])
+
+    def one(i):
+        msg.header.stamp.sec = i
+        msg.position = [0.1 * i, 0.2, 0.3]
+        msg.velocity = [0.4, 0.5, 0.6]
+        pub.publish(msg)
+        want = len(got) + 1
+        while len(got) < want:
+            executor.spin_once(timeout_sec=1.0)
+    for i in range(200):          # warm-up
+        one(i)
+    t0 = time.perf_counter()
+    for i in range(n):
+        one(i)
+    rate = n / (time.perf_counter() - t0)
+    executor.remove_node(node)
+    node.destroy_node()
+    return rate
+
+
+def lockstep_rate(context, executor, trials, env):
+    """Samples per second of the lockstep experiment (plant + controller processes)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ilc_ros import qos
+    node = rclpy.create_node('bench_watch', context=context)
+    ends = []
+    node.create_subscription(
+        DiagnosticArray, '/ilc/trial_status',
+        lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
+                              if s.name == 'plant_sim/trial'), qos.PER_TRIAL)
+    executor.add_node(node)
+    cfg = os.path.join(os.path.dirname(HERE), 'config', 'puma560_kuc.yaml')
+    procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
+                               '--params-file', cfg] + extra, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for n, extra in (('ilc_controller', []),
+                              ('plant_sim', ['-p', f'n_trials:={trials + 1}',
+                                             '-p', 'exit_when_done:=true',
+                                             '-p', 'payload_first_trial:=0']))]
+    try:
+        end = time.monotonic() + 60 + 30 * trials
+        while len(ends) < trials + 1 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    if len(ends) < trials + 1 or any(m != 'complete' for _, m in ends):
+        raise RuntimeError(f'lockstep run incomplete: {ends}')
+    # The first trial includes start-up; time the trials after it.
+    elapsed = ends[-1][0] - ends[0][0]
+    return trials * 1201 / elapsed, elapsed / trials
+
+
+def main():
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--trials', type=int, default=5)
+    parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
+    args = parser.parse_args()
+    os.environ['ILC_ROS_EXECUTOR'] = args.executor
+    os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env = dict(os.environ, PYTHONPATH=os.path.dirname(HERE))
+    import rclpy
+    from ilc_ros.nodes.common import make_executor
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=args.domain_id)
+    executor = make_executor(context)
+    pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
+    try:
+        base = pingpong_rate(context, executor)
+    finally:
+        pong.terminate()
+        pong.wait(timeout=10)
+    rate, per_trial = lockstep_rate(context, executor, args.trials, env)
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+    print(f'executor: {args.executor}')
+    print(f'bare rclpy ping-pong (JointState, 2 processes): {base:8.0f} round trips/s '
+          f'({1e3 / base:.3f} ms each)')
+    print(f'lockstep plant_sim <-> ilc_controller:           {rate:8.0f} samples/s '
+          f'({1e3 / rate:.3f} ms each, {per_trial:.2f} s per 6 s trial)')
+    print(f'ratio lockstep / ping-pong: {rate / base:.2f} (target >= 0.7)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

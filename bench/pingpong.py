@@ -1,0 +1,40 @@
+"""Echo side of the bare rclpy ping-pong baseline (run by bench_lockstep.py)."""
+
+import sys
+
+import rclpy
+from sensor_msgs.msg import JointState
+
+from ilc_ros import qos
+from ilc_ros.nodes.common import make_executor
+
+
+def main():
+    """Answer every /bench/ping JointState with a JointState on /bench/pong."""
+    rclpy.init()
+    node = rclpy.create_node('bench_pong')
+    pub = node.create_publisher(JointState, '/bench/pong', qos.STREAM)
+
+    def echo(msg):
+        out = JointState()
+        out.header.stamp = msg.header.stamp
+        out.name = list(msg.name)
+        out.effort = [2.0 * x for x in msg.position]
+        pub.publish(out)
+
+    node.create_subscription(JointState, '/bench/ping', echo, qos.STREAM)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
