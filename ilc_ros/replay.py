@@ -30,6 +30,9 @@ import sys
 import threading
 import time
 
+from ilc_ros.core.errors import BagError, IlcConfigError, IlcError, IlcValueError
+from ilc_ros.nodes.trial_recorder import TOPICS
+from ilc_ros.recording import BagReader, normalize_msgtype, open_bag
 import rclpy
 from rclpy.context import Context
 from rclpy.duration import Duration
@@ -37,10 +40,6 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-
-from ilc_ros.core.errors import BagError, IlcConfigError, IlcError, IlcValueError
-from ilc_ros.nodes.trial_recorder import TOPICS
-from ilc_ros.recording import BagReader, normalize_msgtype, open_bag
 
 __all__ = ['DEFAULT_QOS', 'Replayer', 'main', 'message_class', 'qos_for', 'schedule']
 
@@ -351,6 +350,8 @@ class Replayer:
         origin = None
         published = 0
         self._last_clock = None
+        if not self.topics:
+            return 0
         for topic, _msgtype, log_time, data in self.reader.raw_messages(list(self.topics)):
             if self.stopped:
                 break
@@ -389,7 +390,8 @@ class Replayer:
         """
         self.matched = self.wait_for_subscribers(self.wait_subscribers, executor)
         self.node.get_logger().info(
-            f'replaying {len(self.topics)} topics ({self.reader.message_count} messages) from '
+            f'replaying {len(self.topics)} topics '
+            f'({sum(self.reader.message_counts[t] for t in self.topics)} messages) from '
             f'{self.reader.path} at rate {self.rate:g}{" in a loop" if self.loop else ""}')
         start = time.monotonic()
         while not self.stopped:

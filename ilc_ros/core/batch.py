@@ -7,8 +7,6 @@ run's numbers to rounding.
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from ilc_ros.core.laws import KucGains, KucLearningController
 from ilc_ros.core.metrics import record_metrics
 from ilc_ros.core.plant import ManipulatorPlant, PayloadSchedule
@@ -43,17 +41,16 @@ def make_plant(exp, trial=1):
 
 
 def run_trial(plant, controller, learn=True):
-    """Run one trial from the reference's initial state; returns (record, applied torques)."""
+    """Run one trial from the reference's initial state; returns its record."""
     ref = controller.reference
     plant.reset(ref.q[0], ref.dq[0])
     controller.begin_trial()
-    n = ref.n_samples
-    applied = np.zeros((n, ref.n_joints))
-    for k in range(n):
-        tau = controller.command(k, plant.q, plant.dq)
-        if k < n - 1:
-            applied[k + 1], _ = plant.step(tau)
-    return controller.finish_trial(learn=learn), applied
+    last = ref.n_samples - 1
+    command, step = controller.command, plant.step
+    for k in range(last):
+        step(command(k, plant.q, plant.dq))
+    command(last, plant.q, plant.dq)       # the last sample is measured, not applied
+    return controller.finish_trial(learn=learn)
 
 
 def run_batch(exp, progress=None):
@@ -67,7 +64,7 @@ def run_batch(exp, progress=None):
     results = []
     for trial in range(1, exp.n_iterations + 1):
         plant.set_model(build_model(exp.payload.mass_at(trial)))
-        record, _ = run_trial(plant, controller, learn=exp.learning)
+        record = run_trial(plant, controller, learn=exp.learning)
         metrics = record_metrics(record, PUMA560_KUC.torque_limits)
         metrics['iteration'] = record.iteration
         results.append(metrics)

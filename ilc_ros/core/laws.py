@@ -14,6 +14,7 @@ K, L and beta are diagonal (per-joint vectors).
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -141,7 +142,8 @@ class KucLearningController:
         self.iteration = int(iteration)
         self.gains = gains
         self._pending_gains = None
-        self._buf = {name: np.zeros(shape) for name in ('e', 'de', 'Te', 'T')}
+        self._q = np.zeros(shape)       # measured positions of the running trial (rad)
+        self._dq = np.zeros(shape)      # measured velocities (rad/s)
         self._next_k = None        # None: no trial running
 
     @property
@@ -176,6 +178,10 @@ class KucLearningController:
         if self._pending_gains is not None:
             self.gains = self._pending_gains
             self._pending_gains = None
+        g, ref = self.gains, self.reference
+        # T(k) = K (q_d - q) + L (dq_d - dq) + H  =  c(k) - K q - L dq,  c = K q_d + L dq_d + H,
+        # so each sample costs two products and two differences.
+        self._offset = g.K * ref.q + g.L * ref.dq + self.H
         self._next_k = 0
 
     def command(self, k, q, dq):
@@ -184,22 +190,16 @@ class KucLearningController:
         ``q`` (rad) and ``dq`` (rad/s) must be finite, shape (n,); ``k`` must be the next
         sample. Raises :class:`IlcValueError` otherwise, and then nothing is stored.
         """
-        if self._next_k is None:
-            raise IlcValueError('no trial is running')
         if k != self._next_k:
+            if self._next_k is None:
+                raise IlcValueError('no trial is running')
             raise IlcValueError(f'sample {k} out of order: expected sample {self._next_k}')
         g = self.gains
-        e = self.reference.q[k] - q
-        de = self.reference.dq[k] - dq
-        Te = g.K * e + g.L * de
-        T = Te + self.H[k]
-        if not np.all(np.isfinite(T)):
+        T = self._offset[k] - g.K * q - g.L * dq
+        if not math.isfinite(T.sum()) and not np.all(np.isfinite(T)):
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
-        b = self._buf
-        b['e'][k] = e
-        b['de'][k] = de
-        b['Te'][k] = Te
-        b['T'][k] = T
+        self._q[k] = q
+        self._dq[k] = dq
         self._next_k = k + 1
         return T
 
@@ -212,9 +212,13 @@ class KucLearningController:
             raise IlcValueError(
                 f'trial {self.iteration} is incomplete ({self._next_k} of '
                 f'{self.reference.n_samples} samples); it is not learned from')
-        b = self._buf
-        record = TrialRecord(iteration=self.iteration, e=b['e'].copy(), de=b['de'].copy(),
-                             H=self.H, Te=b['Te'].copy(), T=b['T'].copy())
+        g, ref = self.gains, self.reference
+        e = ref.q - self._q
+        de = ref.dq - self._dq
+        # The same element-wise operations as command(), so T equals what was commanded.
+        T = self._offset - g.K * self._q - g.L * self._dq
+        record = TrialRecord(iteration=self.iteration, e=e, de=de, H=self.H,
+                             Te=g.K * e + g.L * de, T=T)
         self._next_k = None
         return record
 

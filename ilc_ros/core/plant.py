@@ -6,6 +6,7 @@ is, and held over each sample period ``dt``; ``substeps`` RK4 steps integrate on
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -82,6 +83,8 @@ class ManipulatorPlant:
             raise IlcValueError(f'substeps must be an integer >= 1; got {substeps}')
         self.dt = float(dt)
         self.substeps = int(substeps)
+        self._h = self.dt / self.substeps
+        self._neg_limits = -self.torque_limits
         if disturbance is not None and getattr(disturbance, 'is_zero', False):
             disturbance = None
         self.disturbance = disturbance
@@ -104,9 +107,8 @@ class ManipulatorPlant:
 
     def saturate(self, tau_cmd):
         """Clip a commanded torque to the actuator limits; returns (applied, saturated_mask)."""
-        lim = self.torque_limits
-        applied = np.minimum(np.maximum(tau_cmd, -lim), lim)
-        return applied, np.abs(tau_cmd) > lim
+        applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
+        return applied, applied != tau_cmd
 
     def step(self, tau_cmd):
         """Hold ``tau_cmd`` (saturated) over one sample period and integrate.
@@ -118,15 +120,18 @@ class ManipulatorPlant:
         saturated : ndarray of bool, shape (n,)
             Joints whose command exceeded its limit.
         """
-        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        if type(tau_cmd) is not np.ndarray or tau_cmd.dtype != np.float64:
+            tau_cmd = np.asarray(tau_cmd, dtype=float)
         if tau_cmd.shape != self.torque_limits.shape:
             raise IlcDimensionError(f'torque command must have shape {self.torque_limits.shape};'
                                     f' got {tau_cmd.shape}')
-        if not np.all(np.isfinite(tau_cmd)):
-            raise IlcValueError('torque command contains NaN or Inf')
+        # Fast path: a finite sum means finite elements; only a non-finite sum (NaN, Inf, or
+        # an overflow of huge finite values) needs the element-wise check.
+        if not math.isfinite(tau_cmd.sum()) and not np.all(np.isfinite(tau_cmd)):
+            raise IlcValueError(f'torque command contains NaN or Inf: {tau_cmd.tolist()}')
         applied, saturated = self.saturate(tau_cmd)
-        h = self.dt / self.substeps
         q, dq, t = self.q, self.dq, self.t
+        h = self._h
         for _ in range(self.substeps):
             q, dq = self._rk4(q, dq, applied, t, h)
             t += h
@@ -142,13 +147,15 @@ class ManipulatorPlant:
             tau1 = tau2 = tau4 = tau
         else:
             tau1, tau2, tau4 = tau - dist(t), tau - dist(t + half), tau - dist(t + h)
-        a1 = pin.aba(model, data, q, v, tau1).copy()
+        aba = pin.aba            # returns a new array each call (no aliasing of data.ddq)
+        a1 = aba(model, data, q, v, tau1)
         v2 = v + half * a1
-        a2 = pin.aba(model, data, q + half * v, v2, tau2).copy()
+        a2 = aba(model, data, q + half * v, v2, tau2)
         v3 = v + half * a2
-        a3 = pin.aba(model, data, q + half * v2, v3, tau2).copy()
+        a3 = aba(model, data, q + half * v2, v3, tau2)
         v4 = v + h * a3
-        a4 = pin.aba(model, data, q + h * v3, v4, tau4).copy()
-        q_next = q + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4)
-        v_next = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
+        a4 = aba(model, data, q + h * v3, v4, tau4)
+        h6 = h / 6.0
+        q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
+        v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
         return q_next, v_next
