@@ -5,13 +5,15 @@
 Both are measured in the same run, on the same domain, with the same executor kind and QoS:
 - baseline: one process publishes a JointState (3 joints, position and velocity), a second
   process answers each with a JointState (effort), the first waits for the answer before the
-  next one: round trips per second;
+  next one: round trips per second. Both sides build messages the cheapest way rclpy allows
+  (``array.array`` for the float sequences), so the ratio shows what ilc_ros adds;
 - lockstep: plant_sim and ilc_controller as separate processes (the paper's experiment, 6 s
   trials of 1201 samples): samples per second, from the wall time between trial ends.
 Prints both rates and their ratio (target >= 0.7).
 """
 
 import argparse
+import array
 import os
 import random
 import subprocess
@@ -40,8 +42,8 @@ def pingpong_rate(context, executor, n=3000):
 
     def one(i):
         msg.header.stamp.sec = i
-        msg.position = [0.1 * i, 0.2, 0.3]
-        msg.velocity = [0.4, 0.5, 0.6]
+        msg.position = array.array('d', (0.1 * i, 0.2, 0.3))
+        msg.velocity = array.array('d', (0.4, 0.5, 0.6))
         pub.publish(msg)
         want = len(got) + 1
         while len(got) < want:

@@ -5,6 +5,9 @@ Times cross this boundary as integer nanoseconds. Every parser raises
 the problem; nothing half-parsed is returned.
 """
 
+import array
+import math
+
 import numpy as np
 
 from builtin_interfaces.msg import Duration, Time
@@ -47,17 +50,25 @@ def clock_msg(ns):
     return Clock(clock=to_time(ns))
 
 
+def _doubles(values):
+    """``array.array('d')``: rosidl's fast path for float64 sequences (no per-element checks)."""
+    out = array.array('d')
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
 def joint_state_msg(ns, names, position=None, velocity=None, effort=None):
-    """sensor_msgs/JointState; arrays are copied into float lists."""
+    """sensor_msgs/JointState stamped ``ns``; the arrays are copied."""
     msg = JointState()
-    msg.header.stamp = to_time(ns)
+    stamp = msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS)
     msg.name = list(names)
     if position is not None:
-        msg.position = np.asarray(position, dtype=float).tolist()
+        msg.position = _doubles(position)
     if velocity is not None:
-        msg.velocity = np.asarray(velocity, dtype=float).tolist()
+        msg.velocity = _doubles(velocity)
     if effort is not None:
-        msg.effort = np.asarray(effort, dtype=float).tolist()
+        msg.effort = _doubles(effort)
     return msg
 
 
@@ -77,10 +88,13 @@ def _order(msg_names, expected, what):
 
 
 def _field(values, n, order, what, field):
-    arr = np.asarray(values, dtype=float)
+    if isinstance(values, array.array) and values.typecode == 'd':
+        arr = np.frombuffer(values, dtype=np.float64)
+    else:
+        arr = np.asarray(values, dtype=float)
     if arr.shape != (n,):
         raise IlcDimensionError(f'{what}: {field} has {arr.size} values for {n} joints')
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
         raise IlcValueError(f'{what}: {field} contains NaN or Inf: {arr.tolist()}')
     return arr if order is None else arr[order]
 

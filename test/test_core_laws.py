@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcError, IlcValueError
-from ilc_ros.core.laws import KucGains, kuc_update, KucLearningController
+from ilc_ros.core.laws import kuc_update, KucGains, KucLearningController
 from ilc_ros.core.metrics import METRIC_NAMES, record_metrics, trial_metrics
 from ilc_ros.core.trajectory import Reference
 
@@ -12,7 +12,7 @@ K0, L0, BETA0 = (100.0, 200.0, 100.0), (30.0, 70.0, 30.0), 0.6
 
 
 def small_reference(n_samples=5, n_joints=3, dt=0.005, seed=0):
-    """A short Reference with seeded random samples."""
+    """Build a short Reference with seeded random samples."""
     rng = np.random.default_rng(seed)
     shape = (n_samples, n_joints)
     return Reference(dt=dt, q=rng.normal(size=shape), dq=rng.normal(size=shape),
@@ -20,7 +20,7 @@ def small_reference(n_samples=5, n_joints=3, dt=0.005, seed=0):
 
 
 def paper_gains(**kw):
-    """The paper's gains (K 100,200,100; L 30,70,30; beta 0.6; shift 1), overridable."""
+    """Return the paper's gains (K 100,200,100; L 30,70,30; beta 0.6; shift 1), overridable."""
     args = dict(K=K0, L=L0, beta=BETA0, shift=1)
     args.update(kw)
     return KucGains.create(**args)
@@ -90,7 +90,7 @@ def test_gains_reject_bad_shift(shift):
         paper_gains(shift=shift)
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:68 int(shift) raises a bare ValueError/'
+@pytest.mark.xfail(strict=True, reason='laws.py:69 int(shift) raises a bare ValueError/'
                    'OverflowError for NaN/inf shift, not IlcConfigError naming shift')
 @pytest.mark.parametrize('shift', [float('nan'), float('inf')])
 def test_gains_reject_non_finite_shift(shift):
@@ -208,7 +208,7 @@ def test_command_non_finite_state_raises_and_stores_nothing():
     assert ctrl.next_sample == 1
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:192-193 command() does not check the shape of '
+@pytest.mark.xfail(strict=True, reason='laws.py:198-201 command() does not check the shape of '
                    'q/dq: a scalar or length-1 q broadcasts silently to every joint')
 @pytest.mark.parametrize('q', [0.5, np.array([0.5]), np.zeros((3, 3))])
 def test_command_wrong_shape_state_raises_ilc_value_error(q):
@@ -245,7 +245,7 @@ def test_finish_trial_updates_h_exactly_as_kuc_update():
         g = paper_gains(beta=(0.3, 0.6, 1.7), shift=shift)
         ctrl = KucLearningController(ref, g, H=H0, iteration=4)
         states = random_states(ref, 4)
-        run_trial(ctrl, states)
+        torques = run_trial(ctrl, states)
         record = ctrl.finish_trial()
         q = np.array([s[0] for s in states])
         dq = np.array([s[1] for s in states])
@@ -253,7 +253,8 @@ def test_finish_trial_updates_h_exactly_as_kuc_update():
         np.testing.assert_array_equal(record.de, ref.dq - dq)
         Te = g.K * (ref.q - q) + g.L * (ref.dq - dq)
         np.testing.assert_allclose(record.Te, Te, rtol=1e-14, atol=1e-12)
-        np.testing.assert_array_equal(record.T, record.Te + H0)
+        np.testing.assert_array_equal(record.T, torques)     # exactly what was commanded
+        np.testing.assert_allclose(record.T, record.Te + H0, rtol=1e-13, atol=1e-12)
         np.testing.assert_array_equal(record.H, H0)
         assert record.iteration == 4 and ctrl.iteration == 5
         np.testing.assert_array_equal(ctrl.H, kuc_update(H0, record.Te, g.beta, shift))
@@ -365,7 +366,7 @@ def test_gains_set_between_trials_apply_immediately():
     assert ctrl.gains is g2 and not ctrl.gains_pending
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:162-167/221-225: gains set after close_trial '
+@pytest.mark.xfail(strict=True, reason='laws.py:164-169/225-229: gains set after close_trial '
                    'but before learn (the node waits for the plant between them) apply at '
                    'once, so the trial run with beta/shift of g1 is learned with those of g2')
 def test_learn_uses_the_gains_the_trial_ran_with():

@@ -154,9 +154,11 @@ class PlantSimNode(Node):
 
     def _publish_sample(self):
         ns = self._sample_ns(self.k)
-        self.pub_clock.publish(conv.clock_msg(ns))
         self.pub_state.publish(conv.joint_state_msg(ns, self.names, self.plant.q, self.plant.dq,
                                                     self._applied))
+        # /clock after the sample: the controller answers the sample first and updates its
+        # clock while the plant waits for the answer (the two overlap instead of adding up).
+        self.pub_clock.publish(conv.clock_msg(ns))
         self.n_states += 1
         self._t_published = time.monotonic()
 
