@@ -52,10 +52,20 @@ def check_value(spec, value):
             if spec.low is not None and any(v < spec.low for v in values):
                 return f'{name} must be >= {spec.low}; got {list(values)}'
         return None
-    if isinstance(spec.default, float) and isinstance(value, (int, float)) \
-            and not isinstance(value, bool):
+    if isinstance(spec.default, bool):
+        if not isinstance(value, bool):
+            return f'{name} must be true or false; got {value!r}'
+        return None
+    if isinstance(spec.default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f'{name} must be an integer; got {value!r}'
+    elif isinstance(spec.default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f'{name} must be a number; got {value!r}'
         if not math.isfinite(value):
             return f'{name} must be finite; got {value}'
+    elif isinstance(spec.default, str) and not isinstance(value, str):
+        return f'{name} must be a string; got {value!r}'
     if spec.low is not None:
         if spec.open_low and value <= spec.low:
             return f'{name} must be > {spec.low}; got {value}'
@@ -125,7 +135,8 @@ CONTROLLER_PARAMS = (
               length=_N, element_open_range=(0.0, 2.0)),
     ParamSpec('shift', 1,
               'Update time shift (samples): H(k) += beta T_e(k + shift); 1 is the sampled-data '
-              'form, 0 the literal same-sample rule.', low=0, high=100),
+              'form, 0 the literal same-sample rule (its first sample never learns and its '
+              'velocity error stalls; it can diverge on stiff plants).', low=0, high=100),
     ParamSpec('learning_enabled', True, 'Learn after each trial (false: PD feedback only).'),
     ParamSpec('memory_path', '', 'Memory file (.npz); empty: keep the memory in RAM only.'),
     ParamSpec('memory_mode', 'auto',

@@ -145,9 +145,6 @@ def test_nearly_proportional_is_not_proportional(paper_ref):
         .proportional is False
 
 
-@pytest.mark.xfail(strict=True, reason='convergence.py:100 np.allclose(ratios, ratios[0], '
-                   'rtol=1e-12) keeps the default atol=1e-8, so small K/L ratios (1e-9 vs 5e-9) '
-                   'count as proportional')
 def test_small_ratios_not_proportional(paper_ref):
     """K (1e-6, 5e-6, 1e-6), L 1000: ratios differ 5x, so proportional is False."""
     g = KucGains.create((1e-6, 5e-6, 1e-6), (1000.0,) * 3, 0.6)

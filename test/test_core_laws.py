@@ -90,8 +90,6 @@ def test_gains_reject_bad_shift(shift):
         paper_gains(shift=shift)
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:69 int(shift) raises a bare ValueError/'
-                   'OverflowError for NaN/inf shift, not IlcConfigError naming shift')
 @pytest.mark.parametrize('shift', [float('nan'), float('inf')])
 def test_gains_reject_non_finite_shift(shift):
     """A NaN or infinite shift is refused with IlcConfigError naming shift."""
@@ -208,8 +206,6 @@ def test_command_non_finite_state_raises_and_stores_nothing():
     assert ctrl.next_sample == 1
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:198-201 command() does not check the shape of '
-                   'q/dq: a scalar or length-1 q broadcasts silently to every joint')
 @pytest.mark.parametrize('q', [0.5, np.array([0.5]), np.zeros((3, 3))])
 def test_command_wrong_shape_state_raises_ilc_value_error(q):
     """A q of the wrong shape raises IlcValueError (the docstring's contract)."""
@@ -366,9 +362,6 @@ def test_gains_set_between_trials_apply_immediately():
     assert ctrl.gains is g2 and not ctrl.gains_pending
 
 
-@pytest.mark.xfail(strict=True, reason='laws.py:164-169/225-229: gains set after close_trial '
-                   'but before learn (the node waits for the plant between them) apply at '
-                   'once, so the trial run with beta/shift of g1 is learned with those of g2')
 def test_learn_uses_the_gains_the_trial_ran_with():
     """learn() after close_trial uses the beta/shift in force during the trial."""
     ref = small_reference()

@@ -231,7 +231,7 @@ def test_flipped_byte_anywhere_is_detected_or_harmless(tmp_path):
     bad = tmp_path / 'bad.npz'
     for pos in sorted(positions):
         if _is_cd_version_flag_or_method(data, pos):
-            continue     # covered by the xfail test below
+            continue     # covered by the test below
         corrupt = bytearray(data)
         corrupt[pos] ^= 0xFF
         bad.write_bytes(bytes(corrupt))
@@ -255,9 +255,6 @@ def _is_cd_version_flag_or_method(data, pos):
     return any(entry + 6 <= pos < entry + 12 for entry in _central_directory_entries(data))
 
 
-@pytest.mark.xfail(strict=True, reason='memory.py:165 catches OSError/ValueError/BadZipFile/'
-                   'EOFError/KeyError only: a flipped version-needed, flag or compression-method '
-                   'byte in the zip central directory raises NotImplementedError from zipfile')
 @pytest.mark.parametrize('field_offset', [6, 8, 10], ids=['version', 'flags', 'method'])
 def test_flipped_central_directory_field_is_memory_file_error(tmp_path, field_offset):
     """A flipped central-directory header byte -> MemoryFileError (not NotImplementedError)."""
@@ -363,8 +360,6 @@ def test_checksum_mismatch(tmp_path):
         load_memory(path)
 
 
-@pytest.mark.xfail(strict=True, reason='memory.py:169 int(arrays["format_version"]) runs outside '
-                   'the try: a non-integer format_version raises ValueError/TypeError')
 @pytest.mark.parametrize('version', [np.array('one'), np.array([1, 1])], ids=['str', 'vector'])
 def test_malformed_format_version(tmp_path, version):
     """A format_version that is not an integer scalar -> MemoryFileError."""

@@ -97,7 +97,7 @@ def check_conditions(model, reference, gains):
     K, L, beta = (np.asarray(x, dtype=float) for x in (gains.K, gains.L, gains.beta))
     ratios = K / L
     a = float(ratios.min())
-    proportional = bool(np.allclose(ratios, ratios[0], rtol=1e-12))
+    proportional = bool(np.allclose(ratios, ratios[0], rtol=1e-12, atol=0.0))
     norm = lambda arr: float(np.linalg.norm(arr, ord=2, axis=(1, 2)).max())  # noqa: E731
     C_max, Cdot_max, F_max, E_max = norm(C), norm(Cdot), norm(F), norm(E)
     lam = float(np.min((2.0 - beta) * L))

@@ -66,8 +66,9 @@ class KucGains:
         if np.any(beta <= 0) or np.any(beta >= 2):
             raise IlcConfigError(f'beta must lie in (0, 2) for the learning to converge; '
                                  f'got {beta.tolist()}')
-        if int(shift) != shift or shift < 0:
-            raise IlcConfigError(f'shift must be an integer >= 0 (samples); got {shift}')
+        if isinstance(shift, bool) or not isinstance(shift, (int, float, np.integer)) \
+                or not math.isfinite(shift) or int(shift) != shift or shift < 0:
+            raise IlcConfigError(f'shift must be an integer >= 0 (samples); got {shift!r}')
         for arr in (K, L, beta):
             arr.setflags(write=False)
         return cls(K=K, L=L, beta=beta, shift=int(shift))
@@ -108,6 +109,7 @@ class TrialRecord:
     H: np.ndarray        # feedforward used (N m)
     Te: np.ndarray       # feedback torque (N m)
     T: np.ndarray        # commanded torque T_e + H (N m)
+    gains: KucGains = None   # the gains the trial ran with (and that learn() uses)
 
 
 class KucLearningController:
@@ -142,6 +144,7 @@ class KucLearningController:
         self.iteration = int(iteration)
         self.gains = gains
         self._pending_gains = None
+        self._shape1 = (reference.n_joints,)
         self._q = np.zeros(shape)       # measured positions of the running trial (rad)
         self._dq = np.zeros(shape)      # measured velocities (rad/s)
         self._next_k = None        # None: no trial running
@@ -195,6 +198,13 @@ class KucLearningController:
                 raise IlcValueError('no trial is running')
             raise IlcValueError(f'sample {k} out of order: expected sample {self._next_k}')
         g = self.gains
+        try:
+            bad_shape = q.shape != self._shape1 or dq.shape != self._shape1
+        except AttributeError:      # not an ndarray
+            bad_shape = True
+        if bad_shape:
+            raise IlcValueError(f'sample {k}: q and dq must have shape {self._shape1}; got '
+                                f'{np.shape(q)} and {np.shape(dq)}')
         T = self._offset[k] - g.K * q - g.L * dq
         if not math.isfinite(T.sum()) and not np.all(np.isfinite(T)):
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
@@ -218,14 +228,18 @@ class KucLearningController:
         # The same element-wise operations as command(), so T equals what was commanded.
         T = self._offset - g.K * self._q - g.L * self._dq
         record = TrialRecord(iteration=self.iteration, e=e, de=de, H=self.H,
-                             Te=g.K * e + g.L * de, T=T)
+                             Te=g.K * e + g.L * de, T=T, gains=g)
         self._next_k = None
         return record
 
     def learn(self, record, update=True):
-        """Apply the update law for a closed trial (``update=False``: count it, keep H)."""
+        """Apply the update law for a closed trial (``update=False``: count it, keep H).
+
+        The update uses the beta and shift the trial ran with (``record.gains``), even if new
+        gains were set since.
+        """
         if update:
-            g = self.gains
+            g = record.gains or self.gains
             self.H = kuc_update(record.H, record.Te, g.beta, g.shift)
         self.iteration = record.iteration + 1
         return self.H

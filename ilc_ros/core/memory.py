@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import hashlib
 import os
 import tempfile
-import zipfile
 
 import numpy as np
 
@@ -136,7 +135,14 @@ def save_memory(memory, path):
     os.makedirs(directory, exist_ok=True)
     arrays = _arrays_of(memory)
     arrays['checksum'] = np.array(_checksum(arrays))
-    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.', suffix='.tmp',
+    prefix = '.' + os.path.basename(path) + '.'
+    for stale in os.listdir(directory):   # left by a writer killed mid-write
+        if stale.startswith(prefix) and stale.endswith('.tmp'):
+            try:
+                os.unlink(os.path.join(directory, stale))
+            except OSError:
+                pass
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix='.tmp',
                                dir=directory)
     try:
         with os.fdopen(fd, 'wb') as f:
@@ -162,13 +168,15 @@ def load_memory(path):
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
-        raise MemoryFileError(f'memory file {path} is corrupt or not a memory file: {exc}')
+    except Exception as exc:  # noqa: B902 -- whatever a damaged file makes numpy/zipfile raise
+        raise MemoryFileError(f'memory file {path} is corrupt or not a memory file: '
+                              f'{type(exc).__name__}: {exc}') from None
     if 'checksum' not in arrays or 'format_version' not in arrays:
         raise MemoryFileError(f'memory file {path} is not an ilc_ros memory file')
-    if int(arrays['format_version']) != FORMAT_VERSION:
-        raise MemoryFileError(f'memory file {path} has format {int(arrays["format_version"])};'
-                              f' this version reads format {FORMAT_VERSION}')
+    version = arrays['format_version']
+    if version.shape != () or version.dtype.kind not in 'iu' or int(version) != FORMAT_VERSION:
+        raise MemoryFileError(f'memory file {path} has format {version.tolist()!r}; this '
+                              f'version reads format {FORMAT_VERSION}')
     stored = str(arrays.pop('checksum'))
     if _checksum(arrays) != stored:
         raise MemoryFileError(f'memory file {path} is corrupt: checksum mismatch')
@@ -182,7 +190,9 @@ def load_memory(path):
                                 joint_names=tuple(str(s) for s in arrays['joint_names']),
                                 history=history)
     except KeyError as exc:
-        raise MemoryFileError(f'memory file {path} lacks field {exc}')
+        raise MemoryFileError(f'memory file {path} lacks field {exc}') from None
+    except (TypeError, ValueError) as exc:
+        raise MemoryFileError(f'memory file {path} has a malformed field: {exc}') from None
     if not np.all(np.isfinite(memory.H)):
         raise MemoryFileError(f'memory file {path} holds a non-finite feedforward H')
     missing = {'iterations', *_TRIAL_ARRAYS, *METRIC_NAMES} - set(history)

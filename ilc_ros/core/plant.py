@@ -103,6 +103,8 @@ class ManipulatorPlant:
         self.dq = np.array(dq0, dtype=float).reshape(-1)
         if self.q.shape != (self.model.nq,) or self.dq.shape != (self.model.nv,):
             raise IlcDimensionError(f'initial state must have {self.model.nq} joints')
+        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.dq))):
+            raise IlcValueError('initial state contains NaN or Inf')
         self.t = 0.0
 
     def saturate(self, tau_cmd):

@@ -370,7 +370,7 @@ class IlcControllerNode(Node):
         ctrl = self.ctrl
         metrics = record_metrics(record, PUMA560_KUC.torque_limits)
         learn = self.params['learning_enabled']
-        g = ctrl.gains
+        g = record.gains
         H_next = ctrl.learn(record, update=learn)
         self.memory.append(record, metrics, H_next, self.params['memory_keep_trials'])
         try:
