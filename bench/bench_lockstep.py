@@ -60,7 +60,7 @@ def pingpong_rate(context, executor, n=3000):
 
 
 def lockstep_rate(context, executor, trials, env):
-    """Samples per second of the lockstep experiment (plant + controller processes)."""
+    """Measure the samples per second of the lockstep experiment (plant + controller processes)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from ilc_ros import qos

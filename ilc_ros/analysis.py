@@ -70,7 +70,7 @@ class BagAnalysis:
         return [t for t in self.trials if t.complete and t.iteration is not None]
 
     def series(self, name):
-        """A metric over the completed trials: ``(iterations (m,), values (m, n))``."""
+        """Return a metric over the completed trials: ``(iterations (m,), values (m, n))``."""
         done = self.completed()
         return (np.array([t.iteration for t in done]),
                 np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
@@ -105,8 +105,8 @@ def load_bag(path, allow_truncated=False):
                 index=len(trials) + 1, start_ns=_stamp(msg.header.stamp), dt_ns=dt_ns,
                 q_d=np.array([p.positions for p in pts], dtype=float),
                 dq_d=np.array([p.velocities for p in pts], dtype=float),
-                q=np.full((len(pts), len(names)), np.nan), dq=np.full((len(pts), len(names)),
-                                                                     np.nan),
+                q=np.full((len(pts), len(names)), np.nan),
+                dq=np.full((len(pts), len(names)), np.nan),
                 T=np.full((len(pts), len(names)), np.nan),
                 applied=np.full((len(pts), len(names)), np.nan)))
         elif topic == '/joint_states':
@@ -332,8 +332,8 @@ def plot(analysis, path, title=None):
             tr = by_it[it]
             ax.plot(t_s, np.degrees(tr.metrics['e'][:, j]), lw=1.0, color=colors[c],
                     label=f'iteration {it}' + (' (payload)' if tr.payload_mass > 0 else ''))
-        ax.set_title(f'{names[j]}: position error q_d - q' + (' around the payload (Fig. 5)'
-                                                               if payload_it else ''),
+        ax.set_title(f'{names[j]}: position error q_d - q'
+                     + (' around the payload (Fig. 5)' if payload_it else ''),
                      fontsize=10)
         ax.set_xlabel('t (s)')
         ax.set_ylabel('deg')
@@ -404,7 +404,7 @@ def main(argv=None):
 
 
 def format_claims(c):
-    """The paper's claims, measured."""
+    """Format the paper's claims, measured."""
     pct = lambda a: '[' + ', '.join(f'{100 * x:.2f}%' for x in a) + ']'  # noqa: E731
     lines = []
     if 'ratio_e_30' in c:

@@ -8,10 +8,9 @@ the problem; nothing half-parsed is returned.
 import array
 import math
 
-import numpy as np
-
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -154,7 +153,7 @@ def float_array_msg(values):
 
 
 def diagnostic_msg(ns, statuses):
-    """DiagnosticArray from ``[(level, name, message, hardware_id, {key: value})]``."""
+    """Build a DiagnosticArray from ``[(level, name, message, hardware_id, {key: value})]``."""
     arr = DiagnosticArray()
     arr.header.stamp = to_time(ns)
     for level, name, message, hardware_id, values in statuses:

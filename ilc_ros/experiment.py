@@ -33,7 +33,7 @@ def find_params_file(name='puma560_kuc.yaml'):
 
 
 def ros_value(v):
-    """A value in ``-p name:=value`` syntax (YAML)."""
+    """Format a value in ``-p name:=value`` syntax (YAML)."""
     if isinstance(v, bool):
         return 'true' if v else 'false'
     if isinstance(v, (list, tuple)):
@@ -42,7 +42,7 @@ def ros_value(v):
 
 
 def node_command(node, params_file, overrides):
-    """argv of a node process."""
+    """Build the argv of a node process."""
     cmd = [sys.executable, '-m', f'ilc_ros.nodes.{node}', '--ros-args',
            '--params-file', params_file]
     for k, v in overrides.items():
@@ -174,14 +174,15 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
                 raise RuntimeError(f'no trial finished for {timeout_per_trial} s')
             if now > deadline:
                 raise RuntimeError('the experiment took too long')
-        # Drain: wait until every published sample is in the bag.
+        # Drain: wait until every published sample and the last trial's metrics are in the bag.
         want = run_status.get('states_published', 0)
         t_end = time.monotonic() + 10.0
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.05)
             counts = recorder.counts
             if counts.get('/joint_states', 0) >= want and \
-                    counts.get('/joint_commands', 0) >= run_status.get('commands_received', 0):
+                    counts.get('/joint_commands', 0) >= run_status.get('commands_received', 0) \
+                    and recorder.n_iterations >= run_status.get('complete', 0):
                 break
     finally:
         bar.close()

@@ -149,9 +149,9 @@ CONTROLLER_PARAMS = (
     ParamSpec('publish_effort_controller', False,
               'Also publish std_msgs/Float64MultiArray on /effort_controller/commands.'),
     ParamSpec('check_convergence', True,
-              'Evaluate the Theorem\'s sufficient conditions at start and on gain changes.'),
+              "Evaluate the Theorem's sufficient conditions at start and on gain changes."),
     ParamSpec('pending_timeout', 5.0,
-              'Seconds (wall) a sample waits for its trial\'s reference or status before it is '
+              "Seconds (wall) a sample waits for its trial's reference or status before it is "
               'dropped with an error.', low=0.0, open_low=True, high=3600.0),
 )
 
@@ -162,7 +162,7 @@ RECORDER_PARAMS = (
 
 
 def descriptor(spec):
-    """rclpy ``ParameterDescriptor`` for a spec (imports rclpy)."""
+    """Build the rclpy ``ParameterDescriptor`` for a spec (imports rclpy)."""
     from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
     text = spec.description
     if spec.choices:

@@ -20,7 +20,7 @@ PER_TRIAL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 
 
 def as_dict(qos):
-    """The fields of a QoS profile as rosbag2 writes them in ``offered_qos_profiles``."""
+    """Return the fields of a QoS profile as rosbag2 writes them in ``offered_qos_profiles``."""
     return {
         'history': qos.history.name.lower(),
         'depth': qos.depth,

@@ -30,9 +30,6 @@ import sys
 import threading
 import time
 
-from ilc_ros.core.errors import BagError, IlcConfigError, IlcError, IlcValueError
-from ilc_ros.nodes.trial_recorder import TOPICS
-from ilc_ros.recording import BagReader, normalize_msgtype, open_bag
 import rclpy
 from rclpy.context import Context
 from rclpy.duration import Duration
@@ -40,6 +37,10 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+
+from ilc_ros.core.errors import BagError, IlcConfigError, IlcError, IlcValueError
+from ilc_ros.nodes.trial_recorder import TOPICS
+from ilc_ros.recording import BagReader, normalize_msgtype, open_bag
 
 __all__ = ['DEFAULT_QOS', 'Replayer', 'main', 'message_class', 'qos_for', 'schedule']
 

@@ -1,5 +1,7 @@
 """Launch the Kuc-Nam-Lee experiment on a full ROS 2 install (colcon build; ros2 launch).
 
+Usage::
+
     ros2 launch ilc_ros puma560_kuc.launch.py [params_file:=...] [bag_path:=...]
 """
 

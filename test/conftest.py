@@ -15,13 +15,13 @@ _DOMAINS = itertools.count((os.getpid() * 7) % 90)
 
 
 def next_domain_id():
-    """A ROS_DOMAIN_ID in 1..101 not used by this test session before."""
+    """Return a ROS_DOMAIN_ID in 1..101 not used by this test session before."""
     return 1 + next(_DOMAINS) % 101
 
 
 @pytest.fixture
 def domain_id():
-    """A fresh domain id for a test that starts processes."""
+    """Provide a fresh domain id for a test that starts processes."""
     return next_domain_id()
 
 
@@ -68,7 +68,7 @@ class RosGraph:
 
 @pytest.fixture
 def ros():
-    """An isolated in-process ROS graph, torn down after the test."""
+    """Provide an isolated in-process ROS graph, torn down after the test."""
     graph = RosGraph()
     try:
         yield graph

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
+from test_dynamics_independent import ARMATURE, jacobian_model, newton_euler
 
 from ilc_ros.core.convergence import check_conditions, linearisation
 from ilc_ros.core.laws import KucGains
 from ilc_ros.core.puma560 import build_model
 from ilc_ros.core.trajectory import Reference, sample_reference
-from test_dynamics_independent import ARMATURE, jacobian_model, newton_euler
 
 PAPER = {'K': (100.0, 200.0, 100.0), 'L': (30.0, 70.0, 30.0), 'beta': 0.6}
 SAMPLES = (0, 37, 150, 433, 800, 1111, 1200)
@@ -113,7 +113,7 @@ def test_report_formulas_rederived(paper_ref):
 
 
 def test_per_joint_beta_takes_the_smallest_eigenvalue(paper_ref):
-    """beta (0.6, 1.9, 0.6), L 100: lambda_min((2 - beta) L) = 0.1 * 100 = 10."""
+    """With beta (0.6, 1.9, 0.6), L 100: lambda_min((2 - beta) L) = 0.1 * 100 = 10."""
     r = check_conditions(build_model(0.0), paper_ref,
                          KucGains.create((500.0,) * 3, (100.0,) * 3, (0.6, 1.9, 0.6)))
     assert r.lambda_min == pytest.approx(10.0, rel=1e-14)

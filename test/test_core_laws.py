@@ -21,7 +21,7 @@ def small_reference(n_samples=5, n_joints=3, dt=0.005, seed=0):
 
 def paper_gains(**kw):
     """Return the paper's gains (K 100,200,100; L 30,70,30; beta 0.6; shift 1), overridable."""
-    args = dict(K=K0, L=L0, beta=BETA0, shift=1)
+    args = {'K': K0, 'L': L0, 'beta': BETA0, 'shift': 1}
     args.update(kw)
     return KucGains.create(**args)
 
@@ -56,7 +56,7 @@ def test_gains_create_accepts_paper_values():
 @pytest.mark.parametrize('beta', [0.0, -0.1, 2.0, 2.5, float('nan'), float('inf'),
                                   (0.6, 2.0, 0.6), (0.6, 0.6, 0.0)])
 def test_gains_reject_bad_beta(beta):
-    """beta outside (0, 2) or non-finite is refused with a message naming beta."""
+    """A beta outside (0, 2) or non-finite is refused with a message naming beta."""
     with pytest.raises(IlcConfigError, match='beta'):
         paper_gains(beta=beta)
 
@@ -98,14 +98,14 @@ def test_gains_reject_non_finite_shift(shift):
 
 
 def test_gains_accept_integral_float_shift_and_zero():
-    """shift 0 and an integral float (2.0) are accepted and stored as int."""
+    """A shift of 0 and an integral float (2.0) are accepted and stored as int."""
     assert paper_gains(shift=0).shift == 0
     g = paper_gains(shift=2.0)
     assert g.shift == 2 and isinstance(g.shift, int)
 
 
 def test_config_error_is_ilc_and_value_error():
-    """IlcConfigError can be caught as IlcError or ValueError."""
+    """An IlcConfigError can be caught as IlcError or ValueError."""
     with pytest.raises(IlcError):
         paper_gains(beta=3.0)
     with pytest.raises(ValueError):
@@ -120,21 +120,21 @@ BETA_HAND = np.array([0.5, 1.5])
 
 
 def test_kuc_update_shift0_hand_values():
-    """shift 0: H + beta T_e sample by sample (exact)."""
+    """With shift 0: H + beta T_e sample by sample (exact)."""
     out = kuc_update(H_HAND, TE_HAND, BETA_HAND, 0)
     expected = np.array([[1.25, 8.5], [2.5, 17.0], [4.0, 25.5], [6.0, 34.0]])
     np.testing.assert_array_equal(out, expected)
 
 
 def test_kuc_update_shift1_hand_values():
-    """shift 1: H(k) + beta T_e(k+1); the last sample uses T_e(N) (exact)."""
+    """With shift 1: H(k) + beta T_e(k+1); the last sample uses T_e(N) (exact)."""
     out = kuc_update(H_HAND, TE_HAND, BETA_HAND, 1)
     expected = np.array([[1.5, 7.0], [3.0, 15.5], [5.0, 24.0], [6.0, 34.0]])
     np.testing.assert_array_equal(out, expected)
 
 
 def test_kuc_update_shift2_and_large_shift_pad_with_last():
-    """shift 2 pads the last two samples with T_e(N); shift >= n uses T_e(N) everywhere."""
+    """A shift of 2 pads the last two samples with T_e(N); shift >= n uses T_e(N) everywhere."""
     out = kuc_update(H_HAND, TE_HAND, BETA_HAND, 2)
     expected = H_HAND + BETA_HAND * TE_HAND[[2, 3, 3, 3]]
     np.testing.assert_array_equal(out, expected)

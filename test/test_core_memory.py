@@ -85,7 +85,7 @@ def test_empty_memory():
 
 
 def test_append_records_trials_and_next_h():
-    """append adds the trial's H, e, de and metrics, sets H_next and iteration + 1."""
+    """Appending adds the trial's H, e, de and metrics, sets H_next and iteration + 1."""
     mem, records, metrics = filled_memory(3)
     assert mem.n_completed == 3 and mem.iteration == 4
     np.testing.assert_array_equal(mem.history['iterations'], [1, 2, 3])

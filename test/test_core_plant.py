@@ -3,11 +3,11 @@
 import numpy as np
 import pinocchio as pin
 import pytest
+from test_dynamics_independent import ARMATURE, forward_kinematics, jacobian_model, newton_euler
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 from ilc_ros.core.plant import ManipulatorPlant, PayloadSchedule, SinusoidalDisturbance
 from ilc_ros.core.puma560 import build_model, GRAVITY, PUMA560_KUC, wrist_centre_in_frame3
-from test_dynamics_independent import ARMATURE, forward_kinematics, jacobian_model, newton_euler
 
 LIMITS = np.array([97.6, 186.4, 89.4])
 
@@ -93,20 +93,20 @@ def test_bad_command_raises_and_leaves_state(cmd, exc):
 
 
 @pytest.mark.parametrize('kwargs', [
-    dict(torque_limits=(97.6, 186.4)), dict(torque_limits=(97.6, 0.0, 89.4)),
-    dict(torque_limits=(97.6, -1.0, 89.4)), dict(torque_limits=(np.nan, 186.4, 89.4)),
-    dict(dt=0.0), dict(dt=-0.005), dict(dt=np.nan), dict(substeps=0), dict(substeps=1.5),
+    {'torque_limits': (97.6, 186.4)}, {'torque_limits': (97.6, 0.0, 89.4)},
+    {'torque_limits': (97.6, -1.0, 89.4)}, {'torque_limits': (np.nan, 186.4, 89.4)},
+    {'dt': 0.0}, {'dt': -0.005}, {'dt': np.nan}, {'substeps': 0}, {'substeps': 1.5},
 ])
 def test_plant_rejects_bad_settings(kwargs):
     """Bad limits, dt or substeps are refused with IlcValueError."""
-    args = dict(model=build_model(0.0), torque_limits=LIMITS, dt=0.005, substeps=1)
+    args = {'model': build_model(0.0), 'torque_limits': LIMITS, 'dt': 0.005, 'substeps': 1}
     args.update(kwargs)
     with pytest.raises(IlcValueError):
         ManipulatorPlant(**args)
 
 
 def test_reset_checks_shape_and_zeroes_clock():
-    """reset puts the clock at 0 and refuses a wrong-length state."""
+    """A reset puts the clock at 0 and refuses a wrong-length state."""
     plant = make_plant()
     plant.reset(np.zeros(3), np.zeros(3))
     for _ in range(3):

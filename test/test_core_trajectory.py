@@ -10,7 +10,7 @@ from ilc_ros.core.trajectory import kuc_trajectory, Reference, sample_reference,
 
 
 def test_kuc_trajectory_values_at_zero():
-    """t = 0: q = (pi/3, -pi/3 - pi/4, pi/2), dq = 0, ddq = -w^2 amp with w = 4 pi / 3."""
+    """At t = 0: q = (pi/3, -pi/3 - pi/4, pi/2), dq = 0, ddq = -w^2 amp with w = 4 pi / 3."""
     q, dq, ddq = kuc_trajectory([0.0])
     np.testing.assert_allclose(q[0], [np.pi / 3, -np.pi / 3 - np.pi / 4, np.pi / 2], rtol=1e-15)
     np.testing.assert_array_equal(dq[0], [0.0, 0.0, 0.0])
@@ -20,7 +20,7 @@ def test_kuc_trajectory_values_at_zero():
 
 
 def test_kuc_trajectory_hand_values_at_quarter_period():
-    """t = 0.375 s (a quarter period): q = offset, dq = -w amp."""
+    """At t = 0.375 s (a quarter period): q = offset, dq = -w amp."""
     q, dq, ddq = kuc_trajectory([0.375])
     w = 4.0 * np.pi / 3.0
     np.testing.assert_allclose(q[0], [0.0, -np.pi / 4, 0.0], atol=1e-15)
@@ -82,7 +82,7 @@ def test_sample_reference_counts(t_f, dt, n):
 
 @pytest.mark.parametrize('dt', [0.0, -0.005, float('nan'), float('inf')])
 def test_sample_reference_rejects_bad_dt(dt):
-    """dt <= 0 or non-finite is refused naming dt."""
+    """A dt <= 0 or non-finite is refused naming dt."""
     with pytest.raises(IlcValueError, match='dt'):
         sample_reference('kuc1991', 6.0, dt)
 
@@ -113,7 +113,7 @@ def _arrays(n=4, j=3, seed=2):
 @pytest.mark.parametrize('which', [0, 1, 2])
 @pytest.mark.parametrize('bad', [np.nan, np.inf])
 def test_reference_rejects_non_finite(which, bad):
-    """NaN or Inf in q, dq or ddq is refused, naming the array."""
+    """A NaN or Inf in q, dq or ddq is refused, naming the array."""
     arrays = _arrays()
     arrays[which][1, 2] = bad
     with pytest.raises(IlcValueError, match=('q', 'dq', 'ddq')[which]):

@@ -24,7 +24,7 @@ LINKS = (
     (17.40, np.array([0.068, 0.006, -0.016]), np.diag([0.130, 0.524, 0.539])),
     (4.80, np.array([0.0, -0.070, 0.014]), np.diag([0.066, 0.0125, 0.086])),
 )
-TOL = dict(rtol=1e-9, atol=1e-9)
+TOL = {'rtol': 1e-9, 'atol': 1e-9}
 N_STATES = 25
 
 
@@ -219,7 +219,10 @@ def test_crba_matches_jacobian_mass(model_data, payload):
 
 
 def test_gravity_and_nonlinear_effects(model_data, payload):
-    """computeGeneralizedGravity equals grad(PE) and nonLinearEffects equals NE at ddq = 0."""
+    """Compare gravity and nonlinear effects with the hand-written model.
+
+    computeGeneralizedGravity equals grad(PE) and nonLinearEffects equals NE at ddq = 0.
+    """
     model, data = model_data
     for q, dq, ddq in random_states(4):
         np.testing.assert_allclose(pin.computeGeneralizedGravity(model, data, q),

@@ -2,18 +2,16 @@
 
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import conversions as conv
 from ilc_ros import qos
 from ilc_ros.core.batch import KucExperiment, run_batch
-from ilc_ros.core.laws import KucGains
 from ilc_ros.core.memory import load_memory
 from ilc_ros.core.plant import PayloadSchedule
 from ilc_ros.core.trajectory import sample_reference
@@ -28,8 +26,8 @@ def params(**kw):
 
 
 def short_plant(ros, **kw):
-    """A plant with short trials (0.5 s) so tests run fast."""
-    base = dict(t_f=0.5, n_trials=3, min_subscribers=1, payload_first_trial=0)
+    """Add a plant with short trials (0.5 s) so tests run fast."""
+    base = {'t_f': 0.5, 'n_trials': 3, 'min_subscribers': 1, 'payload_first_trial': 0}
     base.update(kw)
     return ros.add(PlantSimNode(context=ros.context, parameter_overrides=params(**base)))
 
@@ -186,7 +184,7 @@ def test_torque_limits_enforced_by_plant(ros):
 
 
 def test_invalid_parameters_rejected_with_reason(ros):
-    """beta outside (0, 2), negative gain, wrong length, dt <= 0: rejected, named, old kept."""
+    """A beta outside (0, 2), negative gain, wrong length, dt <= 0: rejected, named, old kept."""
     ctrl = ros.add(IlcControllerNode(context=ros.context))
     plant = short_plant(ros, min_subscribers=5)
     cases = [(ctrl, 'beta', [0.6, 2.5, 0.6], 'beta'), (ctrl, 'beta', [0.0, 0.6, 0.6], 'beta'),

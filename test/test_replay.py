@@ -10,11 +10,6 @@ import sys
 import threading
 import time
 
-from ilc_ros import qos
-from ilc_ros.core.errors import IlcConfigError, IlcValueError
-from ilc_ros.nodes.common import make_executor
-from ilc_ros.recording import BagWriter, open_bag
-from ilc_ros.replay import DEFAULT_QOS, main, qos_for, Replayer, schedule
 from mcap.writer import Writer as McapWriter
 import pytest
 import rclpy
@@ -24,6 +19,12 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+
+from ilc_ros import qos
+from ilc_ros.core.errors import IlcConfigError, IlcValueError
+from ilc_ros.nodes.common import make_executor
+from ilc_ros.recording import BagWriter, open_bag
+from ilc_ros.replay import DEFAULT_QOS, main, qos_for, Replayer, schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_000_000_000_000

@@ -30,12 +30,12 @@ class KucExperiment:
     learning: bool = True
 
     def reference(self):
-        """The sampled desired trajectory."""
+        """Return the sampled desired trajectory."""
         return sample_reference(self.trajectory, self.t_f, self.dt)
 
 
 def make_plant(exp, trial=1):
-    """A plant for ``exp`` with the payload of trial number ``trial``."""
+    """Build a plant for ``exp`` with the payload of trial number ``trial``."""
     return ManipulatorPlant(build_model(exp.payload.mass_at(trial)), PUMA560_KUC.torque_limits,
                             exp.dt, exp.substeps, exp.disturbance)
 

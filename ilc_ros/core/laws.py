@@ -82,7 +82,9 @@ def kuc_update(H, Te, beta, shift):
     H, Te : ndarray, shape (n_samples, n)
         Feedforward used in trial i and the feedback torque measured in it (N m).
     beta : ndarray, shape (n,)
+        Training factor per joint.
     shift : int
+        Time shift of the update in samples (>= 0).
 
     Returns
     -------

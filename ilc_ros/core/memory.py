@@ -48,7 +48,7 @@ class LearningMemory:
 
     @classmethod
     def empty(cls, reference, joint_names):
-        """A fresh memory: H = 0, iteration 1, no history."""
+        """Return a fresh memory: H = 0, iteration 1, no history."""
         shape = (reference.n_samples, reference.n_joints)
         return cls(H=np.zeros(shape), iteration=1, fingerprint=reference.fingerprint(),
                    dt=reference.dt, joint_names=tuple(joint_names),
@@ -56,7 +56,7 @@ class LearningMemory:
 
     @property
     def n_completed(self):
-        """Number of completed trials in the history."""
+        """Return the number of completed trials in the history."""
         return len(self.history['iterations'])
 
     def append(self, record, metrics, H_next, keep_last=0):

@@ -39,12 +39,12 @@ class Reference:
 
     @property
     def n_samples(self):
-        """Number of samples N + 1 (the trial runs from sample 0 to sample N)."""
+        """Return the number of samples N + 1 (the trial runs from sample 0 to sample N)."""
         return self.q.shape[0]
 
     @property
     def n_joints(self):
-        """Number of joints."""
+        """Return the number of joints."""
         return self.q.shape[1]
 
     @property

@@ -6,8 +6,8 @@ import sys
 
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from ilc_ros.core.errors import IlcConfigError, IlcError
@@ -80,12 +80,12 @@ def use_sim_time(node):
 
 
 def steady_timer(node, period, callback):
-    """A timer on the steady (wall) clock: it fires even while sim time stands still."""
+    """Create a timer on the steady (wall) clock: it fires even while sim time stands still."""
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def make_executor(context=None, kind=None):
-    """An executor: ``events`` (rclpy's EventsExecutor, faster) or ``single``.
+    """Create an executor: ``events`` (rclpy's EventsExecutor, faster) or ``single``.
 
     The default comes from ``ILC_ROS_EXECUTOR`` (``events`` if unset).
     """
@@ -105,7 +105,7 @@ def spin_until_done(node, executor, period=0.1):
 
 
 def run(node_class, args=None):
-    """The main() of a node: init, construct, spin, clean up; exit code 1 on a config error."""
+    """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error."""
     rclpy.init(args=args)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None

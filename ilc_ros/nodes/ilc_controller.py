@@ -15,7 +15,7 @@ Publishes
         convergence-condition report.
 Services
     ~/save_memory, ~/reset_memory (std_srvs/Trigger).
-Parameters
+ROS parameters
     :data:`ilc_ros.params.CONTROLLER_PARAMS`. Gain changes take effect at the next trial.
 
 Bad samples (NaN/Inf, unknown or missing joints, wrong lengths, stamps outside the trial or off
@@ -26,10 +26,8 @@ from collections import deque
 import os
 import time
 
-import numpy as np
-from rclpy.node import Node
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -181,7 +179,8 @@ class IlcControllerNode(Node):
                 self.ctrl.set_gains(self.gains)
                 when = 'at the next trial' if self.ctrl.in_trial else 'now'
                 self.get_logger().info(f'new gains take effect {when}: K {self.gains.K.tolist()}, '
-                                       f'L {self.gains.L.tolist()}, beta {self.gains.beta.tolist()}, '
+                                       f'L {self.gains.L.tolist()}, '
+                                       f'beta {self.gains.beta.tolist()}, '
                                        f'shift {self.gains.shift}')
                 self._check_convergence()
 
@@ -193,7 +192,8 @@ class IlcControllerNode(Node):
         log(report.summary() + ('' if report.holds else
                                 ' (they are sufficient, not necessary: running anyway)'))
         values = report.as_dict()
-        values.update(K=self.gains.K.tolist(), L=self.gains.L.tolist(), beta=self.gains.beta.tolist())
+        values.update(K=self.gains.K.tolist(), L=self.gains.L.tolist(),
+                      beta=self.gains.beta.tolist())
         self.pub_metrics.publish(conv.diagnostic_msg(self.get_clock().now().nanoseconds, [
             (OK if report.holds else WARN, 'ilc_controller/convergence', report.summary(),
              'ilc_controller', values)]))

@@ -11,7 +11,7 @@ Publishes
 Subscribes
     /joint_commands (sensor_msgs/JointState, STREAM): effort = commanded torque, stamped with the
         sample it answers. Clipped to the torque limits, whatever it says.
-Parameters
+ROS parameters
     see :data:`ilc_ros.params.PLANT_PARAMS` (``--ros-args --params-file config/puma560_kuc.yaml``).
     Changes take effect at the next trial start.
 
@@ -25,10 +25,9 @@ was aborted early), so stamps of two trials never mix.
 
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory

@@ -12,10 +12,9 @@ import json
 import os
 import time
 
-from rclpy.node import Node
-
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
+from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -63,6 +62,7 @@ class TrialRecorderNode(Node):
         self.bag_path = str(self.writer.path)
         self.run_status = None           # values of the plant's 'plant_sim/run' status
         self.on_metrics = None           # optional hook(bytes) for the experiment's progress
+        self.n_iterations = 0            # 'ilc_controller/iteration' reports recorded
         for topic, (type_name, cls, profile) in TOPICS.items():
             self.writer.add_topic(topic, type_name, qos.as_dict(profile))
             self.create_subscription(cls, topic, self._callback(topic), profile, raw=True)
@@ -83,12 +83,18 @@ class TrialRecorderNode(Node):
         elif topic == '/ilc/metrics':
             def cb(data):
                 writer.write(topic, data, clock.now().nanoseconds)
+                self._count_iterations(data)
                 if self.on_metrics is not None:
                     self.on_metrics(data)
         else:
             def cb(data):
                 writer.write(topic, data, clock.now().nanoseconds)
         return cb
+
+    def _count_iterations(self, data):
+        from rclpy.serialization import deserialize_message
+        msg = deserialize_message(data, DiagnosticArray)
+        self.n_iterations += sum(s.name == 'ilc_controller/iteration' for s in msg.status)
 
     def _check_run_status(self, data):
         from rclpy.serialization import deserialize_message
