@@ -21,6 +21,7 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+CONTROLLER_EXTRA = os.environ.get('BENCH_CONTROLLER_ARGS', '').split()
 sys.path.insert(0, os.path.dirname(HERE))
 
 
@@ -75,7 +76,7 @@ def lockstep_rate(context, executor, trials, env):
     procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
                                '--params-file', cfg] + extra, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for n, extra in (('ilc_controller', []),
+             for n, extra in (('ilc_controller', CONTROLLER_EXTRA),
                               ('plant_sim', ['-p', f'n_trials:={trials + 1}',
                                              '-p', 'exit_when_done:=true',
                                              '-p', 'payload_first_trial:=0']))]
@@ -102,7 +103,9 @@ def lockstep_rate(context, executor, trials, env):
 def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--trials', type=int, default=5)
+    parser.add_argument('--trials', type=int, default=4, help='timed trials per round')
+    parser.add_argument('--rounds', type=int, default=3,
+                        help='alternating baseline/lockstep measurements (medians reported)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
     parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
     args = parser.parse_args()
@@ -110,26 +113,32 @@ def main():
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env = dict(os.environ, PYTHONPATH=os.path.dirname(HERE))
+    import numpy as np
     import rclpy
     from ilc_ros.nodes.common import make_executor
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)
-    pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
-    try:
-        base = pingpong_rate(context, executor)
-    finally:
-        pong.terminate()
-        pong.wait(timeout=10)
-    rate, per_trial = lockstep_rate(context, executor, args.trials, env)
+    bases, rates = [], []
+    for _ in range(args.rounds):
+        pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
+        try:
+            bases.append(pingpong_rate(context, executor))
+        finally:
+            pong.terminate()
+            pong.wait(timeout=10)
+        rates.append(lockstep_rate(context, executor, args.trials, env)[0])
     executor.shutdown()
     rclpy.try_shutdown(context=context)
-    print(f'executor: {args.executor}')
+    base, rate = float(np.median(bases)), float(np.median(rates))
+    ratios = [r / b for r, b in zip(rates, bases)]
+    print(f'executor: {args.executor}; {args.rounds} rounds, medians (all rounds in brackets)')
     print(f'bare rclpy ping-pong (JointState, 2 processes): {base:8.0f} round trips/s '
-          f'({1e3 / base:.3f} ms each)')
+          f'({1e3 / base:.3f} ms each) {[round(b) for b in bases]}')
     print(f'lockstep plant_sim <-> ilc_controller:           {rate:8.0f} samples/s '
-          f'({1e3 / rate:.3f} ms each, {per_trial:.2f} s per 6 s trial)')
-    print(f'ratio lockstep / ping-pong: {rate / base:.2f} (target >= 0.7)')
+          f'({1e3 / rate:.3f} ms each) {[round(r) for r in rates]}')
+    print(f'ratio lockstep / ping-pong: median {float(np.median(ratios)):.2f} '
+          f'{[round(x, 2) for x in ratios]} (target >= 0.7)')
     return 0
 
 

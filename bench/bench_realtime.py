@@ -62,7 +62,7 @@ def main():
         [sys.executable, '-m', 'ilc_ros.nodes.ilc_controller', '--ros-args', '--params-file',
          os.path.join(root, 'config', 'puma560_kuc.yaml')],
         env=dict(os.environ, PYTHONPATH=root), stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL)
+        stderr=open(os.environ.get('BENCH_CONTROLLER_LOG', os.devnull), 'w'))
     plant = PlantSimNode(context=context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('dt', value=dt),
         Parameter('t_f', value=t_f), Parameter('n_trials', value=n_trials),

@@ -71,6 +71,39 @@ def joint_state_msg(ns, names, position=None, velocity=None, effort=None):
     return msg
 
 
+class JointStateFiller:
+    """Fill one reused JointState per publish (no message construction on the hot path).
+
+    Safe because ``Publisher.publish`` serializes the message before it returns.
+    """
+
+    def __init__(self, names):
+        self.msg = JointState()
+        self.msg.name = list(names)
+        self._stamp = self.msg.header.stamp
+
+    def __call__(self, ns, position=None, velocity=None, effort=None):
+        """Return the message stamped ``ns`` with the given arrays (others left empty)."""
+        msg = self.msg
+        self._stamp.sec, self._stamp.nanosec = divmod(int(ns), NS)
+        msg.position = _doubles(position) if position is not None else array.array('d')
+        msg.velocity = _doubles(velocity) if velocity is not None else array.array('d')
+        msg.effort = _doubles(effort) if effort is not None else array.array('d')
+        return msg
+
+
+class ClockFiller:
+    """Fill one reused rosgraph_msgs/Clock per publish."""
+
+    def __init__(self):
+        self.msg = Clock()
+
+    def __call__(self, ns):
+        """Return the message at ``ns``."""
+        self.msg.clock.sec, self.msg.clock.nanosec = divmod(int(ns), NS)
+        return self.msg
+
+
 def _order(msg_names, expected, what):
     names = list(msg_names)
     if names == list(expected):
@@ -131,17 +164,33 @@ def parse_reference(msg, expected_names):
     if dt_ns <= 0:
         raise IlcValueError(f'{what}: non-positive sample time {dt_ns} ns')
     n = len(expected_names)
-    q = np.empty((len(pts), n))
-    dq = np.empty_like(q)
-    ddq = np.empty_like(q)
-    for k, p in enumerate(pts):
-        if stamp_ns(p.time_from_start) != k * dt_ns:
-            raise IlcValueError(f'{what}: point {k} at {stamp_ns(p.time_from_start)} ns is off '
-                                f'the uniform grid of {dt_ns} ns')
-        q[k] = _field(p.positions, n, order, what, f'positions[{k}]')
-        dq[k] = _field(p.velocities, n, order, what, f'velocities[{k}]')
-        ddq[k] = (_field(p.accelerations, n, order, what, f'accelerations[{k}]')
-                  if len(p.accelerations) else np.nan)
+    times = np.array([stamp_ns(p.time_from_start) for p in pts], dtype=np.int64)
+    off = np.nonzero(times != np.arange(len(pts), dtype=np.int64) * dt_ns)[0]
+    if len(off):
+        k = int(off[0])
+        raise IlcValueError(f'{what}: point {k} at {int(times[k])} ns is off the uniform grid '
+                            f'of {dt_ns} ns')
+
+    def table(field, optional=False):
+        rows = [getattr(p, field) for p in pts]
+        lengths = {len(r) for r in rows}
+        if optional and lengths == {0}:
+            return None
+        if lengths != {n}:
+            bad = next(k for k, r in enumerate(rows) if len(r) != n)
+            raise IlcDimensionError(f'{what}: {field}[{bad}] has {len(rows[bad])} values for '
+                                    f'{n} joints')
+        arr = np.array(rows, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            bad = int(np.nonzero(~np.isfinite(arr).all(axis=1))[0][0])
+            raise IlcValueError(f'{what}: {field}[{bad}] contains NaN or Inf')
+        return arr if order is None else arr[:, order]
+
+    q = table('positions')
+    dq = table('velocities')
+    ddq = table('accelerations', optional=True)
+    if ddq is None:
+        ddq = np.full_like(q, np.nan)
     if np.isnan(ddq).any():
         ddq = np.gradient(dq, dt_ns / NS, axis=0)
     return stamp_ns(msg.header.stamp), dt_ns, Reference(dt=dt_ns / NS, q=q, dq=dq, ddq=ddq)

@@ -300,5 +300,24 @@ def test_realtime_mode_counts_and_learns(ros):
     assert ros.spin_until(lambda: plant.done, timeout=30)
     ros.spin_until(lambda: ctrl.stats['learned'] + ctrl.stats['discarded'] >= 2, timeout=5)
     assert plant.n_complete == 2
-    assert ctrl.stats['learned'] + ctrl.stats['discarded'] == 2
+    assert ctrl.stats['learned'] == 2 and ctrl.stats['discarded'] == 0
     assert 'missing_commands' in plant.stats and 'late_commands' in plant.stats
+
+
+def test_missing_samples_keep_commanding_but_do_not_learn(ros):
+    """A gap in the samples: the controller still answers later ones, and does not learn."""
+    ctrl = ros.add(IlcControllerNode(context=ros.context))
+    probe = Probe(ros)
+    ref = sample_reference(t_f=0.05, dt=0.005)
+    start = 3 * conv.NS
+    dt_ns = 5_000_000
+    probe.pub_ref.publish(conv.reference_msg(start, NAMES, ref))
+    assert ros.spin_until(lambda: ctrl.trial is not None, timeout=10)
+    for k in [0, 1, 2, 5, 6, 7, 8, 9, 10]:            # 3 and 4 lost
+        probe.pub_state.publish(conv.joint_state_msg(start + k * dt_ns, NAMES, ref.q[k],
+                                                     ref.dq[k]))
+    assert ros.spin_until(lambda: len(probe.commands) == 9, timeout=5)
+    assert [conv.stamp_ns(c.header.stamp) for c in probe.commands][3] == start + 5 * dt_ns
+    ros.spin_for(0.2)
+    assert ctrl.stats['discarded'] == 1 and ctrl.awaiting is None
+    assert ctrl.stats['learned'] == 0 and ctrl.ctrl.iteration == 1

@@ -150,6 +150,7 @@ class KucLearningController:
         self._q = np.zeros(shape)       # measured positions of the running trial (rad)
         self._dq = np.zeros(shape)      # measured velocities (rad/s)
         self._next_k = None        # None: no trial running
+        self.missing_samples = 0   # samples skipped in the running trial (allow_gap)
 
     @property
     def in_trial(self):
@@ -162,9 +163,14 @@ class KucLearningController:
         return self._next_k
 
     @property
-    def trial_complete(self):
-        """Whether every sample 0..N of the running trial has been commanded."""
+    def trial_ended(self):
+        """Whether the last sample N of the running trial has been commanded."""
         return self._next_k == self.reference.n_samples
+
+    @property
+    def trial_complete(self):
+        """Whether every sample 0..N of the running trial has been commanded, with no gap."""
+        return self._next_k == self.reference.n_samples and not self.missing_samples
 
     def set_gains(self, gains):
         """Schedule new gains for the next trial boundary."""
@@ -188,17 +194,23 @@ class KucLearningController:
         # so each sample costs two products and two differences.
         self._offset = g.K * ref.q + g.L * ref.dq + self.H
         self._next_k = 0
+        self.missing_samples = 0
 
-    def command(self, k, q, dq):
+    def command(self, k, q, dq, allow_gap=False):
         """Torque command for sample k of the running trial (N m), shape (n,).
 
         ``q`` (rad) and ``dq`` (rad/s) must be finite, shape (n,); ``k`` must be the next
-        sample. Raises :class:`IlcValueError` otherwise, and then nothing is stored.
+        sample. Raises :class:`IlcValueError` otherwise, and then nothing is stored. With
+        ``allow_gap``, a later sample is accepted (the feedback keeps acting), the skipped
+        samples are counted in :attr:`missing_samples`, and the trial can no longer be learned
+        from; an earlier or repeated sample is always refused.
         """
         if k != self._next_k:
             if self._next_k is None:
                 raise IlcValueError('no trial is running')
-            raise IlcValueError(f'sample {k} out of order: expected sample {self._next_k}')
+            if not (allow_gap and self._next_k < k < self.reference.n_samples):
+                raise IlcValueError(f'sample {k} out of order: expected sample '
+                                    f'{self._next_k}')
         g = self.gains
         try:
             bad_shape = q.shape != self._shape1 or dq.shape != self._shape1
@@ -212,6 +224,8 @@ class KucLearningController:
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
         self._q[k] = q
         self._dq[k] = dq
+        if k != self._next_k:
+            self.missing_samples += k - self._next_k
         self._next_k = k + 1
         return T
 
@@ -221,8 +235,9 @@ class KucLearningController:
         Use :meth:`learn` once the trial is known to be good (e.g. the plant confirmed it).
         """
         if not self.trial_complete:
+            got = (self._next_k or 0) - self.missing_samples
             raise IlcValueError(
-                f'trial {self.iteration} is incomplete ({self._next_k} of '
+                f'trial {self.iteration} is incomplete ({got} of '
                 f'{self.reference.n_samples} samples); it is not learned from')
         g, ref = self.gains, self.reference
         e = ref.q - self._q

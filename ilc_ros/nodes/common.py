@@ -98,23 +98,33 @@ def make_executor(context=None, kind=None):
     raise ValueError(f'ILC_ROS_EXECUTOR must be events or single; got {kind!r}')
 
 
-def spin_until_done(node, executor, period=0.1):
-    """Spin in bounded steps (EventsExecutor.spin() ignores SIGTERM) until the node is done."""
-    while node.context.ok() and not getattr(node, 'done', False):
+def spin_until_done(node, executor, period=0.1, stop=None):
+    """Spin in bounded steps until the node is done or ``stop()`` is true.
+
+    (EventsExecutor.spin() busy-loops and ignores SIGTERM in this rclpy wheel.)
+    """
+    while node.context.ok() and not getattr(node, 'done', False) and not (stop and stop()):
         executor.spin_once(timeout_sec=period)
 
 
 def run(node_class, args=None):
-    """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error."""
-    rclpy.init(args=args)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
+
+    SIGINT and SIGTERM only raise a flag: the callback running at that moment finishes, then
+    the node is closed and destroyed cleanly (no publish on a dead context).
+    """
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
     node = None
     code = 0
     try:
         node = node_class()
         executor = make_executor()
         executor.add_node(node)
-        spin_until_done(node, executor)
+        spin_until_done(node, executor, stop=lambda: bool(stopping))
         code = getattr(node, 'exit_code', 0)
     except IlcError as exc:
         print(f'[{node_class.NODE_NAME}] error: {exc}', file=sys.stderr)

@@ -89,6 +89,7 @@ class IlcControllerNode(Node):
         self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0}
 
         self.pub_cmd = self.create_publisher(JointState, '/joint_commands', qos.STREAM)
+        self._command_msg = conv.JointStateFiller(self.names)
         self.pub_effort = None
         if p['publish_effort_controller']:
             self.pub_effort = self.create_publisher(Float64MultiArray,
@@ -247,8 +248,9 @@ class IlcControllerNode(Node):
             self.done, self.exit_code = True, 2
             return False
         if self.ctrl.in_trial:
-            self._discard(f'incomplete: {self.ctrl.next_sample} of '
-                          f'{self.ctrl.reference.n_samples} samples before the next trial')
+            got = self.ctrl.next_sample - self.ctrl.missing_samples
+            self._discard(f'incomplete: {got} of {self.ctrl.reference.n_samples} samples '
+                          'before the next trial')
         if self._reset_requested:
             self._apply_reset()
         self.trial = {'start_ns': start_ns, 'dt_ns': dt_ns,
@@ -308,7 +310,7 @@ class IlcControllerNode(Node):
             self._reject(str(exc))
             return
         if self.trial is not None and self.ctrl.in_trial and stamp <= self.trial['end_ns'] \
-                and self.awaiting is None:
+                and self.awaiting is None and not self.pending_states:
             self._process(stamp, fields['position'], fields['velocity'])
             self._pump()
             return
@@ -347,22 +349,25 @@ class IlcControllerNode(Node):
                          f'sample {expected})')
             return
         if k > expected:
-            if expected == 0:
-                self._reject(f'joined the trial at sample {k}: waiting for the next trial')
-            else:
-                self._reject(f'samples {expected}..{k - 1} are missing before stamp {stamp} ns')
-            self._discard('samples are missing')
-            return
+            # Lost or late-joined samples: keep the arm under feedback, but this trial will not
+            # be learned from.
+            self.get_logger().warning(
+                f'samples {expected}..{k - 1} of iteration {self.ctrl.iteration} are missing '
+                f'(before stamp {stamp} ns): still commanding, but this trial will not be '
+                'learned from', throttle_duration_sec=1.0)
         try:
-            tau = self.ctrl.command(int(k), q, dq)
+            tau = self.ctrl.command(int(k), q, dq, allow_gap=True)
         except IlcError as exc:
             self._reject(str(exc))
             return
-        self.pub_cmd.publish(conv.joint_state_msg(stamp, self.names, effort=tau))
+        self.pub_cmd.publish(self._command_msg(stamp, effort=tau))
         self.stats['commands'] += 1
         if self.pub_effort is not None:
             self.pub_effort.publish(conv.float_array_msg(tau))
-        if self.ctrl.trial_complete:
+        if self.ctrl.trial_ended:
+            if self.ctrl.missing_samples:
+                self._discard(f'{self.ctrl.missing_samples} samples were missing')
+                return
             record = self.ctrl.close_trial()
             self.awaiting = (record, tr['start_ns'], time.monotonic())
 

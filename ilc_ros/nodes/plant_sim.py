@@ -64,6 +64,8 @@ class PlantSimNode(Node):
                                      on_change=self._params_changed)
         self.names = list(self.params['joint_names'])
         self.pub_clock = self.create_publisher(Clock, '/clock', qos.STREAM)
+        self._clock_msg = conv.ClockFiller()
+        self._state_msg = conv.JointStateFiller(self.names)
         self.pub_state = self.create_publisher(JointState, '/joint_states', qos.STREAM)
         self.pub_ref = self.create_publisher(JointTrajectory, '/ilc/reference', qos.REFERENCE)
         self.pub_status = self.create_publisher(DiagnosticArray, '/ilc/trial_status',
@@ -109,7 +111,7 @@ class PlantSimNode(Node):
                                      tuple(p['disturbance_offset']))
         self.plant = ManipulatorPlant(build_model(0.0), p['torque_limits'], p['dt'],
                                       p['substeps'], dist)
-        self.ref_msg = None            # built per trial (its stamp changes)
+        self.ref_msg = None            # the /ilc/reference message, built at the first trial
 
     # ---------------------------------------------------------------- trial flow
     def _ready_to_start(self):
@@ -139,7 +141,10 @@ class PlantSimNode(Node):
         self.stats = {'late_commands': 0, 'missing_commands': 0, 'saturated_samples': 0,
                       'stale_commands': 0}
         self._applied = np.zeros(len(self.names))
-        self.pub_ref.publish(conv.reference_msg(self.start_ns, self.names, self.reference))
+        if self.ref_msg is None:        # built once per configuration; only its stamp changes
+            self.ref_msg = conv.reference_msg(self.start_ns, self.names, self.reference)
+        self.ref_msg.header.stamp = conv.to_time(self.start_ns)
+        self.pub_ref.publish(self.ref_msg)
         self.k = 0
         self._held = None
         self._publish_sample()
@@ -153,11 +158,10 @@ class PlantSimNode(Node):
 
     def _publish_sample(self):
         ns = self._sample_ns(self.k)
-        self.pub_state.publish(conv.joint_state_msg(ns, self.names, self.plant.q, self.plant.dq,
-                                                    self._applied))
+        self.pub_state.publish(self._state_msg(ns, self.plant.q, self.plant.dq, self._applied))
         # /clock after the sample: the controller answers the sample first and updates its
         # clock while the plant waits for the answer (the two overlap instead of adding up).
-        self.pub_clock.publish(conv.clock_msg(ns))
+        self.pub_clock.publish(self._clock_msg(ns))
         self.n_states += 1
         self._t_published = time.monotonic()
 
