@@ -193,6 +193,7 @@ class KucLearningController:
         # T(k) = K (q_d - q) + L (dq_d - dq) + H  =  c(k) - K q - L dq,  c = K q_d + L dq_d + H,
         # so each sample costs two products and two differences.
         self._offset = g.K * ref.q + g.L * ref.dq + self.H
+        self._K, self._L = g.K, g.L
         self._next_k = 0
         self.missing_samples = 0
 
@@ -211,7 +212,6 @@ class KucLearningController:
             if not (allow_gap and self._next_k < k < self.reference.n_samples):
                 raise IlcValueError(f'sample {k} out of order: expected sample '
                                     f'{self._next_k}')
-        g = self.gains
         try:
             bad_shape = q.shape != self._shape1 or dq.shape != self._shape1
         except AttributeError:      # not an ndarray
@@ -219,8 +219,8 @@ class KucLearningController:
         if bad_shape:
             raise IlcValueError(f'sample {k}: q and dq must have shape {self._shape1}; got '
                                 f'{np.shape(q)} and {np.shape(dq)}')
-        T = self._offset[k] - g.K * q - g.L * dq
-        if not math.isfinite(T.sum()) and not np.all(np.isfinite(T)):
+        T = self._offset[k] - self._K * q - self._L * dq
+        if not math.isfinite(T.dot(T)) and not np.all(np.isfinite(T)):
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
         self._q[k] = q
         self._dq[k] = dq

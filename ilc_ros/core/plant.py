@@ -13,6 +13,8 @@ import pinocchio as pin
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 
+_aba = pin.aba      # forward dynamics; returns a new array each call (no aliasing of data.ddq)
+
 
 @dataclass(frozen=True)
 class SinusoidalDisturbance:
@@ -127,18 +129,22 @@ class ManipulatorPlant:
         if tau_cmd.shape != self.torque_limits.shape:
             raise IlcDimensionError(f'torque command must have shape {self.torque_limits.shape};'
                                     f' got {tau_cmd.shape}')
-        # Fast path: a finite sum means finite elements; only a non-finite sum (NaN, Inf, or
-        # an overflow of huge finite values) needs the element-wise check.
-        if not math.isfinite(tau_cmd.sum()) and not np.all(np.isfinite(tau_cmd)):
+        # Fast path: a finite dot product means finite elements; only a non-finite one (NaN,
+        # Inf, or an overflow of huge finite values) needs the element-wise check.
+        if not math.isfinite(tau_cmd.dot(tau_cmd)) and not np.all(np.isfinite(tau_cmd)):
             raise IlcValueError(f'torque command contains NaN or Inf: {tau_cmd.tolist()}')
-        applied, saturated = self.saturate(tau_cmd)
-        q, dq, t = self.q, self.dq, self.t
+        applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
+        saturated = applied != tau_cmd
         h = self._h
-        for _ in range(self.substeps):
-            q, dq = self._rk4(q, dq, applied, t, h)
-            t += h
-        self.q, self.dq = q, dq
-        self.t = self.t + self.dt
+        if self.substeps == 1:
+            self.q, self.dq = self._rk4(self.q, self.dq, applied, self.t, h)
+        else:
+            q, dq, t = self.q, self.dq, self.t
+            for _ in range(self.substeps):
+                q, dq = self._rk4(q, dq, applied, t, h)
+                t += h
+            self.q, self.dq = q, dq
+        self.t += self.dt
         return applied, saturated
 
     def _rk4(self, q, v, tau, t, h):
@@ -149,14 +155,13 @@ class ManipulatorPlant:
             tau1 = tau2 = tau4 = tau
         else:
             tau1, tau2, tau4 = tau - dist(t), tau - dist(t + half), tau - dist(t + h)
-        aba = pin.aba            # returns a new array each call (no aliasing of data.ddq)
-        a1 = aba(model, data, q, v, tau1)
+        a1 = _aba(model, data, q, v, tau1)
         v2 = v + half * a1
-        a2 = aba(model, data, q + half * v, v2, tau2)
+        a2 = _aba(model, data, q + half * v, v2, tau2)
         v3 = v + half * a2
-        a3 = aba(model, data, q + half * v2, v3, tau2)
+        a3 = _aba(model, data, q + half * v2, v3, tau2)
         v4 = v + h * a3
-        a4 = aba(model, data, q + h * v3, v4, tau4)
+        a4 = _aba(model, data, q + h * v3, v4, tau4)
         h6 = h / 6.0
         q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
         v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
