@@ -1,0 +1,270 @@
+"""Learning visual servoing of Jiang and Unbehauen (2002): deadzone ILC with depth learning.
+
+Per sample k of trial i, with image error ``s = p_d - p`` of the three feature points (6,):
+
+* deadzone (2): ``s_D = s - eps(t) sat(s / eps(t))``, with the exponential width (21)
+  ``eps(t) = eps0 exp(-K_d t)`` and feedback (19) ``u_f = K_d s``, or the quadratic width (16)
+  ``eps(t) = eps0 (t - T)^2 / T^2`` (t <= T) and feedback (17)
+  ``u_f = 2 eps0 (T - t) sgn(s_D) / T^2``;
+* learning law (10) with kernel W: P-type ``u_l(i) = u_l(i-1) + F s_D(i)``, or the low-pass
+  kernel (13) ``W(i) = a W(i-1) + (1 - a) s_D(i); u_l(i) = u_l(i-1) + F W(i)``; the error is the
+  current trial's (13) or, as an option, the previous trial's (12);
+* depth learning, Theorem 2 with the bounded scheme (27): per point j,
+  ``1/Z_j = 1/Z_o - R_z . P_j / Z_o^2 - |delta|_max sgn(g_j)``, the estimate ``P_j`` of the
+  point in the tool frame accumulating ``G d_j``, ``d_j = g_j R_z / Z_o^2``, inside the prior
+  box; ``g_j = s_Dj . (V'_x - x_j V'_z, V'_y - y_j V'_z)``;
+* control (26): ``T = Theta^{-1} J^{-1} (u_l + u_f)``, J from (24) with the estimated depths.
+
+Decisions (the paper leaves them open; each is a parameter):
+* coordinates: normalized (unit focal length) image coordinates in every equation, as (24) is
+  written; ``eps0`` and ``|delta|_max`` in those units, Z_o in metres;
+* "F = diag[10]" is the learning gain multiplying W in (13) (``gain``); the literal unit gain is
+  ``gain = 1``;
+* ``g_j`` needs the twist being applied, which the control of the same sample computes: the
+  twist applied over the previous sample of the same trial is used (zero at k = 0).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ilc_ros.core.camera import image_jacobian, theta_inverse
+from ilc_ros.core.errors import IlcConfigError, IlcValueError
+
+
+def positive_real(num, den, n_grid=4000, tol=1e-12):
+    """Whether ``F(z) = num(z)/den(z)`` is positive real (discrete), with a pole at z = 1 allowed.
+
+    Checks: poles inside the unit circle except simple poles on it with positive residue, and
+    ``Re F(e^{j w}) >= 0`` on the unit circle away from the poles. Polynomials in z, highest
+    power first. Returns ``(ok, reason)``.
+    """
+    num, den = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
+    poles = np.roots(den)
+    for pole in poles:
+        r = abs(pole)
+        if r > 1 + 1e-9:
+            return False, f'pole {pole:.4g} outside the unit circle'
+        if abs(r - 1) <= 1e-9:
+            mult = np.sum(np.abs(poles - pole) < 1e-6)
+            if mult > 1:
+                return False, f'multiple pole {pole:.4g} on the unit circle'
+            other = np.poly(np.delete(poles, np.argmin(np.abs(poles - pole))))
+            residue = np.polyval(num, pole) / (den[0] * np.polyval(other, pole))
+            if residue.real <= 0 or abs(residue.imag) > 1e-9:
+                return False, f'residue {residue:.4g} at the pole {pole:.4g} is not positive'
+    w = np.linspace(1e-4, np.pi, n_grid)
+    z = np.exp(1j * w)
+    near = np.min(np.abs(z[:, None] - poles[None, :]), axis=1) < 1e-3
+    re = (np.polyval(num, z) / np.polyval(den, z)).real
+    worst = np.min(np.where(near, np.inf, re))
+    if worst < -tol:
+        return False, f'Re F(e^jw) reaches {worst:.3g} < 0'
+    return True, 'positive real'
+
+
+def kernel_check(kernel, a, learning_error='current'):
+    """Positive-realness of ``F(z) = W(z) z / (z - 1)`` for a kernel; returns (ok, reason).
+
+    ``p``: W = 1. ``lowpass``: W = (1 - a) z / (z - a) with the current error (13), or
+    (1 - a) / (z - a) with the previous trial's (12).
+    """
+    if kernel == 'p':
+        return positive_real([1.0, 0.0], [1.0, -1.0])
+    if kernel != 'lowpass':
+        return False, f'unknown kernel {kernel!r}; use p or lowpass'
+    if not 0.0 < a < 1.0:
+        return False, f'a must lie in (0, 1); got {a}'
+    if learning_error == 'current':
+        ok, why = positive_real([1 - a, 0.0, 0.0], np.polymul([1.0, -1.0], [1.0, -a]))
+    else:
+        ok, why = positive_real([1 - a, 0.0], np.polymul([1.0, -1.0], [1.0, -a]))
+    return ok, (why if ok else f'F(z) = W(z) z/(z-1) is not positive real for a = {a}: {why}')
+
+
+@dataclass(frozen=True)
+class VisualIlcConfig:
+    """Settings; defaults are the paper's section IV (see the module docstring for units)."""
+
+    dt: float = 0.02                      # servo period (s)
+    Kd: float = 10.0                      # feedback gain K_d (1/s), all six components
+    gain: float = 10.0                    # learning gain F
+    kernel: str = 'lowpass'               # lowpass (13) or p
+    a: float = 0.2                        # low-pass coefficient, 0 < a < 1/3
+    learning_error: str = 'current'       # current (13) or previous (12)
+    deadzone: str = 'exponential'         # exponential (19)-(21) or quadratic (16)-(17)
+    eps0: float = 0.12                    # initial deadzone width (normalized units)
+    T_quadratic: float = 1.0              # run-up time of the quadratic deadzone (s)
+    delta_max: float = 0.001              # |delta|_max
+    G: float = 50.0                       # depth-learning gain G_jm
+    prior: tuple = ((0.1, 0.1, 0.0), (0.1, 0.0, 0.1), (0.0, 0.1, 0.1))   # (28), m
+    box: float = 0.05                     # Delta (m)
+    learn_depth: bool = True
+    learning: bool = True
+    det_min: float = 1e-9                 # |det J| below this stops the trial
+
+    def validate(self):
+        """Raise :class:`IlcConfigError` naming the first invalid setting."""
+        if not self.dt > 0:
+            raise IlcConfigError(f'dt must be > 0; got {self.dt}')
+        for name in ('Kd', 'gain', 'G', 'eps0', 'T_quadratic', 'box'):
+            if not getattr(self, name) > 0:
+                raise IlcConfigError(f'{name} must be > 0; got {getattr(self, name)}')
+        if self.deadzone not in ('exponential', 'quadratic'):
+            raise IlcConfigError(f'deadzone must be exponential or quadratic; got '
+                                 f'{self.deadzone!r}')
+        if self.learning_error not in ('current', 'previous'):
+            raise IlcConfigError(f'learning_error must be current or previous; got '
+                                 f'{self.learning_error!r}')
+        ok, why = kernel_check(self.kernel, self.a, self.learning_error)
+        if not ok:
+            raise IlcConfigError(f'kernel: {why}')
+        if not self.delta_max >= 0 or not self.det_min >= 0:
+            raise IlcConfigError('delta_max and det_min must be >= 0')
+        return self
+
+
+@dataclass
+class VisualTrialRecord:
+    """One trial: per-sample arrays (n_samples, ...)."""
+
+    iteration: int
+    s: np.ndarray            # image error (n, 6), normalized
+    s_delta: np.ndarray      # deadzone error (n, 6)
+    twist: np.ndarray        # commanded twist T (n, 6)
+    det_J: np.ndarray        # |det J-hat| (n,)
+    depth_est: np.ndarray    # estimated depths (n, 3)
+    completed: bool = True
+    stop_reason: str = ''
+    extra: dict = field(default_factory=dict)
+
+
+class SingularJacobian(IlcValueError):
+    """|det J-hat| fell below the threshold."""
+
+
+class VisualLearningController:
+    """Sample-by-sample controller of Jiang and Unbehauen with per-iteration memory.
+
+    Parameters
+    ----------
+    p_d : ndarray, shape (n_samples, 6)
+        Desired normalized image coordinates of P1, P2, P3 at each servo sample.
+    config : VisualIlcConfig
+    """
+
+    def __init__(self, p_d, config):
+        self.cfg = config.validate()
+        self.p_d = np.array(p_d, dtype=float)
+        n = self.p_d.shape[0]
+        self.n_samples = n
+        self.u_l = np.zeros((n, 6))          # learned term u_l(t, i-1)
+        self.W = np.zeros((n, 6))            # filter state W(t, i-1)
+        self.s_prev = np.zeros((n, 6))       # s_D(t, i-1) (for the 'previous' option)
+        box = np.asarray(config.prior, dtype=float)
+        self.prior = box
+        self.P_hat = np.repeat(box[None], n, axis=0)    # (n, 3, 3) estimates per sample
+        self.iteration = 1
+        self._k = None
+        t = np.arange(n) * config.dt
+        if config.deadzone == 'exponential':
+            self.eps = config.eps0 * np.exp(-config.Kd * t)
+        else:
+            T = config.T_quadratic
+            self.eps = np.where(t <= T, config.eps0 * (t - T) ** 2 / T ** 2, 0.0)
+        self.t = t
+
+    # ------------------------------------------------------------------ per sample
+    def begin_trial(self):
+        """Start a trial."""
+        n = self.n_samples
+        self._k = 0
+        self._buf = {'s': np.zeros((n, 6)), 's_delta': np.zeros((n, 6)),
+                     'twist': np.zeros((n, 6)), 'det_J': np.zeros(n),
+                     'depth_est': np.zeros((n, 3)), 'u_l': self.u_l.copy(),
+                     'W': self.W.copy(), 'P_hat': self.P_hat.copy()}
+        self._last_twist_prime = np.zeros(6)
+
+    def deadzone(self, s, k):
+        """``s_D`` of eq. (2) at sample k."""
+        eps = self.eps[k]
+        if eps <= 0:
+            return s.copy()
+        return s - eps * np.clip(s / eps, -1.0, 1.0)
+
+    def command(self, k, xy, R, p_origin, Z_true=None):
+        """Twist T (6,) for sample k from the measured normalized points ``xy`` (3, 2).
+
+        ``R``, ``p_origin``: the tool pose in the camera frame (the paper's measured
+        ``F_c R_F_t`` and ``F_c P_F_t o``). ``Z_true`` (3,): use these depths instead of the
+        estimates (the ideal-Jacobian baseline). Raises :class:`SingularJacobian` when |det J-hat|
+        falls below ``det_min`` (the caller must stop commanding).
+        """
+        if k != self._k:
+            raise IlcValueError(f'sample {k} out of order: expected {self._k}')
+        cfg, b = self.cfg, self._buf
+        xy = np.asarray(xy, dtype=float).reshape(3, 2)
+        s = self.p_d[k] - xy.reshape(6)
+        s_d = self.deadzone(s, k)
+        if cfg.deadzone == 'exponential':
+            u_f = cfg.Kd * s
+        else:
+            T = cfg.T_quadratic
+            u_f = (2 * cfg.eps0 * (T - self.t[k]) * np.sign(s_d) / T ** 2 if self.t[k] <= T
+                   else np.zeros(6))
+        # Learning term u_l(t, i) (current-trial error: eq. 13, causal in time).
+        if cfg.learning:
+            err = s_d if cfg.learning_error == 'current' else self.s_prev[k]
+            if cfg.kernel == 'lowpass':
+                W_k = cfg.a * self.W[k] + (1 - cfg.a) * err
+            else:
+                W_k = err
+            u_l = self.u_l[k] + cfg.gain * W_k
+        else:
+            W_k, u_l = self.W[k], self.u_l[k]
+        # Depth learning (Theorem 2, bounded scheme 27).
+        Rz = np.asarray(R, dtype=float)[2]
+        Z_o = float(p_origin[2])
+        Vp = self._last_twist_prime
+        g = np.array([s_d[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
+                      + s_d[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2]) for j in range(3)])
+        P_hat = self.P_hat[k].copy()
+        if cfg.learn_depth and cfg.learning:
+            for j in range(3):
+                d = g[j] * Rz / Z_o ** 2
+                cand = P_hat[j] + cfg.G * d
+                hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
+                cand = np.where((cand > hi) & (d > 0), hi, cand)
+                cand = np.where((cand < lo) & (d < 0), lo, cand)
+                P_hat[j] = cand
+        inv_Z = 1.0 / Z_o - (P_hat @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
+        Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
+        if Z_true is not None:
+            inv_Z = 1.0 / Z_hat
+        J = image_jacobian(xy, Z_hat)
+        det = abs(np.linalg.det(J))
+        b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
+        if not np.isfinite(det) or det < cfg.det_min or np.any(inv_Z <= 0):
+            raise SingularJacobian(f'|det J-hat| = {det:.3g} < {cfg.det_min:.3g} at t = '
+                                   f'{self.t[k]:.2f} s (sample {k})')
+        twist_prime = np.linalg.solve(J, u_l + u_f)
+        twist = theta_inverse(p_origin) @ twist_prime
+        b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
+        b['twist'][k] = twist
+        self._last_twist_prime = twist_prime
+        self._k = k + 1
+        return twist
+
+    def end_trial(self, completed=True, reason=''):
+        """Close the trial; learn from it only if ``completed`` (all samples commanded)."""
+        b = self._buf
+        done = completed and self._k == self.n_samples
+        rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
+                                b['depth_est'], completed=done, stop_reason=reason)
+        if done:
+            if self.cfg.learning:
+                self.u_l, self.W, self.P_hat = b['u_l'], b['W'], b['P_hat']
+                self.s_prev = b['s_delta']
+            self.iteration += 1
+        self._k = None
+        return rec
