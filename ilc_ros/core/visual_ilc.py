@@ -49,7 +49,7 @@ def positive_real(num, den, n_grid=4000, tol=1e-12):
             mult = np.sum(np.abs(poles - pole) < 1e-6)
             if mult > 1:
                 return False, f'multiple pole {pole:.4g} on the unit circle'
-            other = np.poly(np.delete(poles, np.argmin(np.abs(poles - pole))))
+            other = np.atleast_1d(np.poly(np.delete(poles, np.argmin(np.abs(poles - pole)))))
             residue = np.polyval(num, pole) / (den[0] * np.polyval(other, pole))
             if residue.real <= 0 or abs(residue.imag) > 1e-9:
                 return False, f'residue {residue:.4g} at the pole {pole:.4g} is not positive'
@@ -102,6 +102,9 @@ class VisualIlcConfig:
     learn_depth: bool = True
     learning: bool = True
     det_min: float = 1e-9                 # |det J| below this stops the trial
+    learning_shift: int = 0               # remedy: store W from s_D(k + shift) (0: the paper)
+    q_cutoff: float = 0.0                 # remedy: zero-phase low-pass of u_l, Hz (0: off)
+    depth_leak: float = 0.0               # remedy: pull P-hat back to the prior, per trial
 
     def validate(self):
         """Raise :class:`IlcConfigError` naming the first invalid setting."""
@@ -121,6 +124,14 @@ class VisualIlcConfig:
             raise IlcConfigError(f'kernel: {why}')
         if not self.delta_max >= 0 or not self.det_min >= 0:
             raise IlcConfigError('delta_max and det_min must be >= 0')
+        if int(self.learning_shift) != self.learning_shift or self.learning_shift < 0:
+            raise IlcConfigError(f'learning_shift must be an integer >= 0; got '
+                                 f'{self.learning_shift}')
+        if not 0.0 <= self.depth_leak < 1.0:
+            raise IlcConfigError(f'depth_leak must be in [0, 1); got {self.depth_leak}')
+        if not self.q_cutoff >= 0 or self.q_cutoff >= 0.5 / self.dt:
+            raise IlcConfigError(f'q_cutoff must be in [0, {0.5 / self.dt}) Hz (0 = off); got '
+                                 f'{self.q_cutoff}')
         return self
 
 
@@ -137,6 +148,17 @@ class VisualTrialRecord:
     completed: bool = True
     stop_reason: str = ''
     extra: dict = field(default_factory=dict)
+
+
+def zero_phase_lowpass(x, cutoff, dt):
+    """First-order low-pass run forward then backward along axis 0 (no phase lag)."""
+    alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff * dt)
+    y = np.array(x, dtype=float)
+    for rng in (range(1, len(y)), range(len(y) - 2, -1, -1)):
+        step = 1 if rng.step == 1 else -1
+        for k in rng:
+            y[k] = y[k - step] + alpha * (y[k] - y[k - step])
+    return y
 
 
 class SingularJacobian(IlcValueError):
@@ -244,7 +266,10 @@ class VisualLearningController:
         J = image_jacobian(xy, Z_hat)
         det = abs(np.linalg.det(J))
         b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
-        if not np.isfinite(det) or det < cfg.det_min or np.any(inv_Z <= 0):
+        if np.any(inv_Z <= 0):
+            raise SingularJacobian(f'estimated depth not positive (1/Z = {inv_Z.tolist()}) at '
+                                   f't = {self.t[k]:.2f} s (sample {k})')
+        if not np.isfinite(det) or det < cfg.det_min:
             raise SingularJacobian(f'|det J-hat| = {det:.3g} < {cfg.det_min:.3g} at t = '
                                    f'{self.t[k]:.2f} s (sample {k})')
         twist_prime = np.linalg.solve(J, u_l + u_f)
@@ -263,7 +288,22 @@ class VisualLearningController:
                                 b['depth_est'], completed=done, stop_reason=reason)
         if done:
             if self.cfg.learning:
-                self.u_l, self.W, self.P_hat = b['u_l'], b['W'], b['P_hat']
+                u_l, W = b['u_l'], b['W']
+                cfg = self.cfg
+                if cfg.learning_shift:
+                    # Remedy: the twist held over sample k shows in the error at k + shift.
+                    sd = b['s_delta']
+                    shifted = np.concatenate((sd[cfg.learning_shift:],
+                                              np.repeat(sd[-1:], cfg.learning_shift, axis=0)))
+                    W = (cfg.a * self.W + (1 - cfg.a) * shifted if cfg.kernel == 'lowpass'
+                         else shifted)
+                    u_l = self.u_l + cfg.gain * W
+                if cfg.q_cutoff > 0:
+                    u_l = zero_phase_lowpass(u_l, cfg.q_cutoff, cfg.dt)
+                P_hat = b['P_hat']
+                if cfg.depth_leak > 0:
+                    P_hat = P_hat - cfg.depth_leak * (P_hat - self.prior[None])
+                self.u_l, self.W, self.P_hat = u_l, W, P_hat
                 self.s_prev = b['s_delta']
             self.iteration += 1
         self._k = None
