@@ -13,7 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = ('ilc_ros', 'ilc_ros.core', 'ilc_ros.core.errors', 'ilc_ros.core.puma560',
            'ilc_ros.core.trajectory', 'ilc_ros.core.plant', 'ilc_ros.core.laws',
            'ilc_ros.core.metrics', 'ilc_ros.core.memory', 'ilc_ros.core.batch',
-           'ilc_ros.core.convergence', 'ilc_ros.recording', 'ilc_ros.params')
+           'ilc_ros.core.convergence', 'ilc_ros.recording', 'ilc_ros.params',
+           'ilc_ros.core.camera', 'ilc_ros.core.tool_plant', 'ilc_ros.core.visual_ilc',
+           'ilc_ros.core.visual_batch', 'ilc_ros.core.render', 'ilc_ros.core.features')
 # Top-level packages that only a ROS client (or its generated messages) would bring in.
 ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'rosidl_parser', 'rpyutils',
                 'builtin_interfaces', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs',
