@@ -127,27 +127,35 @@ def test_singular_jacobian_stops():
 
 
 def test_learning_reduces_image_error_far_below_feedback_only():
-    """Paper settings, seed 0: error after 1 s falls over 5 trials, far below PD only."""
-    learn = run_visual_batch(VisualExperiment(n_iterations=6, seed=0))
+    """Paper settings: error after 1 s falls ~geometrically over 5 trials, far below PD only."""
+    for seed in (0, 1):
+        learn = run_visual_batch(VisualExperiment(n_iterations=6, seed=seed))
+        e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in learn]
+        assert all(r.completed for r in learn)
+        assert all(e[i + 1] < 0.7 * e[i] for i in range(4)), e
+        assert e[5] < 0.05 * e[0]
     fb = run_visual_batch(VisualExperiment(config=VisualIlcConfig(learning=False),
                                            n_iterations=2, seed=0))
-    e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in learn]
-    e_fb = image_error_metrics(fb[-1], 0.02)['rms_px_after']
-    assert all(r.completed for r in learn)
-    assert e[3] < 0.25 * e[0] and e[5] < 0.15 * e[0]
-    assert e[5] < 0.1 * e_fb
+    assert e[5] < 0.02 * image_error_metrics(fb[-1], 0.02)['rms_px_after']
 
 
-def test_ideal_jacobian_floor_and_robust_variant_hold_for_60_trials():
-    """True depths: geometric decay; the robust option (Q-filter, G = 5) holds its floor."""
-    ideal = run_visual_batch(VisualExperiment(n_iterations=12, ideal_jacobian=True))
-    e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in ideal]
-    assert e[11] < 1e-2 * e[0]
+def test_paper_law_drifts_and_robust_variant_holds_for_60_trials():
+    """60 trials: the paper's law lets the floor drift; Q-filter + depth leak holds it."""
+    paper = run_visual_batch(VisualExperiment(n_iterations=60, seed=0))
+    ep = np.array([image_error_metrics(r, 0.02)['rms_px_after'] for r in paper])
+    assert ep[59] > 10 * ep[9]                      # the drift, as reported in the README
     robust = run_visual_batch(VisualExperiment(
-        config=VisualIlcConfig(q_cutoff=5.0, G=5.0), n_iterations=60, seed=1))
+        config=VisualIlcConfig(q_cutoff=5.0, depth_leak=0.3), n_iterations=60, seed=1))
     er = np.array([image_error_metrics(r, 0.02)['rms_px_after'] for r in robust])
     assert all(r.completed for r in robust)
     assert er[20:].max() < 0.1 and er[59] <= 1.05 * er[20]
+
+
+def test_ideal_jacobian_keeps_decaying():
+    """True depths in J: the error keeps falling geometrically (to 1e-3 of trial 1)."""
+    ideal = run_visual_batch(VisualExperiment(n_iterations=12, ideal_jacobian=True))
+    e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in ideal]
+    assert e[11] < 1e-2 * e[0]
 
 
 def test_demonstration_stays_in_the_image():

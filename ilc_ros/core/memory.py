@@ -128,12 +128,12 @@ def _checksum(arrays):
     return h.hexdigest()
 
 
-def save_memory(memory, path):
-    """Write ``memory`` to ``path`` atomically (temp file, fsync, rename, fsync dir)."""
+def write_arrays_atomic(path, arrays):
+    """Write named arrays plus their SHA-256 to ``path`` atomically (temp, fsync, rename)."""
     path = os.path.abspath(path)
     directory = os.path.dirname(path)
     os.makedirs(directory, exist_ok=True)
-    arrays = _arrays_of(memory)
+    arrays = dict(arrays)
     arrays['checksum'] = np.array(_checksum(arrays))
     prefix = '.' + os.path.basename(path) + '.'
     for stale in os.listdir(directory):   # left by a writer killed mid-write
@@ -142,8 +142,7 @@ def save_memory(memory, path):
                 os.unlink(os.path.join(directory, stale))
             except OSError:
                 pass
-    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix='.tmp',
-                               dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix='.tmp', dir=directory)
     try:
         with os.fdopen(fd, 'wb') as f:
             np.savez(f, **arrays)
@@ -161,8 +160,11 @@ def save_memory(memory, path):
         os.close(dir_fd)
 
 
-def load_memory(path):
-    """Read a memory file; raises :class:`MemoryFileError` with the reason if it is unusable."""
+def read_arrays_checked(path, version=FORMAT_VERSION):
+    """Read arrays written by :func:`write_arrays_atomic`; MemoryFileError if unusable.
+
+    No pickles (``allow_pickle=False``), the format version and the checksum are checked.
+    """
     if not os.path.exists(path):
         raise MemoryFileError(f'memory file {path} does not exist')
     try:
@@ -173,13 +175,24 @@ def load_memory(path):
                               f'{type(exc).__name__}: {exc}') from None
     if 'checksum' not in arrays or 'format_version' not in arrays:
         raise MemoryFileError(f'memory file {path} is not an ilc_ros memory file')
-    version = arrays['format_version']
-    if version.shape != () or version.dtype.kind not in 'iu' or int(version) != FORMAT_VERSION:
-        raise MemoryFileError(f'memory file {path} has format {version.tolist()!r}; this '
-                              f'version reads format {FORMAT_VERSION}')
+    found = arrays['format_version']
+    if found.shape != () or found.dtype.kind not in 'iu' or int(found) != version:
+        raise MemoryFileError(f'memory file {path} has format {found.tolist()!r}; this '
+                              f'version reads format {version}')
     stored = str(arrays.pop('checksum'))
     if _checksum(arrays) != stored:
         raise MemoryFileError(f'memory file {path} is corrupt: checksum mismatch')
+    return arrays
+
+
+def save_memory(memory, path):
+    """Write ``memory`` to ``path`` atomically (temp file, fsync, rename, fsync dir)."""
+    write_arrays_atomic(path, _arrays_of(memory))
+
+
+def load_memory(path):
+    """Read a memory file; raises :class:`MemoryFileError` with the reason if it is unusable."""
+    arrays = read_arrays_checked(path)
     try:
         history = {name[len('history_'):]: arr for name, arr in arrays.items()
                    if name.startswith('history_')}

@@ -31,6 +31,14 @@ def teacher_pose(t, t_f=5.0):
     return R, p
 
 
+def trial_offset(seed, trial, bound):
+    """Return the random initial error of the tool origin in trial ``trial`` (m, (3,)).
+
+    Drawn from its own stream per (seed, trial), so a run repeats whatever trials aborted.
+    """
+    return np.random.default_rng([int(seed), int(trial)]).uniform(-bound, bound, 3)
+
+
 def record_demonstration(camera, points_t=TRUE_POINTS, t_f=5.0, dt=0.02):
     """Pixel trajectories (n_samples, 6) of P1, P2, P3 while the teacher moves the cube."""
     n = int(round(t_f / dt)) + 1
@@ -64,11 +72,10 @@ def run_visual_batch(exp, progress=None, demo=None):
     p_d = cam.normalize(demo.reshape(-1, 2)).reshape(-1, 6)
     ctrl = VisualLearningController(p_d, exp.config)
     plant = ToolPlant(exp.points_t)
-    rng = np.random.default_rng(exp.seed)
     R_start, p_start = teacher_pose(0.0, exp.t_f)
     records = []
     for trial in range(1, exp.n_iterations + 1):
-        offset = rng.uniform(-exp.initial_error, exp.initial_error, 3)
+        offset = trial_offset(exp.seed, trial, exp.initial_error)
         plant.reset(R_start, p_start + offset)
         ctrl.begin_trial()
         reason = ''

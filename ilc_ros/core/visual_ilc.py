@@ -105,6 +105,7 @@ class VisualIlcConfig:
     learning_shift: int = 0               # remedy: store W from s_D(k + shift) (0: the paper)
     q_cutoff: float = 0.0                 # remedy: zero-phase low-pass of u_l, Hz (0: off)
     depth_leak: float = 0.0               # remedy: pull P-hat back to the prior, per trial
+    depth_update: str = 'previous'        # trial i uses P-hat(t, i-1) ('current': P-hat(t, i))
 
     def validate(self):
         """Raise :class:`IlcConfigError` naming the first invalid setting."""
@@ -127,6 +128,9 @@ class VisualIlcConfig:
         if int(self.learning_shift) != self.learning_shift or self.learning_shift < 0:
             raise IlcConfigError(f'learning_shift must be an integer >= 0; got '
                                  f'{self.learning_shift}')
+        if self.depth_update not in ('current', 'previous'):
+            raise IlcConfigError(f'depth_update must be current or previous; got '
+                                 f'{self.depth_update!r}')
         if not 0.0 <= self.depth_leak < 1.0:
             raise IlcConfigError(f'depth_leak must be in [0, 1); got {self.depth_leak}')
         if not self.q_cutoff >= 0 or self.q_cutoff >= 0.5 / self.dt:
@@ -175,8 +179,9 @@ class VisualLearningController:
     config : VisualIlcConfig
     """
 
-    def __init__(self, p_d, config):
+    def __init__(self, p_d, config, reference=None):
         self.cfg = config.validate()
+        self.reference = reference      # the pixel-space Reference (identifies the experiment)
         self.p_d = np.array(p_d, dtype=float)
         n = self.p_d.shape[0]
         self.n_samples = n
@@ -188,6 +193,7 @@ class VisualLearningController:
         self.P_hat = np.repeat(box[None], n, axis=0)    # (n, 3, 3) estimates per sample
         self.iteration = 1
         self._k = None
+        self.missing_samples = 0
         t = np.arange(n) * config.dt
         if config.deadzone == 'exponential':
             self.eps = config.eps0 * np.exp(-config.Kd * t)
@@ -196,11 +202,42 @@ class VisualLearningController:
             self.eps = np.where(t <= T, config.eps0 * (t - T) ** 2 / T ** 2, 0.0)
         self.t = t
 
+    # ------------------------------------------------------------------ trial state
+    @property
+    def in_trial(self):
+        """Whether a trial is running."""
+        return self._k is not None
+
+    @property
+    def next_sample(self):
+        """Return the sample the running trial expects next (None outside a trial)."""
+        return self._k
+
+    @property
+    def trial_ended(self):
+        """Whether the last sample has been commanded."""
+        return self._k == self.n_samples
+
+    def abort_trial(self):
+        """Discard the running trial; nothing is learned."""
+        self._k = None
+
+    def reset(self):
+        """Forget what was learned (u_l = 0, W = 0, estimates = prior, iteration 1)."""
+        n = self.n_samples
+        self.u_l = np.zeros((n, 6))
+        self.W = np.zeros((n, 6))
+        self.s_prev = np.zeros((n, 6))
+        self.P_hat = np.repeat(self.prior[None], n, axis=0)
+        self.iteration = 1
+        self._k = None
+
     # ------------------------------------------------------------------ per sample
     def begin_trial(self):
         """Start a trial."""
         n = self.n_samples
         self._k = 0
+        self.missing_samples = 0
         self._buf = {'s': np.zeros((n, 6)), 's_delta': np.zeros((n, 6)),
                      'twist': np.zeros((n, 6)), 'det_J': np.zeros(n),
                      'depth_est': np.zeros((n, 3)), 'u_l': self.u_l.copy(),
@@ -214,7 +251,7 @@ class VisualLearningController:
             return s.copy()
         return s - eps * np.clip(s / eps, -1.0, 1.0)
 
-    def command(self, k, xy, R, p_origin, Z_true=None):
+    def command(self, k, xy, R, p_origin, Z_true=None, allow_gap=False):
         """Twist T (6,) for sample k from the measured normalized points ``xy`` (3, 2).
 
         ``R``, ``p_origin``: the tool pose in the camera frame (the paper's measured
@@ -223,7 +260,10 @@ class VisualLearningController:
         falls below ``det_min`` (the caller must stop commanding).
         """
         if k != self._k:
-            raise IlcValueError(f'sample {k} out of order: expected {self._k}')
+            if self._k is None:
+                raise IlcValueError('no trial is running')
+            if not (allow_gap and self._k < k < self.n_samples):
+                raise IlcValueError(f'sample {k} out of order: expected {self._k}')
         cfg, b = self.cfg, self._buf
         xy = np.asarray(xy, dtype=float).reshape(3, 2)
         s = self.p_d[k] - xy.reshape(6)
@@ -251,6 +291,7 @@ class VisualLearningController:
         g = np.array([s_d[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
                       + s_d[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2]) for j in range(3)])
         P_hat = self.P_hat[k].copy()
+        P_use = P_hat
         if cfg.learn_depth and cfg.learning:
             for j in range(3):
                 d = g[j] * Rz / Z_o ** 2
@@ -259,7 +300,11 @@ class VisualLearningController:
                 cand = np.where((cand > hi) & (d > 0), hi, cand)
                 cand = np.where((cand < lo) & (d < 0), lo, cand)
                 P_hat[j] = cand
-        inv_Z = 1.0 / Z_o - (P_hat @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
+            if cfg.depth_update == 'current':
+                P_use = P_hat
+            else:
+                P_use = self.P_hat[k]      # this trial uses what earlier trials learned
+        inv_Z = 1.0 / Z_o - (P_use @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
         Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
         if Z_true is not None:
             inv_Z = 1.0 / Z_hat
@@ -277,34 +322,51 @@ class VisualLearningController:
         b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
         b['twist'][k] = twist
         self._last_twist_prime = twist_prime
+        self.missing_samples += k - self._k
         self._k = k + 1
         return twist
 
-    def end_trial(self, completed=True, reason=''):
-        """Close the trial; learn from it only if ``completed`` (all samples commanded)."""
+    def close_trial(self):
+        """End the completed trial and return its record; nothing is learned yet."""
+        if not self.trial_ended or self.missing_samples:
+            raise IlcValueError(f'trial {self.iteration} is incomplete; it is not learned from')
         b = self._buf
-        done = completed and self._k == self.n_samples
         rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
-                                b['depth_est'], completed=done, stop_reason=reason)
-        if done:
-            if self.cfg.learning:
-                u_l, W = b['u_l'], b['W']
-                cfg = self.cfg
-                if cfg.learning_shift:
-                    # Remedy: the twist held over sample k shows in the error at k + shift.
-                    sd = b['s_delta']
-                    shifted = np.concatenate((sd[cfg.learning_shift:],
-                                              np.repeat(sd[-1:], cfg.learning_shift, axis=0)))
-                    W = (cfg.a * self.W + (1 - cfg.a) * shifted if cfg.kernel == 'lowpass'
-                         else shifted)
-                    u_l = self.u_l + cfg.gain * W
-                if cfg.q_cutoff > 0:
-                    u_l = zero_phase_lowpass(u_l, cfg.q_cutoff, cfg.dt)
-                P_hat = b['P_hat']
-                if cfg.depth_leak > 0:
-                    P_hat = P_hat - cfg.depth_leak * (P_hat - self.prior[None])
-                self.u_l, self.W, self.P_hat = u_l, W, P_hat
-                self.s_prev = b['s_delta']
-            self.iteration += 1
+                                b['depth_est'], completed=True)
+        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'])
+        self._k = None
+        return rec
+
+    def learn(self, record):
+        """Take over what a closed trial learned (with the remedy options applied)."""
+        cfg = self.cfg
+        if cfg.learning:
+            u_l, W = record.extra['u_l'], record.extra['W']
+            if cfg.learning_shift:
+                # Remedy: the twist held over sample k shows in the error at k + shift.
+                sd = record.s_delta
+                shifted = np.concatenate((sd[cfg.learning_shift:],
+                                          np.repeat(sd[-1:], cfg.learning_shift, axis=0)))
+                W = (cfg.a * self.W + (1 - cfg.a) * shifted if cfg.kernel == 'lowpass'
+                     else shifted)
+                u_l = self.u_l + cfg.gain * W
+            if cfg.q_cutoff > 0:
+                u_l = zero_phase_lowpass(u_l, cfg.q_cutoff, cfg.dt)
+            P_hat = record.extra['P_hat']
+            if cfg.depth_leak > 0:
+                P_hat = P_hat - cfg.depth_leak * (P_hat - self.prior[None])
+            self.u_l, self.W, self.P_hat = u_l, W, P_hat
+            self.s_prev = record.s_delta
+        self.iteration = record.iteration + 1
+
+    def end_trial(self, completed=True, reason=''):
+        """Close the trial and learn from it if ``completed`` (all samples commanded)."""
+        if completed and self.trial_ended and not self.missing_samples:
+            rec = self.close_trial()
+            self.learn(rec)
+            return rec
+        b = self._buf
+        rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
+                                b['depth_est'], completed=False, stop_reason=reason)
         self._k = None
         return rec
