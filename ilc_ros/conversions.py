@@ -243,3 +243,138 @@ def status_level(status):
     """Integer level of a DiagnosticStatus (its ``level`` is a one-byte bytes object)."""
     lvl = status.level
     return lvl[0] if isinstance(lvl, (bytes, bytearray)) else int(lvl)
+
+
+# ----------------------------------------------------------------------------- visual servoing
+
+def polygon_msg(ns, frame_id, pixels):
+    """geometry_msgs/PolygonStamped of feature points (pixel u, v in x, y; z = 0)."""
+    from geometry_msgs.msg import Point32, PolygonStamped
+    msg = PolygonStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    msg.polygon.points = [Point32(x=float(u), y=float(v), z=0.0)
+                          for u, v in np.asarray(pixels, dtype=float).reshape(-1, 2)]
+    return msg
+
+
+def parse_polygon(msg, n_points=3, what='features'):
+    """Return ``(stamp_ns, pixels (n, 2))``; checks count and finiteness."""
+    pts = msg.polygon.points
+    if len(pts) != n_points:
+        raise IlcDimensionError(f'{what}: {len(pts)} points, expected {n_points} (P1, P2, P3)')
+    px = np.array([[p.x, p.y] for p in pts], dtype=float)
+    if not np.all(np.isfinite(px)):
+        raise IlcValueError(f'{what}: a point is NaN or Inf: {px.tolist()}')
+    return stamp_ns(msg.header.stamp), px
+
+
+def pose_msg(ns, frame_id, R, p):
+    """geometry_msgs/PoseStamped from a rotation matrix and a position (m)."""
+    import cv2
+    from geometry_msgs.msg import PoseStamped
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=float))
+    angle = float(np.linalg.norm(rvec))
+    axis = rvec.reshape(3) / angle if angle > 1e-12 else np.array([1.0, 0.0, 0.0])
+    w, xyz = np.cos(angle / 2), axis * np.sin(angle / 2)
+    o = msg.pose.orientation
+    o.w, o.x, o.y, o.z = float(w), float(xyz[0]), float(xyz[1]), float(xyz[2])
+    pos = msg.pose.position
+    pos.x, pos.y, pos.z = (float(v) for v in p)
+    return msg
+
+
+def parse_pose(msg, what='tool pose'):
+    """Return ``(stamp_ns, R (3, 3), p (3,))`` of a PoseStamped; checks it is finite, unit."""
+    o, pos = msg.pose.orientation, msg.pose.position
+    q = np.array([o.w, o.x, o.y, o.z], dtype=float)
+    p = np.array([pos.x, pos.y, pos.z], dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))):
+        raise IlcValueError(f'{what}: NaN or Inf in the pose')
+    n = np.linalg.norm(q)
+    if abs(n - 1.0) > 1e-3:
+        raise IlcValueError(f'{what}: quaternion norm {n:.4g} is not 1')
+    w, x, y, z = q / n
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return stamp_ns(msg.header.stamp), R, p
+
+
+def twist_msg(ns, frame_id, twist):
+    """geometry_msgs/TwistStamped [V, omega] (m/s, rad/s) in ``frame_id``."""
+    from geometry_msgs.msg import TwistStamped
+    msg = TwistStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    t = np.asarray(twist, dtype=float)
+    lin, ang = msg.twist.linear, msg.twist.angular
+    lin.x, lin.y, lin.z = float(t[0]), float(t[1]), float(t[2])
+    ang.x, ang.y, ang.z = float(t[3]), float(t[4]), float(t[5])
+    return msg
+
+
+def parse_twist(msg, frame_id, what='twist'):
+    """Return ``(stamp_ns, twist (6,))``; the frame must be ``frame_id`` and values finite."""
+    if msg.header.frame_id != frame_id:
+        raise IlcValueError(f'{what}: frame_id {msg.header.frame_id!r}, expected {frame_id!r}')
+    lin, ang = msg.twist.linear, msg.twist.angular
+    t = np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise IlcValueError(f'{what}: NaN or Inf: {t.tolist()}')
+    return stamp_ns(msg.header.stamp), t
+
+
+def camera_info_msg(ns, frame_id, camera):
+    """sensor_msgs/CameraInfo of a :class:`~ilc_ros.core.camera.PinholeCamera`."""
+    from sensor_msgs.msg import CameraInfo
+    msg = CameraInfo()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    msg.width, msg.height = int(camera.width), int(camera.height)
+    msg.distortion_model = 'plumb_bob'
+    msg.d = [float(x) for x in camera.distortion]
+    msg.k = [float(x) for x in camera.K.reshape(-1)]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    P = np.zeros((3, 4))
+    P[:, :3] = camera.K
+    msg.p = [float(x) for x in P.reshape(-1)]
+    return msg
+
+
+def parse_camera_info(msg):
+    """Return a :class:`~ilc_ros.core.camera.PinholeCamera` from a CameraInfo."""
+    from ilc_ros.core.camera import PinholeCamera
+    K = np.asarray(msg.k, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise IlcValueError(f'camera_info: invalid intrinsics {K.tolist()}')
+    d = list(msg.d) + [0.0] * (5 - len(msg.d))
+    return PinholeCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], int(msg.width), int(msg.height),
+                         tuple(float(x) for x in d[:5]))
+
+
+def image_msg(ns, frame_id, image_bgr):
+    """sensor_msgs/Image (bgr8) of an (H, W, 3) uint8 array."""
+    from sensor_msgs.msg import Image
+    msg = Image()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = image_bgr.shape[:2]
+    msg.encoding = 'bgr8'
+    msg.step = int(image_bgr.shape[1] * 3)
+    msg.data = np.ascontiguousarray(image_bgr, dtype=np.uint8).tobytes()
+    return msg
+
+
+def parse_image(msg):
+    """Return ``(stamp_ns, (H, W, 3) uint8 BGR array)`` of a bgr8/rgb8 Image."""
+    if msg.encoding not in ('bgr8', 'rgb8'):
+        raise IlcValueError(f'image: encoding {msg.encoding!r} not supported (bgr8, rgb8)')
+    arr = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if arr.size != msg.height * msg.step or msg.step < msg.width * 3:
+        raise IlcDimensionError(f'image: {arr.size} bytes for {msg.height} rows of {msg.step}')
+    img = arr.reshape(msg.height, msg.step)[:, :msg.width * 3].reshape(msg.height, msg.width, 3)
+    return stamp_ns(msg.header.stamp), img[:, :, ::-1] if msg.encoding == 'rgb8' else img

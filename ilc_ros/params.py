@@ -82,32 +82,40 @@ _N = len(JOINT_NAMES)
 _JOINTS = ParamSpec('joint_names', list(JOINT_NAMES),
                     'Names of the simulated joints, in model order.', read_only=True)
 
+
+def trial_params(t_f, dt, n_trials, state_topic, command_topic):
+    """Return the timing and trial-flow parameters every plant simulator has."""
+    return (
+        ParamSpec('t_f', t_f, 'Trial duration t_f (s); a whole number of samples dt.',
+                  low=0.0, open_low=True, high=3600.0),
+        ParamSpec('dt', dt, 'Sample (servo) period (s): the command is held over each sample.',
+                  low=0.0, open_low=True, high=1.0),
+        ParamSpec('mode', 'lockstep',
+                  'lockstep: step when the command for the current sample arrives; realtime: '
+                  'step on a wall timer at dt, holding the latest command.',
+                  choices=('lockstep', 'realtime')),
+        ParamSpec('command_timeout', 2.0,
+                  'Lockstep: seconds (wall) to wait for a command before aborting the trial.',
+                  low=0.0, open_low=True, high=3600.0),
+        ParamSpec('n_trials', n_trials, 'Trials to run, then stop (0: run until stopped).',
+                  low=0, high=1000000),
+        ParamSpec('exit_when_done', False, 'Shut the node down after the last trial.'),
+        ParamSpec('min_subscribers', 1,
+                  f'Wait until {state_topic} has this many subscribers and {command_topic} a '
+                  'publisher before the first trial.', low=0, high=100),
+        ParamSpec('startup_timeout', 60.0,
+                  'Seconds (wall) to wait for subscribers before starting anyway (0: forever).',
+                  low=0.0, high=3600.0),
+    )
+
+
 PLANT_PARAMS = (
     _JOINTS,
     ParamSpec('trajectory', 'kuc1991', 'Desired trajectory (section IV of Kuc, Nam, Lee).',
               choices=('kuc1991',)),
-    ParamSpec('t_f', 6.0, 'Trial duration t_f (s); a whole number of samples dt.',
-              low=0.0, open_low=True, high=3600.0),
-    ParamSpec('dt', 0.005, 'Sample time (s): the command is held (ZOH) over each sample.',
-              low=0.0, open_low=True, high=1.0),
+    *trial_params(6.0, 0.005, 80, '/joint_states', '/joint_commands'),
     ParamSpec('substeps', 1, 'RK4 steps per sample period (1 as in the paper).',
               low=1, high=10000),
-    ParamSpec('mode', 'lockstep',
-              'lockstep: step when the command for the current sample arrives; realtime: step '
-              'on a wall timer at dt, holding the latest command.',
-              choices=('lockstep', 'realtime')),
-    ParamSpec('command_timeout', 2.0,
-              'Lockstep: seconds (wall) to wait for a command before aborting the trial.',
-              low=0.0, open_low=True, high=3600.0),
-    ParamSpec('n_trials', 80, 'Trials to run, then stop (0: run until stopped).',
-              low=0, high=1000000),
-    ParamSpec('exit_when_done', False, 'Shut the node down after the last trial.'),
-    ParamSpec('min_subscribers', 1,
-              'Wait until /joint_states has this many subscribers and /joint_commands a '
-              'publisher before the first trial.', low=0, high=100),
-    ParamSpec('startup_timeout', 60.0,
-              'Seconds (wall) to wait for subscribers before starting anyway (0: forever).',
-              low=0.0, high=3600.0),
     ParamSpec('payload_mass', 5.0, 'Payload (kg), a point mass at the wrist centre.',
               low=0.0, high=100.0),
     ParamSpec('payload_first_trial', 51, 'First trial with the payload (0: never).',
@@ -123,6 +131,85 @@ PLANT_PARAMS = (
     ParamSpec('torque_limits', list(PUMA560_KUC.torque_limits),
               'Actuator torque limits (N m), enforced on every command.', read_only=True,
               length=_N, positive_elements=True),
+)
+
+VISUAL_NAMES = ('p1_u', 'p1_v', 'p2_u', 'p2_v', 'p3_u', 'p3_v')
+_TRUE_POINTS = [0.12, 0.07, 0.01, 0.075, 0.02, 0.13, 0.03, 0.11, 0.08]
+_PRIOR = [0.1, 0.1, 0.0, 0.1, 0.0, 0.1, 0.0, 0.1, 0.1]
+
+VISUAL_PLANT_PARAMS = trial_params(5.0, 0.02, 10, '/camera/features',
+                                   '/servo_node/delta_twist_cmds') + (
+    ParamSpec('camera_frame', 'camera', 'Frame id of the static camera (twists must use it).',
+              read_only=True),
+    ParamSpec('focal_mm', 16.0, 'Lens focal length (mm).', low=0.0, open_low=True, high=1000.0),
+    ParamSpec('pixel_um', 10.0, 'Pixel pitch (um).', low=0.0, open_low=True, high=1000.0),
+    ParamSpec('image_width', 640, 'Image width (px).', low=16, high=10000),
+    ParamSpec('image_height', 480, 'Image height (px).', low=16, high=10000),
+    ParamSpec('distortion', [0.0] * 5, 'Lens distortion k1, k2, p1, p2, k3 (OpenCV).',
+              length=5),
+    ParamSpec('points_t', list(_TRUE_POINTS),
+              'True P1, P2, P3 in the tool frame (m), 9 values (unknown to the controller).',
+              length=9),
+    ParamSpec('initial_error', 0.05,
+              'Random initial error of the tool origin, +- m per axis, per trial.', low=0.0,
+              high=1.0),
+    ParamSpec('seed', 0, 'Seed of the initial errors (each trial draws from (seed, trial)).',
+              low=0, high=2 ** 31 - 1),
+    ParamSpec('substeps', 10, 'SE(3) integration steps per servo period.', low=1, high=10000),
+    ParamSpec('max_speed', [2.0, 6.0], 'Limits on |V| (m/s) and |omega| (rad/s).', length=2,
+              positive_elements=True),
+    ParamSpec('publish_features', True,
+              'Publish the exact projections on /camera/features (false: let the extractor).'),
+    ParamSpec('publish_image', False, 'Publish the rendered camera image on /camera/image_raw.'),
+    ParamSpec('image_noise', 0.0, 'Gaussian pixel noise of the rendered image (grey levels).',
+              low=0.0, high=100.0),
+    ParamSpec('demonstration_bag', '',
+              'Bag recorded by ilc_teach whose /camera/features is the taught trajectory '
+              "('': the built-in teacher's demonstration)."),
+)
+
+VISUAL_CONTROLLER_PARAMS = (
+    ParamSpec('camera_frame', 'camera', 'Frame id of the static camera.', read_only=True),
+    ParamSpec('Kd', 10.0, 'Feedback gain K_d (1/s).', low=0.0, open_low=True, high=1000.0),
+    ParamSpec('gain', 10.0, 'Learning gain F of (13) ("F = diag[10]").', low=0.0,
+              open_low=True, high=1000.0),
+    ParamSpec('kernel', 'lowpass', 'Learning kernel: lowpass (13) or p (P-type).',
+              choices=('lowpass', 'p')),
+    ParamSpec('a', 0.2, 'Low-pass coefficient a; F(z) must be positive real: 0 < a < 1/3.',
+              low=0.0, open_low=True, high=1.0),
+    ParamSpec('learning_error', 'current',
+              'Error learned from: current trial (13) or previous trial (12).',
+              choices=('current', 'previous')),
+    ParamSpec('deadzone', 'exponential', 'Deadzone width: exponential (19-21) or quadratic '
+              '(16-17).', choices=('exponential', 'quadratic')),
+    ParamSpec('eps0', 0.12, 'Initial deadzone width (normalized image units).', low=0.0,
+              open_low=True, high=10.0),
+    ParamSpec('T_quadratic', 1.0, 'Run-up time T of the quadratic deadzone (s).', low=0.0,
+              open_low=True, high=100.0),
+    ParamSpec('delta_max', 0.001, '|delta|_max of Theorem 2.', low=0.0, high=1.0),
+    ParamSpec('G', 50.0, 'Depth-learning gain G_jm.', low=0.0, open_low=True, high=1e6),
+    ParamSpec('prior', list(_PRIOR), 'Prior (28) of P1, P2, P3 in the tool frame (m).',
+              length=9),
+    ParamSpec('box', 0.05, 'Bound Delta of the prior box (m).', low=0.0, open_low=True,
+              high=10.0),
+    ParamSpec('learn_depth', True, 'Learn the feature points (false: the prior depths).'),
+    ParamSpec('learning_enabled', True, 'Learn after each trial (false: feedback only).'),
+    ParamSpec('det_min', 1e-9, 'Stop commanding when |det J-hat| falls below this.', low=0.0,
+              high=1e6),
+    ParamSpec('q_cutoff', 0.0, 'Remedy: zero-phase low-pass of u_l after each trial, Hz '
+              "(0: the paper's law).", low=0.0, high=1000.0),
+    ParamSpec('depth_leak', 0.0, 'Remedy: pull the estimates back to the prior by this '
+              "fraction per trial (0: the paper's law).", low=0.0, high=0.999),
+    ParamSpec('depth_update', 'previous',
+              'Depths used in trial i: learned up to trial i-1 (previous) or including the '
+              'current sample (current).', choices=('previous', 'current')),
+    ParamSpec('memory_path', '', 'Memory file (.npz); empty: keep the memory in RAM only.'),
+    ParamSpec('memory_mode', 'auto',
+              'auto: resume from memory_path if it exists; resume: it must exist; new: it '
+              'must not exist.', choices=('auto', 'resume', 'new'), read_only=True),
+    ParamSpec('pending_timeout', 5.0,
+              "Seconds (wall) a sample waits for its trial's reference or status.",
+              low=0.0, open_low=True, high=3600.0),
 )
 
 CONTROLLER_PARAMS = (

@@ -118,6 +118,14 @@ class TrialControllerNode(Node):
     def after_setup(self):
         """Run once the controller exists (e.g. report convergence conditions)."""
 
+    def ready_for_trials(self):
+        """Whether everything needed before the first trial has arrived (e.g. camera info)."""
+        return True
+
+    def stop_command(self):
+        """Return the command answering samples of a trial that ``compute`` stopped."""
+        raise NotImplementedError
+
     # ---------------------------------------------------------------- memory
     def _open_memory(self):
         path, mode = self.params['memory_path'], self.params['memory_mode']
@@ -254,8 +262,9 @@ class TrialControllerNode(Node):
                 status = self.statuses.get(self.trial['start_ns'])
                 if status is not None and status[0] != OK:
                     self._discard(f'the plant aborted it ({status[1]})')
-            if self.pending_refs and (self.trial is None or not self.ctrl.in_trial
-                                      or self.pending_refs[0][0] > self.trial['end_ns']):
+            if self.pending_refs and self.ready_for_trials() and (
+                    self.trial is None or not self.ctrl.in_trial
+                    or self.pending_refs[0][0] > self.trial['end_ns']):
                 if not self._activate(*self.pending_refs.popleft()):
                     return
                 continue
@@ -293,6 +302,10 @@ class TrialControllerNode(Node):
                 and self.awaiting is None and not self.pending_states:
             self._process(stamp, sample)
             self._pump()
+            return
+        if self._stopped and self.trial is not None \
+                and self.trial['start_ns'] <= stamp <= self.trial['end_ns']:
+            self.publish_command(stamp, self.stop_command())     # stay stopped, no learning
             return
         if self.trial is not None and stamp <= self.trial['end_ns']:
             self._reject(f'stamp {stamp} ns is outside the current trial '
@@ -339,7 +352,10 @@ class TrialControllerNode(Node):
         except StopTrial as exc:
             self.get_logger().error(f'iteration {self.ctrl.iteration}: {exc}; commanding '
                                     'stopped for the rest of this trial')
+            self.publish_command(stamp, self.stop_command())
             self._discard(str(exc))
+            self._stopped = True
+            self.last_stop = str(exc)
             return
         except IlcError as exc:
             self._reject(str(exc))

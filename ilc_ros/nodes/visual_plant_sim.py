@@ -1,0 +1,156 @@
+"""visual_plant_sim: the tool frame holding the cube, seen by a static camera (Jiang-Unbehauen).
+
+Node name ``plant_sim`` (the plant's role); the trial protocol is the foundation's
+(:class:`~ilc_ros.nodes.trial_plant.TrialPlantNode`).
+
+Publishes
+    /clock; /ilc/reference (trajectory_msgs/JointTrajectory, names p1_u .. p3_v, positions in
+        pixels: the taught image trajectories), /ilc/trial_status.
+    /camera/camera_info (sensor_msgs/CameraInfo, transient local).
+    /camera/features (geometry_msgs/PolygonStamped): pixel u, v of P1, P2, P3 in x, y
+        (if publish_features; else run feature_extractor on the images).
+    /tool_pose (geometry_msgs/PoseStamped): the tool frame in the camera frame.
+    /camera/image_raw (sensor_msgs/Image, bgr8), if publish_image.
+Subscribes
+    /servo_node/delta_twist_cmds (geometry_msgs/TwistStamped, frame_id = camera_frame): the
+        twist [V, omega] of the tool frame, held over the servo period; a twist with NaN/Inf or
+        another frame aborts the trial.
+A feature point leaving the image aborts the trial (never a made-up feature).
+ROS parameters
+    :data:`ilc_ros.params.VISUAL_PLANT_PARAMS` (config/visual_servo_jiang.yaml).
+"""
+
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+
+from ilc_ros import conversions as conv
+from ilc_ros import qos
+from ilc_ros.core.camera import PinholeCamera
+from ilc_ros.core.errors import IlcError, IlcValueError
+from ilc_ros.core.tool_plant import ToolPlant
+from ilc_ros.core.trajectory import Reference
+from ilc_ros.core.visual_batch import record_demonstration, teacher_pose, trial_offset
+from ilc_ros.nodes.common import run
+from ilc_ros.nodes.trial_plant import TrialPlantNode
+from ilc_ros.params import VISUAL_NAMES, VISUAL_PLANT_PARAMS
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def demonstration_from_bag(path, n_samples):
+    """Read the taught pixel trajectories (n_samples, 6) from a bag's /camera/features."""
+    from ilc_ros.recording import open_bag
+    rows = [np.array([[p.x, p.y] for p in msg.polygon.points], float).reshape(-1)
+            for topic, _, _, msg in open_bag(path).messages(['/camera/features'])]
+    if len(rows) < n_samples:
+        raise IlcValueError(f'{path}: {len(rows)} feature samples, the trial needs {n_samples}')
+    demo = np.array(rows[:n_samples])
+    if demo.shape[1] != 6 or not np.all(np.isfinite(demo)):
+        raise IlcValueError(f'{path}: features are not 3 finite points per sample')
+    return demo
+
+
+class VisualPlantNode(TrialPlantNode):
+    """The camera + tool scenario; see the module docstring."""
+
+    NODE_NAME = 'plant_sim'
+    PARAMS = VISUAL_PLANT_PARAMS
+    STATE_TOPIC = '/camera/features'
+    COMMAND_TOPIC = '/servo_node/delta_twist_cmds'
+    COMMAND_TYPE = TwistStamped
+    HARDWARE_ID = 'camera_tool'
+
+    def create_publishers(self):
+        """Create the camera, feature, pose and image publishers."""
+        self.frame = self.params['camera_frame']
+        self.pub_info = self.create_publisher(CameraInfo, '/camera/camera_info', LATCHED)
+        self.pub_features = self.create_publisher(PolygonStamped, '/camera/features',
+                                                  qos.STREAM)
+        self.pub_pose = self.create_publisher(PoseStamped, '/tool_pose', qos.STREAM)
+        self.pub_image = self.create_publisher(Image, '/camera/image_raw', qos.REFERENCE)
+
+    def configure(self, p):
+        """Build the camera, the tool, and the taught trajectory (the reference)."""
+        self.camera = PinholeCamera.from_lens(p['focal_mm'], p['pixel_um'], p['image_width'],
+                                              p['image_height'], tuple(p['distortion']))
+        self.tool = ToolPlant(np.reshape(p['points_t'], (3, 3)), tuple(p['max_speed']),
+                              p['substeps'])
+        n = int(round(p['t_f'] / p['dt'])) + 1
+        if p['demonstration_bag']:
+            demo = demonstration_from_bag(p['demonstration_bag'], n)
+        else:
+            demo = record_demonstration(self.camera, self.tool.points_t, p['t_f'], p['dt'])
+        self.reference = Reference(dt=p['dt'], q=demo, dq=np.gradient(demo, p['dt'], axis=0),
+                                   ddq=np.zeros_like(demo))
+        self.ref_msg = None
+        self.pub_info.publish(conv.camera_info_msg(0, self.frame, self.camera))
+        self._render = None
+        if p['publish_image']:
+            from ilc_ros.core.render import render_cube
+            self._render = render_cube
+            self._rng = np.random.default_rng(p['seed'])
+
+    def reset_trial(self, trial):
+        """Start the tool at the teacher's initial pose plus the trial's random offset."""
+        p = self._config
+        R0, p0 = teacher_pose(0.0, p['t_f'])
+        self.offset = trial_offset(p['seed'], trial, p['initial_error'])
+        self.tool.reset(R0, p0 + self.offset)
+        self._check_visible()
+
+    def _check_visible(self):
+        px = self.camera.project(self.tool.feature_points())
+        inside = self.camera.in_image(px)
+        if not np.all(inside):
+            gone = [f'P{j + 1}' for j in np.nonzero(~inside)[0]]
+            raise IlcValueError(f'feature point {", ".join(gone)} left the image')
+        self._pixels = px
+
+    def reference_msg(self, start_ns):
+        """Return the (cached) reference message stamped ``start_ns``."""
+        if self.ref_msg is None:
+            self.ref_msg = conv.reference_msg(start_ns, VISUAL_NAMES, self.reference)
+        self.ref_msg.header.stamp = conv.to_time(start_ns)
+        return self.ref_msg
+
+    def publish_state(self, ns):
+        """Publish the features, the tool pose and (optionally) the image of this sample."""
+        if self._config['publish_features']:
+            self.pub_features.publish(conv.polygon_msg(ns, self.frame, self._pixels))
+        self.pub_pose.publish(conv.pose_msg(ns, self.frame, self.tool.R, self.tool.p))
+        if self._render is not None:
+            img = self._render(self.camera, self.tool.R, self.tool.p, self.tool.points_t,
+                               noise_sigma=self._config['image_noise'], rng=self._rng)
+            self.pub_image.publish(conv.image_msg(ns, self.frame, img))
+
+    def parse_command(self, msg):
+        """Check a twist (frame, finite); return its stamp and [V, omega]."""
+        return conv.parse_twist(msg, self.frame, 'twist command')
+
+    def apply_command(self, twist):
+        """Move the tool with the twist over one servo period; abort if a point leaves."""
+        try:
+            self.tool.step(twist, self._config['dt'])
+            self._check_visible()
+        except IlcError as exc:
+            raise IlcValueError(f'{exc} at sample {self.k + 1}') from None
+
+    def zero_command(self):
+        """Return the zero twist."""
+        return np.zeros(6)
+
+    def trial_values(self):
+        """Return the trial's initial offset."""
+        return {'initial_offset': np.asarray(getattr(self, 'offset', np.zeros(3))).tolist()}
+
+
+def main(args=None):
+    """Console script ``visual_plant_sim``."""
+    return run(VisualPlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
