@@ -14,6 +14,10 @@ EXECUTABLES = {
     'ilc_experiment': 'ilc_ros.experiment:main',
     'ilc_analyze': 'ilc_ros.analysis:main',
     'ilc_replay': 'ilc_ros.replay:main',
+    'visual_plant_sim': 'ilc_ros.nodes.visual_plant_sim:main',
+    'visual_ilc_controller': 'ilc_ros.nodes.visual_ilc_controller:main',
+    'ilc_visual_experiment': 'ilc_ros.visual_experiment:main',
+    'ilc_visual_analyze': 'ilc_ros.visual_analysis:main',
 }
 
 

@@ -41,9 +41,15 @@ def ros_value(v):
     return str(v)
 
 
-def node_command(node, params_file, overrides):
-    """Build the argv of a node process."""
-    cmd = [sys.executable, '-m', f'ilc_ros.nodes.{node}', '--ros-args',
+SCENARIOS = {
+    'kuc': {'plant_sim': 'plant_sim', 'ilc_controller': 'ilc_controller'},
+    'visual': {'plant_sim': 'visual_plant_sim', 'ilc_controller': 'visual_ilc_controller'},
+}
+
+
+def node_command(node, params_file, overrides, scenario='kuc'):
+    """Build the argv of a node process (``node`` is the role: plant_sim or ilc_controller)."""
+    cmd = [sys.executable, '-m', f'ilc_ros.nodes.{SCENARIOS[scenario][node]}', '--ros-args',
            '--params-file', params_file]
     for k, v in overrides.items():
         cmd += ['-p', f'{k}:={ros_value(v)}']
@@ -85,12 +91,16 @@ class Progress:
 
     def on_metrics(self, values):
         self.last = values
-        if self.bar is not None:
+        if self.bar is None:
+            return
+        if 'rms_e' in values:
             e = ' '.join(f'{x:.2e}' for x in values['rms_e'])
             de = ' '.join(f'{x:.2e}' for x in values['rms_de'])
-            self.bar.set_postfix_str(f'it {values["iteration"]}: rms e [{e}] rad, '
-                                     f'rms de [{de}] rad/s' + (
-                                         f', {self.aborted} aborted' if self.aborted else ''))
+            text = f'it {values["iteration"]}: rms e [{e}] rad, rms de [{de}] rad/s'
+        else:
+            text = (f'it {values["iteration"]}: image error after 1 s '
+                    f'{values["rms_px_after"]:.3g} px, min |det J| {values["min_det"]:.2g}')
+        self.bar.set_postfix_str(text + (f', {self.aborted} aborted' if self.aborted else ''))
 
     def close(self):
         if self.bar is not None:
@@ -98,7 +108,8 @@ class Progress:
 
 
 def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
-                   domain_id, progress=True, timeout_per_trial=60.0, log=print):
+                   domain_id, progress=True, timeout_per_trial=60.0, log=print,
+                   scenario='kuc'):
     """Run plant and controller processes, record the bag; returns (bag_path, run_status)."""
     import rclpy
     from rclpy.parameter import Parameter
@@ -153,9 +164,9 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
                      'ilc_controller': controller_overrides}
         for node in ('ilc_controller', 'plant_sim'):
             logs[node] = open(os.path.join(bag_path, f'{node}.log'), 'w', encoding='utf-8')
-            procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]),
-                                           env=env, stdout=logs[node],
-                                           stderr=subprocess.STDOUT)
+            procs[node] = subprocess.Popen(
+                node_command(node, params_file, overrides[node], scenario), env=env,
+                stdout=logs[node], stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
         while True:

@@ -13,6 +13,7 @@ import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
 from rcl_interfaces.srv import GetParameters
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -22,7 +23,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import qos
 from ilc_ros.nodes.common import ParameterTable, run, steady_timer, use_sim_time
-from ilc_ros.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
+from ilc_ros.params import (CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS,
+                            VISUAL_CONTROLLER_PARAMS, VISUAL_PLANT_PARAMS)
 from ilc_ros.recording import BagWriter
 
 # topic -> (type name, message class, QoS)
@@ -36,8 +38,18 @@ TOPICS = {
     '/ilc/trial_status': ('diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray,
                           qos.PER_TRIAL),
     '/ilc/metrics': ('diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray, qos.PER_TRIAL),
+    # visual servoing (Jiang-Unbehauen)
+    '/camera/features': ('geometry_msgs/msg/PolygonStamped', PolygonStamped, qos.STREAM),
+    '/tool_pose': ('geometry_msgs/msg/PoseStamped', PoseStamped, qos.STREAM),
+    '/servo_node/delta_twist_cmds': ('geometry_msgs/msg/TwistStamped', TwistStamped,
+                                     qos.STREAM),
 }
-SETTINGS_OF = {'plant_sim': PLANT_PARAMS, 'ilc_controller': CONTROLLER_PARAMS}
+# Parameter names asked of each node (both scenarios; a name the node lacks comes back unset).
+SETTINGS_OF = {
+    'plant_sim': tuple({s.name: s for s in PLANT_PARAMS + VISUAL_PLANT_PARAMS}.values()),
+    'ilc_controller': tuple({s.name: s for s in CONTROLLER_PARAMS
+                             + VISUAL_CONTROLLER_PARAMS}.values()),
+}
 
 
 def default_bag_path(tag='ilc'):
@@ -125,7 +137,8 @@ class TrialRecorderNode(Node):
             self.get_logger().warning(f'could not read the settings of {node}: {exc}')
             return
         from rclpy.parameter import parameter_value_to_python
-        settings = {s.name: parameter_value_to_python(v) for s, v in zip(specs, values)}
+        settings = {s.name: parameter_value_to_python(v) for s, v in zip(specs, values)
+                    if v.type != 0}       # 0: PARAMETER_NOT_SET (the other scenario's name)
         self.writer.set_custom_data(f'{node}.parameters', json.dumps(settings))
         self._settings_pending.pop(node, None)
 

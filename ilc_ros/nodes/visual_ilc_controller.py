@@ -168,7 +168,8 @@ class VisualIlcControllerNode(TrialControllerNode):
         self.memory.take(self.ctrl, record, fig)
         values = {'iteration': record.iteration, 'start_ns': start_ns,
                   'learned': self.ctrl.cfg.learning, **fig,
-                  'commands_published': self.stats['commands']}
+                  'commands_published': self.stats['commands'],
+                  'det_J': np.round(record.det_J, 12).tolist()}
         self.pub_metrics.publish(conv.diagnostic_msg(start_ns, [
             (OK, 'ilc_controller/iteration', f'iteration {record.iteration}', 'ilc_controller',
              values)]))
