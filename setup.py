@@ -18,6 +18,7 @@ EXECUTABLES = {
     'visual_ilc_controller': 'ilc_ros.nodes.visual_ilc_controller:main',
     'ilc_visual_experiment': 'ilc_ros.visual_experiment:main',
     'ilc_visual_analyze': 'ilc_ros.visual_analysis:main',
+    'ilc_teach': 'ilc_ros.teach:main',
 }
 
 

@@ -244,3 +244,33 @@ def test_installed_layout_serves_ros2_run():
     out = subprocess.run([os.path.join(prefix, 'lib', 'ilc_ros', 'ilc_analyze'), '--help'],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and 'ilc_analyze' in out.stdout
+
+
+@pytest.mark.slow
+def test_teach_then_learn_visual_over_ros(tmp_path, domain_id):
+    """ilc_teach writes a demonstration bag; the visual run over ROS learns it, recorded."""
+    from ilc_ros.experiment import run_experiment
+    from ilc_ros.teach import record
+    from ilc_ros.visual_analysis import load_visual_bag
+    os.environ['PYTHONPATH'] = ROOT + os.pathsep + os.environ.get('PYTHONPATH', '')
+    demo, (mean_err, max_err) = record(str(tmp_path / 'teach'))
+    assert mean_err < 0.05 and max_err < 0.2
+    cfg = os.path.join(ROOT, 'config', 'visual_servo_jiang.yaml')
+    bag, status = run_experiment(cfg, str(tmp_path / 'vis'),
+                                 {'n_trials': 3, 'demonstration_bag': demo},
+                                 {'memory_path': str(tmp_path / 'vis_mem.npz')}, domain_id,
+                                 progress=False, scenario='visual')
+    assert status['complete'] == 3
+    data = load_visual_bag(bag)
+    errs = [t['metrics']['rms_px_after'] for t in data['trials']]
+    assert len(errs) == 3 and errs[2] < 0.5 * errs[0]
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    with AnyReader([Path(bag)]) as reader:
+        counts = {}
+        for conn, _, _ in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    assert counts['/camera/features'] == counts['/servo_node/delta_twist_cmds'] == 3 * 251
+    out = subprocess.run([sys.executable, '-m', 'ilc_ros.visual_analysis', demo],
+                         capture_output=True, text=True, timeout=60, env=env_for(99))
+    assert out.returncode == 2 and 'Traceback' not in out.stderr

@@ -1,0 +1,109 @@
+"""visual_plant_sim and visual_ilc_controller in-process (own Context and domain per test)."""
+
+import math
+
+from geometry_msgs.msg import PolygonStamped, TwistStamped
+import numpy as np
+from rclpy.parameter import Parameter
+
+from ilc_ros import conversions as conv
+from ilc_ros import qos
+from ilc_ros.core.visual_batch import image_error_metrics, run_visual_batch, VisualExperiment
+from ilc_ros.core.visual_memory import load_visual_memory
+from ilc_ros.nodes.visual_ilc_controller import VisualIlcControllerNode
+from ilc_ros.nodes.visual_plant_sim import VisualPlantNode
+
+
+def params(**kw):
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+def test_visual_lockstep_equals_batch_and_resumes(ros, tmp_path):
+    """4 trials over DDS equal the batch run (features travel as float32) and resume."""
+    mem = str(tmp_path / 'vis.npz')
+    plant = ros.add(VisualPlantNode(context=ros.context,
+                                    parameter_overrides=params(n_trials=4)))
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context,
+                                           parameter_overrides=params(memory_path=mem)))
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == 4, timeout=60)
+    batch = [image_error_metrics(r, 0.02)['rms_px_after']
+             for r in run_visual_batch(VisualExperiment(n_iterations=4))]
+    np.testing.assert_allclose(ctrl.memory.history['rms_px_after'], batch, rtol=1e-4)
+    assert plant.n_aborted == 0
+    saved = load_visual_memory(mem)
+    assert saved.iteration == 5 and saved.n_completed == 4
+    np.testing.assert_array_equal(saved.u_l, ctrl.ctrl.u_l)
+
+
+def test_bad_twists_abort_and_are_not_learned(ros):
+    """A twist with NaN or in another frame aborts the trial; the controller learns nothing."""
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=2, min_subscribers=0, command_timeout=5.0)))
+    probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
+    pub = probe.create_publisher(TwistStamped, '/servo_node/delta_twist_cmds', qos.STREAM)
+    assert ros.spin_until(lambda: plant.k == 0, timeout=10)
+    pub.publish(conv.twist_msg(plant.start_ns, 'camera', [0.0, math.nan, 0, 0, 0, 0]))
+    assert ros.spin_until(lambda: plant.n_aborted == 1, timeout=5)
+    assert 'NaN' in plant.last_abort_reason
+    assert ros.spin_until(lambda: plant.k == 0, timeout=5)
+    pub.publish(conv.twist_msg(plant.start_ns, 'world', [0.0] * 6))
+    assert ros.spin_until(lambda: plant.n_aborted == 2, timeout=5)
+    assert "frame_id 'world'" in plant.last_abort_reason
+
+
+def test_point_leaving_the_image_aborts(ros):
+    """Driving the cube out of view aborts the trial with the point named."""
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=1, min_subscribers=0, command_timeout=5.0)))
+    probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
+    pub = probe.create_publisher(TwistStamped, '/servo_node/delta_twist_cmds', qos.STREAM)
+    for _ in range(60):
+        if plant.n_aborted:
+            break
+        assert ros.spin_until(lambda: plant.k is not None or plant.n_aborted, timeout=5)
+        if plant.k is None:
+            break
+        pub.publish(conv.twist_msg(plant.start_ns + plant.k * plant.dt_ns, 'camera',
+                                   [2.0, 0, 0, 0, 0, 0]))
+        k = plant.k
+        ros.spin_until(lambda: plant.k != k, timeout=5)
+    assert plant.n_aborted == 1 and 'left the image' in plant.last_abort_reason
+
+
+def test_controller_rejects_bad_features(ros):
+    """NaN pixels or two points: rejected with the reason, no twist published."""
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context))
+    probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
+    pub = probe.create_publisher(PolygonStamped, '/camera/features', qos.STREAM)
+    twists = []
+    probe.create_subscription(TwistStamped, '/servo_node/delta_twist_cmds', twists.append,
+                              qos.STREAM)
+    ros.spin_until(lambda: ctrl.count_publishers('/camera/features') > 0, timeout=5)
+    for px, why in (([[1.0, 2.0], [math.nan, 3.0], [4.0, 5.0]], 'NaN'),
+                    ([[1.0, 2.0], [3.0, 4.0]], '2 points')):
+        n = ctrl.stats['rejected_samples']
+        pub.publish(conv.polygon_msg(10**9, 'camera', px))
+        assert ros.spin_until(lambda: ctrl.stats['rejected_samples'] > n, timeout=5)
+        assert why in ctrl.last_rejection
+    ros.spin_for(0.1)
+    assert twists == []
+
+
+def test_singular_jacobian_stops_safely(ros, tmp_path):
+    """|det J-hat| below det_min: zero twists for the rest, not learned, memory intact."""
+    mem = str(tmp_path / 'vis.npz')
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=2, exit_when_done=True)))
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context, parameter_overrides=params(
+        det_min=1.0, memory_path=mem)))
+    probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
+    twists = []
+    probe.create_subscription(TwistStamped, '/servo_node/delta_twist_cmds', twists.append,
+                              qos.STREAM)
+    assert ros.spin_until(lambda: plant.done, timeout=30)
+    ros.spin_for(0.3)
+    assert ctrl.stats['learned'] == 0 and ctrl.stats['discarded'] == 2
+    assert 'det J-hat' in ctrl.last_stop and 't = 0.00 s' in ctrl.last_stop
+    assert twists and all(t.twist.linear.x == 0.0 and t.twist.angular.z == 0.0
+                          for t in twists)
+    assert ctrl.ctrl.iteration == 1
