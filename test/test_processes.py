@@ -271,6 +271,8 @@ def test_teach_then_learn_visual_over_ros(tmp_path, domain_id):
         for conn, _, _ in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
     assert counts['/camera/features'] == counts['/servo_node/delta_twist_cmds'] == 3 * 251
+    settings = json.loads(data['custom_data']['ilc_controller.parameters'])
+    assert settings['G'] == 50.0 and settings['kernel'] == 'lowpass'
     out = subprocess.run([sys.executable, '-m', 'ilc_ros.visual_analysis', demo],
                          capture_output=True, text=True, timeout=60, env=env_for(99))
     assert out.returncode == 2 and 'Traceback' not in out.stderr

@@ -71,7 +71,7 @@ def test_point_leaving_the_image_aborts(ros):
 
 
 def test_controller_rejects_bad_features(ros):
-    """NaN pixels or two points: rejected with the reason, no twist published."""
+    """Reject NaN pixels or two points with the reason; publish no twist."""
     ctrl = ros.add(VisualIlcControllerNode(context=ros.context))
     probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
     pub = probe.create_publisher(PolygonStamped, '/camera/features', qos.STREAM)

@@ -44,11 +44,11 @@ TOPICS = {
     '/servo_node/delta_twist_cmds': ('geometry_msgs/msg/TwistStamped', TwistStamped,
                                      qos.STREAM),
 }
-# Parameter names asked of each node (both scenarios; a name the node lacks comes back unset).
+# Parameter tables tried, in order, for each node (one per scenario); the node answers only a
+# request whose names it all declares.
 SETTINGS_OF = {
-    'plant_sim': tuple({s.name: s for s in PLANT_PARAMS + VISUAL_PLANT_PARAMS}.values()),
-    'ilc_controller': tuple({s.name: s for s in CONTROLLER_PARAMS
-                             + VISUAL_CONTROLLER_PARAMS}.values()),
+    'plant_sim': (PLANT_PARAMS, VISUAL_PLANT_PARAMS),
+    'ilc_controller': (CONTROLLER_PARAMS, VISUAL_CONTROLLER_PARAMS),
 }
 
 
@@ -78,7 +78,7 @@ class TrialRecorderNode(Node):
         for topic, (type_name, cls, profile) in TOPICS.items():
             self.writer.add_topic(topic, type_name, qos.as_dict(profile))
             self.create_subscription(cls, topic, self._callback(topic), profile, raw=True)
-        self._settings_pending = dict(SETTINGS_OF)
+        self._settings_pending = {node: list(tables) for node, tables in SETTINGS_OF.items()}
         self._settings_clients = {
             node: self.create_client(GetParameters, f'/{node}/get_parameters')
             for node in SETTINGS_OF}
@@ -117,10 +117,14 @@ class TrialRecorderNode(Node):
                 self.run_status = parse_values(status)
 
     def _fetch_settings(self):
-        for node, specs in list(self._settings_pending.items()):
+        for node, tables in list(self._settings_pending.items()):
             client = self._settings_clients[node]
             if not client.service_is_ready() or getattr(client, '_ilc_busy', False):
                 continue
+            if not tables:
+                self._settings_pending.pop(node)
+                continue
+            specs = tables[0]
             request = GetParameters.Request(names=[s.name for s in specs])
             client._ilc_busy = True
             future = client.call_async(request)
@@ -136,9 +140,13 @@ class TrialRecorderNode(Node):
         except Exception as exc:  # noqa: B902 -- a failed service call only loses metadata
             self.get_logger().warning(f'could not read the settings of {node}: {exc}')
             return
+        if len(values) != len(specs):       # not this scenario's table: try the next one
+            tables = self._settings_pending.get(node)
+            if tables:
+                tables.pop(0)
+            return
         from rclpy.parameter import parameter_value_to_python
-        settings = {s.name: parameter_value_to_python(v) for s, v in zip(specs, values)
-                    if v.type != 0}       # 0: PARAMETER_NOT_SET (the other scenario's name)
+        settings = {s.name: parameter_value_to_python(v) for s, v in zip(specs, values)}
         self.writer.set_custom_data(f'{node}.parameters', json.dumps(settings))
         self._settings_pending.pop(node, None)
 
