@@ -193,7 +193,8 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
             counts = recorder.counts
             if counts.get('/joint_states', 0) >= want and \
                     counts.get('/joint_commands', 0) >= run_status.get('commands_received', 0) \
-                    and recorder.n_iterations >= run_status.get('complete', 0):
+                    and recorder.n_iterations >= run_status.get('complete', 0) \
+                    and recorder.settings_recorded:
                 break
     finally:
         bar.close()

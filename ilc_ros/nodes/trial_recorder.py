@@ -82,7 +82,7 @@ class TrialRecorderNode(Node):
         self._settings_clients = {
             node: self.create_client(GetParameters, f'/{node}/get_parameters')
             for node in SETTINGS_OF}
-        self._settings_timer = steady_timer(self, 0.5, self._fetch_settings)
+        self._settings_timer = steady_timer(self, 0.2, self._fetch_settings)
         self.get_logger().info(f'recording {len(TOPICS)} topics to {self.bag_path}')
 
     def _callback(self, topic):
@@ -149,6 +149,11 @@ class TrialRecorderNode(Node):
         settings = {s.name: parameter_value_to_python(v) for s, v in zip(specs, values)}
         self.writer.set_custom_data(f'{node}.parameters', json.dumps(settings))
         self._settings_pending.pop(node, None)
+
+    @property
+    def settings_recorded(self):
+        """Whether the parameters of every node went into the bag's custom data."""
+        return not self._settings_pending
 
     @property
     def counts(self):
