@@ -56,6 +56,14 @@ def node_command(node, params_file, overrides, scenario='kuc'):
     return cmd
 
 
+def choose_domain_id(requested=None):
+    """Return ``requested``, else $ROS_DOMAIN_ID, else a random id in 1..101 (not 0)."""
+    if requested is not None:
+        return requested
+    env_domain = os.environ.get('ROS_DOMAIN_ID')
+    return int(env_domain) if env_domain else random.randint(1, 101)
+
+
 def child_env(domain_id):
     """Environment for the node processes."""
     env = dict(os.environ)
@@ -257,10 +265,7 @@ def main(argv=None):
         ctrl['learning_enabled'] = False
     bag = args.bag or default_bag_path('puma560_kuc')
     ctrl['memory_path'] = os.path.join(bag, 'memory.npz')
-    domain = args.domain_id
-    if domain is None:
-        env_domain = os.environ.get('ROS_DOMAIN_ID')
-        domain = int(env_domain) if env_domain else random.randint(1, 101)
+    domain = choose_domain_id(args.domain_id)
     print(f'ilc_experiment: {plant["n_trials"]} trials, parameters {params_file}, '
           f'ROS_DOMAIN_ID={domain}, bag {bag}', flush=True)
     try:

@@ -9,7 +9,6 @@ writes the bag (bags/<time>_visual_jiang); the figure and table are written besi
 
 import argparse
 import os
-import random
 import sys
 
 
@@ -31,7 +30,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     from ilc_ros.core.errors import BagError
-    from ilc_ros.experiment import find_params_file, run_experiment
+    from ilc_ros.experiment import choose_domain_id, find_params_file, run_experiment
     from ilc_ros.nodes.trial_recorder import default_bag_path
     from ilc_ros.visual_analysis import format_visual_table, load_visual_bag, plot_visual
 
@@ -50,10 +49,7 @@ def main(argv=None):
         ctrl['learning_enabled'] = False
     bag = args.bag or default_bag_path('visual_jiang')
     ctrl['memory_path'] = os.path.join(bag, 'memory.npz')
-    domain = args.domain_id
-    if domain is None:
-        env = os.environ.get('ROS_DOMAIN_ID')
-        domain = int(env) if env else random.randint(1, 101)
+    domain = choose_domain_id(args.domain_id)
     print(f'ilc_visual_experiment: {args.iterations} trials, parameters {params}, '
           f'ROS_DOMAIN_ID={domain}, bag {bag}', flush=True)
     try:
