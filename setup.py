@@ -19,6 +19,7 @@ EXECUTABLES = {
     'ilc_visual_experiment': 'ilc_ros.visual_experiment:main',
     'ilc_visual_analyze': 'ilc_ros.visual_analysis:main',
     'ilc_teach': 'ilc_ros.teach:main',
+    'feature_extractor': 'ilc_ros.nodes.feature_extractor:main',
 }
 
 

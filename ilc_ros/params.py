@@ -242,6 +242,15 @@ CONTROLLER_PARAMS = (
               'dropped with an error.', low=0.0, open_low=True, high=3600.0),
 )
 
+EXTRACTOR_PARAMS = (
+    ParamSpec('marker_radius_px', 6.0, 'Radius of the markers in the image (px).', low=0.5,
+              high=200.0),
+    ParamSpec('threshold', 100, 'Colour-difference threshold (grey levels).', low=1, high=254),
+    ParamSpec('min_area_ratio', 0.6,
+              'A blob smaller than this fraction of a whole marker counts as not found.',
+              low=0.0, open_low=True, high=1.0),
+)
+
 RECORDER_PARAMS = (
     ParamSpec('bag_path', '', 'Bag folder to create (empty: bags/<time>_ilc).'),
     ParamSpec('chunk_size', 262144, 'MCAP chunk size (bytes).', low=1024, high=1 << 30),

@@ -107,3 +107,18 @@ def test_singular_jacobian_stops_safely(ros, tmp_path):
     assert twists and all(t.twist.linear.x == 0.0 and t.twist.angular.z == 0.0
                           for t in twists)
     assert ctrl.ctrl.iteration == 1
+
+
+def test_learning_on_extracted_features(ros):
+    """Plant renders images, feature_extractor finds the markers, the controller learns."""
+    from ilc_ros.nodes.feature_extractor import FeatureExtractorNode
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=3, publish_features=False, publish_image=True)))
+    ext = ros.add(FeatureExtractorNode(context=ros.context))
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context))
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == 3, timeout=120)
+    assert plant.n_aborted == 0 and ext.n_failed == 0 and ext.n_published == 3 * 251
+    exact = [image_error_metrics(r, 0.02)['rms_px_after']
+             for r in run_visual_batch(VisualExperiment(n_iterations=3))]
+    # Extraction errors of ~0.01 px change the figures only slightly.
+    np.testing.assert_allclose(ctrl.memory.history['rms_px_after'], exact, rtol=0.05)

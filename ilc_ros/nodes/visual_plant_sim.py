@@ -70,7 +70,7 @@ class VisualPlantNode(TrialPlantNode):
         self.pub_features = self.create_publisher(PolygonStamped, '/camera/features',
                                                   qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, '/tool_pose', qos.STREAM)
-        self.pub_image = self.create_publisher(Image, '/camera/image_raw', qos.REFERENCE)
+        self.pub_image = self.create_publisher(Image, '/camera/image_raw', qos.IMAGES)
 
     def configure(self, p):
         """Build the camera, the tool, and the taught trajectory (the reference)."""
