@@ -28,6 +28,7 @@ def as_dict(qos):
         'durability': qos.durability.name.lower(),
     }
 
+
 # /camera/image_raw: large frames; reliable so the extractor sees every sample of a lockstep run.
 IMAGES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                     reliability=ReliabilityPolicy.RELIABLE,
