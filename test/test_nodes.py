@@ -169,7 +169,10 @@ def test_lockstep_timeout_aborts_and_time_moves_on(ros):
     starts = [conv.parse_values(s)['start_ns'] for s in st]
     assert starts[1] > starts[0]
     stamps = [conv.stamp_ns(m.header.stamp) for m in probe.states]
-    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert stamps == sorted(stamps)
+    # Only a trial's first sample is ever published twice (once more at half the timeout).
+    assert sorted(set(stamps)) == sorted(set(starts))
+    assert all(stamps.count(s) == 2 for s in starts)
 
 
 def test_torque_limits_enforced_by_plant(ros):

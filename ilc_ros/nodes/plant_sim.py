@@ -16,7 +16,8 @@ ROS parameters
     Changes take effect at the next trial start.
 
 Lockstep: sample k is published, and the plant integrates only when the command stamped t_k
-arrives; without one for ``command_timeout`` s the trial is aborted and the next one starts.
+arrives; without one for ``command_timeout`` s the trial is aborted and the next one starts (a
+trial's first sample is sent once more at half the timeout, for a subscriber that matched late).
 Realtime: a wall timer steps the plant every dt with the latest command; late and missing
 commands are counted. Sim time never goes backwards: trial i owns the time slot
 [start_i, start_i + t_f], and trial i + 1 starts one sample after that slot (also when trial i

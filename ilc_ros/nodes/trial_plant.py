@@ -72,6 +72,8 @@ class TrialPlantNode(Node):
         self._configure()
         self._t_wait_start = time.monotonic()
         self._t_published = None
+        self._t_sample = None          # when the current sample was first published
+        self._resent = None            # start of the trial whose sample 0 was sent again
         self._held = None              # realtime: latest command (stamp_ns, command)
         self._watch = steady_timer(self, 0.05, self._watchdog)
         self._tick_timer = None
@@ -175,7 +177,7 @@ class TrialPlantNode(Node):
     def _sample_ns(self, k):
         return self.start_ns + k * self.dt_ns
 
-    def _publish_sample(self):
+    def _publish_sample(self, again=False):
         ns = self._sample_ns(self.k)
         self.publish_state(ns)
         # /clock after the sample: the controller answers the sample first and updates its
@@ -183,6 +185,8 @@ class TrialPlantNode(Node):
         self.pub_clock.publish(self._clock_msg(ns))
         self.n_states += 1
         self._t_published = time.monotonic()
+        if not again:
+            self._t_sample = self._t_published
 
     def _step(self, command):
         """Apply a command and publish the next sample (or abort)."""
@@ -242,7 +246,16 @@ class TrialPlantNode(Node):
                 self._start_trial()
             return
         if self._config['mode'] == 'lockstep':
-            waited = time.monotonic() - self._t_published
+            waited = time.monotonic() - self._t_sample
+            if self.k == 0 and waited > 0.5 * self._config['command_timeout'] \
+                    and self._resent != self.start_ns:
+                # A trial's first sample can be lost when a subscriber (e.g. a feature
+                # extractor between plant and controller) matched late: send it once more.
+                self._resent = self.start_ns
+                self.get_logger().warning(f'no command for sample {self.k} after {waited:.2f} s;'
+                                          ' publishing it again')
+                self._publish_sample(again=True)
+                return
             if waited > self._config['command_timeout']:
                 self._end_trial(f'no command for sample {self.k} (t = '
                                 f'{self._sample_ns(self.k) / 1e9:.3f} s) within '

@@ -58,10 +58,14 @@ class VisualPlantNode(TrialPlantNode):
 
     NODE_NAME = 'plant_sim'
     PARAMS = VISUAL_PLANT_PARAMS
-    STATE_TOPIC = '/camera/features'
     COMMAND_TOPIC = '/servo_node/delta_twist_cmds'
     COMMAND_TYPE = TwistStamped
     HARDWARE_ID = 'camera_tool'
+
+    @property
+    def STATE_TOPIC(self):  # noqa: N802 -- overrides the base class constant
+        """Return the topic whose subscribers must be there before the first trial."""
+        return '/camera/features' if self.params['publish_features'] else '/camera/image_raw'
 
     def create_publishers(self):
         """Create the camera, feature, pose and image publishers."""

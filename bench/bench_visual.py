@@ -1,0 +1,101 @@
+"""Visual-servoing lockstep loop rate over DDS (issue 3), with exact and with extracted features.
+
+    python bench/bench_visual.py [--trials 4]
+
+visual_plant_sim and visual_ilc_controller run as separate processes (and feature_extractor,
+for the second figure, with the plant rendering 640x480 images); samples per second are timed
+between trial ends. The baseline, measured in the same run, is the bare rclpy ping-pong of
+bench_lockstep.py.
+"""
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+
+def visual_rate(context, executor, trials, env, extracted):
+    """Measure the samples per second of the visual lockstep loop."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ilc_ros import qos
+    node = rclpy.create_node('bench_visual_watch', context=context)
+    ends = []
+    node.create_subscription(
+        DiagnosticArray, '/ilc/trial_status',
+        lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
+                              if s.name == 'plant_sim/trial'), qos.PER_TRIAL)
+    executor.add_node(node)
+    cfg = os.path.join(ROOT, 'config', 'visual_servo_jiang.yaml')
+    plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true']
+    nodes = [('visual_ilc_controller', [])]
+    if extracted:
+        plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
+        nodes.append(('feature_extractor', []))
+    nodes.append(('visual_plant_sim', plant_extra))
+    procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
+                               '--params-file', cfg] + extra, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for n, extra in nodes]
+    try:
+        end = time.monotonic() + 60 + 30 * trials
+        while len(ends) < trials + 1 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        executor.remove_node(node)
+        node.destroy_node()
+    if len(ends) < trials + 1 or any(m != 'complete' for _, m in ends):
+        raise RuntimeError(f'visual run incomplete: {ends}')
+    return trials * 251 / (ends[-1][0] - ends[0][0])
+
+
+def main():
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--trials', type=int, default=4)
+    parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
+    args = parser.parse_args()
+    os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    import rclpy
+    from bench_lockstep import pingpong_rate
+    from ilc_ros.nodes.common import make_executor
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=args.domain_id)
+    executor = make_executor(context)
+    pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
+    try:
+        base = pingpong_rate(context, executor)
+    finally:
+        pong.terminate()
+        pong.wait(timeout=10)
+    exact = visual_rate(context, executor, args.trials, env, extracted=False)
+    extracted = visual_rate(context, executor, args.trials, env, extracted=True)
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+    print(f'bare rclpy ping-pong: {base:8.0f} round trips/s')
+    print(f'visual lockstep, exact features:     {exact:8.0f} samples/s '
+          f'({1e3 / exact:.2f} ms each; ratio to ping-pong {exact / base:.2f})')
+    print(f'visual lockstep, extracted features: {extracted:8.0f} samples/s '
+          f'({1e3 / extracted:.2f} ms each, rendering + 640x480 image over DDS + extraction)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
