@@ -261,14 +261,14 @@ def paper_claims(analysis, payload_trial=None, settle=10):
                                           and np.all(out['ratio_de_30'] < 0.01))
         out['role_exchange'] = bool(np.all(h2[k] > te2[k]) and np.all(te2[k] < te2[first])
                                     and np.all(h2[k] > h2[first]))
-    below = np.all(e / e[first] < 0.01, axis=1) & np.all(de / de[first] < 0.01, axis=1)
-    before = it < (payload_trial or np.inf) if payload_trial else np.ones(len(it), bool)
-    hits = it[below & before]
-    out['first_iteration_below_1pct'] = int(hits[0]) if len(hits) else None
     if payload_trial is None:
         loads = [t.iteration for t in analysis.completed()
                  if not np.isnan(t.payload_mass) and t.payload_mass > 0]
         payload_trial = min(loads) if loads else None
+    below = np.all(e / e[first] < 0.01, axis=1) & np.all(de / de[first] < 0.01, axis=1)
+    before = it < payload_trial if payload_trial else np.ones(len(it), bool)
+    hits = it[below & before]
+    out['first_iteration_below_1pct'] = int(hits[0]) if len(hits) else None
     if payload_trial and payload_trial in by_it and payload_trial - 1 in by_it:
         k0, k1 = by_it[payload_trial - 1], by_it[payload_trial]
         out['payload_trial'] = payload_trial

@@ -194,13 +194,16 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
             if now > deadline:
                 raise RuntimeError('the experiment took too long')
         # Drain: wait until every published sample and the last trial's metrics are in the bag.
+        sample_topic, command_topic = {
+            'kuc': ('/joint_states', '/joint_commands'),
+            'visual': ('/tool_pose', '/servo_node/delta_twist_cmds')}[scenario]
         want = run_status.get('states_published', 0)
         t_end = time.monotonic() + 10.0
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.05)
             counts = recorder.counts
-            if counts.get('/joint_states', 0) >= want and \
-                    counts.get('/joint_commands', 0) >= run_status.get('commands_received', 0) \
+            if counts.get(sample_topic, 0) >= want and \
+                    counts.get(command_topic, 0) >= run_status.get('commands_received', 0) \
                     and recorder.n_iterations >= run_status.get('complete', 0) \
                     and recorder.settings_recorded:
                 break

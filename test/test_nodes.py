@@ -324,3 +324,31 @@ def test_missing_samples_keep_commanding_but_do_not_learn(ros):
     ros.spin_for(0.2)
     assert ctrl.stats['discarded'] == 1 and ctrl.awaiting is None
     assert ctrl.stats['learned'] == 0 and ctrl.ctrl.iteration == 1
+
+
+def test_reset_while_awaiting_status_is_not_undone(ros, tmp_path):
+    """A reset between a trial's end and its status: that trial is not learned afterwards."""
+    from std_srvs.srv import Trigger
+    path = tmp_path / 'mem.npz'
+    ctrl = ros.add(IlcControllerNode(context=ros.context,
+                                     parameter_overrides=params(memory_path=str(path))))
+    probe = Probe(ros)
+    ref = sample_reference(t_f=0.02, dt=0.005)
+    start = 2 * conv.NS
+    probe.pub_ref.publish(conv.reference_msg(start, NAMES, ref))
+    assert ros.spin_until(lambda: ctrl.trial is not None, timeout=10)
+    for k in range(ref.n_samples):
+        probe.pub_state.publish(conv.joint_state_msg(start + k * 5_000_000, NAMES,
+                                                     ref.q[k] + 0.01, ref.dq[k]))
+    assert ros.spin_until(lambda: ctrl.awaiting is not None, timeout=5)
+    client = ros.add(__import__('rclpy').create_node('client', context=ros.context))
+    cli = client.create_client(Trigger, '/ilc_controller/reset_memory')
+    assert cli.wait_for_service(timeout_sec=5)
+    fut = cli.call_async(Trigger.Request())
+    assert ros.spin_until(fut.done, timeout=5) and fut.result().success
+    probe.pub_status.publish(conv.diagnostic_msg(start, [
+        (0, 'plant_sim/trial', 'complete', 'test', {'start_ns': start})]))
+    ros.spin_for(0.3)
+    assert ctrl.stats['learned'] == 0
+    assert ctrl.ctrl.iteration == 1 and not ctrl.ctrl.H.any()
+    assert load_memory(str(path)).iteration == 1

@@ -164,3 +164,13 @@ def test_demonstration_stays_in_the_image():
     demo = record_demonstration(cam)
     assert demo.shape == (251, 6)
     assert np.all(cam.in_image(demo.reshape(-1, 2), margin=20))
+
+
+def test_bad_pose_and_exactly_singular_j_stop_cleanly():
+    """Z_o <= 0, or coinciding points with det_min = 0: SingularJacobian, never a crash."""
+    ctrl = VisualLearningController(np.zeros((5, 6)), VisualIlcConfig(det_min=0.0))
+    ctrl.begin_trial()
+    with pytest.raises(SingularJacobian, match='Z_o'):
+        ctrl.command(0, [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]], np.eye(3), [0.0, 0.0, 0.0])
+    with pytest.raises(SingularJacobian):
+        ctrl.command(0, [[0.1, 0.1]] * 3, np.eye(3), [0.0, 0.0, 1.0])

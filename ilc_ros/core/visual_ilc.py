@@ -287,6 +287,9 @@ class VisualLearningController:
         # Depth learning (Theorem 2, bounded scheme 27).
         Rz = np.asarray(R, dtype=float)[2]
         Z_o = float(p_origin[2])
+        if not Z_o > 0:
+            raise SingularJacobian(f'tool origin depth Z_o = {Z_o} m is not positive at t = '
+                                   f'{self.t[k]:.2f} s (sample {k})')
         Vp = self._last_twist_prime
         g = np.array([s_d[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
                       + s_d[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2]) for j in range(3)])
@@ -314,10 +317,14 @@ class VisualLearningController:
         if np.any(inv_Z <= 0):
             raise SingularJacobian(f'estimated depth not positive (1/Z = {inv_Z.tolist()}) at '
                                    f't = {self.t[k]:.2f} s (sample {k})')
-        if not np.isfinite(det) or det < cfg.det_min:
-            raise SingularJacobian(f'|det J-hat| = {det:.3g} < {cfg.det_min:.3g} at t = '
+        if not np.isfinite(det) or det <= cfg.det_min:
+            raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_min:.3g} at t = '
                                    f'{self.t[k]:.2f} s (sample {k})')
-        twist_prime = np.linalg.solve(J, u_l + u_f)
+        try:
+            twist_prime = np.linalg.solve(J, u_l + u_f)
+        except np.linalg.LinAlgError:
+            raise SingularJacobian(f'J-hat is singular at t = {self.t[k]:.2f} s (sample {k})') \
+                from None
         twist = theta_inverse(p_origin) @ twist_prime
         b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
         b['twist'][k] = twist

@@ -167,15 +167,25 @@ class TrialControllerNode(Node):
 
     def _srv_reset(self, request, response):
         path = self.params['memory_path']
-        if path and os.path.exists(path):
-            backup = f'{path}.before-reset-{time.strftime("%Y%m%d-%H%M%S")}.npz'
-            os.replace(path, backup)
-            note = f'; the old memory was kept as {backup}'
-        else:
-            note = ''
-        self._reset_requested = True
-        if self.ctrl is None or not self.ctrl.in_trial:
+        note = ''
+        try:
+            if path and os.path.exists(path):
+                stamp = f'{time.strftime("%Y%m%d-%H%M%S")}-{time.time_ns() % 10**9:09d}'
+                backup = f'{path}.before-reset-{stamp}.npz'
+                os.replace(path, backup)
+                note = f'; the old memory was kept as {backup}'
+            # Nothing learned before the reset may come back: drop the trial waiting for its
+            # status and the running one (neither is learned from), then reset at once.
+            if self.awaiting is not None:
+                self.awaiting = None
+                self.stats['discarded'] += 1
+            if self.ctrl is not None and self.ctrl.in_trial:
+                self._discard('the memory was reset during it')
             self._apply_reset()
+        except OSError as exc:
+            response.success, response.message = False, f'reset failed: {exc}'
+            self.get_logger().error(response.message)
+            return response
         response.success = True
         response.message = 'memory reset: nothing learned from the next trial on, iteration 1' \
             + note
@@ -220,7 +230,7 @@ class TrialControllerNode(Node):
                 if self.memory is None:
                     self.memory = self.new_memory(reference)
                 self.ctrl = self.make_controller(reference, self.memory)
-            except MemoryFileError as exc:
+            except IlcError as exc:     # a foreign memory, or settings unfit for this reference
                 self.get_logger().error(
                     f'{exc}. The memory file {self.params["memory_path"]} is left untouched; '
                     'stopping.')
@@ -261,10 +271,9 @@ class TrialControllerNode(Node):
             if self.trial is not None and self.ctrl.in_trial:
                 status = self.statuses.get(self.trial['start_ns'])
                 if status is not None and status[0] != OK:
+                    self.statuses.pop(self.trial['start_ns'], None)
                     self._discard(f'the plant aborted it ({status[1]})')
-            if self.pending_refs and self.ready_for_trials() and (
-                    self.trial is None or not self.ctrl.in_trial
-                    or self.pending_refs[0][0] > self.trial['end_ns']):
+            if self.pending_refs and self.ready_for_trials() and self._may_activate_next():
                 if not self._activate(*self.pending_refs.popleft()):
                     return
                 continue
@@ -276,9 +285,23 @@ class TrialControllerNode(Node):
                     continue
             return
 
+    def _may_activate_next(self):
+        """Whether the next reference may replace the active trial.
+
+        Only once the active trial is over: not running, reported by the plant, or followed
+        by a queued sample stamped after its end (so no more of its samples are coming).
+        """
+        if self.trial is None or not self.ctrl.in_trial:
+            return True
+        if self.pending_refs[0][0] <= self.trial['end_ns']:
+            return False
+        if self.trial['start_ns'] in self.statuses:
+            return True
+        return bool(self.pending_states) and self.pending_states[0][1] > self.trial['end_ns']
+
     def _resolve_awaiting(self):
         record, start_ns, _ = self.awaiting
-        status = self.statuses.get(start_ns)
+        status = self.statuses.pop(start_ns, None)
         if status is None:
             return False
         self.awaiting = None

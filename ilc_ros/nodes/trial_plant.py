@@ -77,6 +77,7 @@ class TrialPlantNode(Node):
         self._held = None              # realtime: latest command (stamp_ns, command)
         self._watch = steady_timer(self, 0.05, self._watchdog)
         self._tick_timer = None
+        self._tick_period = None
         self._tick_times = []
         c = self._config
         self.get_logger().info(
@@ -151,8 +152,20 @@ class TrialPlantNode(Node):
 
     def _start_trial(self):
         if self._config_stale:
-            self._configure()
+            previous = self._config
+            try:
+                self._configure()
+            except (IlcError, OSError) as exc:
+                self.get_logger().error(f'new parameters not applied ({exc}); keeping the '
+                                        'previous ones')
+                self._config_stale = False
+                self._config = previous
+                self.dt_ns = conv.seconds_to_ns(previous['dt'])
         cfg = self._config
+        if self._tick_timer is not None and (cfg['mode'] != 'realtime'
+                                             or self._tick_period != cfg['dt']):
+            self._tick_timer.cancel()          # mode or dt changed: no stale wall timer
+            self._tick_timer = None
         if cfg['n_trials'] and self.trial >= cfg['n_trials']:
             self._finish_run()
             return
@@ -165,13 +178,14 @@ class TrialPlantNode(Node):
             self.reset_trial(self.trial)
         except IlcError as exc:
             self.k = 0
-            self._end_trial(f'cannot start: {exc}')
+            self._end_trial(f'cannot start: {exc}', start_next=False)   # the watchdog retries
             return
         self.pub_ref.publish(self.reference_msg(self.start_ns))
         self.k = 0
         self._held = None
         self._publish_sample()
         if cfg['mode'] == 'realtime' and self._tick_timer is None:
+            self._tick_period = cfg['dt']
             self._tick_timer = steady_timer(self, cfg['dt'], self._tick)
 
     def _sample_ns(self, k):
@@ -198,7 +212,7 @@ class TrialPlantNode(Node):
         self.k += 1
         self._publish_sample()
 
-    def _end_trial(self, reason=None):
+    def _end_trial(self, reason=None, start_next=True):
         last_ns = self._sample_ns(self.k)
         # Each trial owns the time slot [start, start + t_f]; the next starts one sample after
         # it, also after an abort, so no stamp of the next trial falls inside this one.
@@ -218,7 +232,8 @@ class TrialPlantNode(Node):
             self.get_logger().error(f'trial {self.trial} aborted at sample {self.k}: {reason}')
         self.pub_status.publish(conv.diagnostic_msg(last_ns, [status]))
         self.k = None
-        self._start_trial()
+        if start_next:
+            self._start_trial()
 
     def _finish_run(self):
         if self.done:
@@ -290,7 +305,7 @@ class TrialPlantNode(Node):
 
     def _tick(self):
         """Realtime mode: one sample period has passed (wall clock)."""
-        if self.k is None:
+        if self.k is None or self._config['mode'] != 'realtime':
             return
         self._tick_times.append(time.monotonic())
         held = self._held
