@@ -60,8 +60,12 @@ def pingpong_rate(context, executor, n=3000):
     return rate
 
 
-def lockstep_rate(context, executor, trials, env):
-    """Measure the samples per second of the lockstep experiment (plant + controller processes)."""
+def timed_trials(context, executor, nodes, config, trials, env):
+    """Run node processes for ``trials + 1`` trials; return the wall time per trial (s).
+
+    ``nodes``: ``[(module under ilc_ros.nodes, extra ros args)]``, started in that order with
+    ``config``. The first trial includes start-up, so the trials after it are timed.
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from ilc_ros import qos
@@ -72,14 +76,10 @@ def lockstep_rate(context, executor, trials, env):
         lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
                               if s.name == 'plant_sim/trial'), qos.PER_TRIAL)
     executor.add_node(node)
-    cfg = os.path.join(os.path.dirname(HERE), 'config', 'puma560_kuc.yaml')
     procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
-                               '--params-file', cfg] + extra, env=env,
+                               '--params-file', config] + extra, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for n, extra in (('ilc_controller', CONTROLLER_EXTRA),
-                              ('plant_sim', ['-p', f'n_trials:={trials + 1}',
-                                             '-p', 'exit_when_done:=true',
-                                             '-p', 'payload_first_trial:=0']))]
+             for n, extra in nodes]
     try:
         end = time.monotonic() + 60 + 30 * trials
         while len(ends) < trials + 1 and time.monotonic() < end:
@@ -93,11 +93,21 @@ def lockstep_rate(context, executor, trials, env):
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+        executor.remove_node(node)
+        node.destroy_node()
     if len(ends) < trials + 1 or any(m != 'complete' for _, m in ends):
-        raise RuntimeError(f'lockstep run incomplete: {ends}')
-    # The first trial includes start-up; time the trials after it.
-    elapsed = ends[-1][0] - ends[0][0]
-    return trials * 1201 / elapsed, elapsed / trials
+        raise RuntimeError(f'run incomplete: {ends}')
+    return (ends[-1][0] - ends[0][0]) / trials
+
+
+def lockstep_rate(context, executor, trials, env):
+    """Measure the samples per second of the lockstep experiment (plant + controller processes)."""
+    cfg = os.path.join(os.path.dirname(HERE), 'config', 'puma560_kuc.yaml')
+    per_trial = timed_trials(context, executor, [
+        ('ilc_controller', CONTROLLER_EXTRA),
+        ('plant_sim', ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true',
+                       '-p', 'payload_first_trial:=0'])], cfg, trials, env)
+    return 1201 / per_trial, per_trial
 
 
 def main():

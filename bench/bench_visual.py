@@ -13,7 +13,6 @@ import os
 import random
 import subprocess
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -23,16 +22,7 @@ sys.path.insert(0, HERE)
 
 def visual_rate(context, executor, trials, env, extracted):
     """Measure the samples per second of the visual lockstep loop."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from ilc_ros import qos
-    node = rclpy.create_node('bench_visual_watch', context=context)
-    ends = []
-    node.create_subscription(
-        DiagnosticArray, '/ilc/trial_status',
-        lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
-                              if s.name == 'plant_sim/trial'), qos.PER_TRIAL)
-    executor.add_node(node)
+    from bench_lockstep import timed_trials
     cfg = os.path.join(ROOT, 'config', 'visual_servo_jiang.yaml')
     plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true']
     nodes = [('visual_ilc_controller', [])]
@@ -40,28 +30,7 @@ def visual_rate(context, executor, trials, env, extracted):
         plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
         nodes.append(('feature_extractor', []))
     nodes.append(('visual_plant_sim', plant_extra))
-    procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
-                               '--params-file', cfg] + extra, env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for n, extra in nodes]
-    try:
-        end = time.monotonic() + 60 + 30 * trials
-        while len(ends) < trials + 1 and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        executor.remove_node(node)
-        node.destroy_node()
-    if len(ends) < trials + 1 or any(m != 'complete' for _, m in ends):
-        raise RuntimeError(f'visual run incomplete: {ends}')
-    return trials * 251 / (ends[-1][0] - ends[0][0])
+    return 251 / timed_trials(context, executor, nodes, cfg, trials, env)
 
 
 def main():
