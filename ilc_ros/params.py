@@ -155,7 +155,11 @@ VISUAL_PLANT_PARAMS = trial_params(5.0, 0.02, 10, '/camera/features',
               high=1.0),
     ParamSpec('seed', 0, 'Seed of the initial errors (each trial draws from (seed, trial)).',
               low=0, high=2 ** 31 - 1),
-    ParamSpec('substeps', 10, 'SE(3) integration steps per servo period.', low=1, high=10000),
+    ParamSpec('carrier', 'free',
+              'What moves the tool: free (the twist integrated on SE(3)) or puma560 (the 6-DOF '
+              'arm, damped least-squares resolved rate with joint limits; also publishes '
+              '/joint_states).', choices=('free', 'puma560')),
+    ParamSpec('substeps', 10, 'Integration steps per servo period.', low=1, high=10000),
     ParamSpec('max_speed', [2.0, 6.0], 'Limits on |V| (m/s) and |omega| (rad/s).', length=2,
               positive_elements=True),
     ParamSpec('publish_features', True,

@@ -15,7 +15,8 @@ MODULES = ('ilc_ros', 'ilc_ros.core', 'ilc_ros.core.errors', 'ilc_ros.core.puma5
            'ilc_ros.core.metrics', 'ilc_ros.core.memory', 'ilc_ros.core.batch',
            'ilc_ros.core.convergence', 'ilc_ros.recording', 'ilc_ros.params',
            'ilc_ros.core.camera', 'ilc_ros.core.tool_plant', 'ilc_ros.core.visual_ilc',
-           'ilc_ros.core.visual_batch', 'ilc_ros.core.render', 'ilc_ros.core.features')
+           'ilc_ros.core.visual_batch', 'ilc_ros.core.render', 'ilc_ros.core.features',
+           'ilc_ros.core.visual_memory', 'ilc_ros.core.robot_carrier')
 # Top-level packages that only a ROS client (or its generated messages) would bring in.
 ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'rosidl_parser', 'rpyutils',
                 'builtin_interfaces', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs',

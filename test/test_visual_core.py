@@ -174,3 +174,25 @@ def test_bad_pose_and_exactly_singular_j_stop_cleanly():
         ctrl.command(0, [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]], np.eye(3), [0.0, 0.0, 0.0])
     with pytest.raises(SingularJacobian):
         ctrl.command(0, [[0.1, 0.1]] * 3, np.eye(3), [0.0, 0.0, 1.0])
+
+
+def test_puma_carrier_follows_twists_and_learning_still_works():
+    """6-DOF PUMA carrier: IK reaches the start pose, twists are followed, learning converges."""
+    from ilc_ros.core.robot_carrier import JOINT_LIMITS, RobotToolCarrier
+    from ilc_ros.core.visual_batch import teacher_pose, TRUE_POINTS
+    R0, p0 = teacher_pose(0.0)
+    rob, free = RobotToolCarrier(TRUE_POINTS, (R0, p0)), ToolPlant(TRUE_POINTS)
+    start = p0 + np.array([0.03, -0.02, 0.04])
+    rob.reset(R0, start)
+    free.reset(R0, start)
+    np.testing.assert_allclose(rob.p, start, atol=1e-9)
+    np.testing.assert_allclose(rob.R, R0, atol=1e-9)
+    twist = np.array([0.05, -0.02, 0.03, 0.2, -0.1, 0.3])
+    for _ in range(50):
+        rob.step(twist, 0.02)
+        free.step(twist, 0.02)
+    assert np.abs(rob.p - free.p).max() < 1e-3 and np.abs(rob.R - free.R).max() < 1e-3
+    assert np.all(rob.q >= JOINT_LIMITS[:, 0]) and np.all(rob.q <= JOINT_LIMITS[:, 1])
+    recs = run_visual_batch(VisualExperiment(n_iterations=5, carrier='puma560'))
+    e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in recs]
+    assert all(r.completed for r in recs) and e[4] < 0.1 * e[0]

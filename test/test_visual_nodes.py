@@ -122,3 +122,19 @@ def test_learning_on_extracted_features(ros):
              for r in run_visual_batch(VisualExperiment(n_iterations=3))]
     # Extraction errors of ~0.01 px change the figures only slightly.
     np.testing.assert_allclose(ctrl.memory.history['rms_px_after'], exact, rtol=0.05)
+
+
+def test_puma_carrier_over_ros_publishes_joint_states(ros):
+    """With carrier puma560 the arm carries the tool; /joint_states has joint1..6."""
+    from sensor_msgs.msg import JointState
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=2, carrier='puma560')))
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context))
+    probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
+    joints = []
+    probe.create_subscription(JointState, '/joint_states', joints.append, qos.STREAM)
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=60)
+    assert plant.n_aborted == 0
+    assert joints and list(joints[-1].name) == [f'joint{i}' for i in range(1, 7)]
+    h = ctrl.memory.history['rms_px_after']
+    assert h[1] < 0.6 * h[0]

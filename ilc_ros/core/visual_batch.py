@@ -62,6 +62,7 @@ class VisualExperiment:
     initial_error: float = 0.05       # +- m on each axis of the tool origin, per trial
     seed: int = 0
     ideal_jacobian: bool = False      # baseline: true depths in J
+    carrier: str = 'free'             # free (SE(3) twist) or puma560 (6-DOF arm)
 
 
 def run_visual_batch(exp, progress=None, demo=None):
@@ -71,8 +72,12 @@ def run_visual_batch(exp, progress=None, demo=None):
         else np.asarray(demo, dtype=float)
     p_d = cam.normalize(demo.reshape(-1, 2)).reshape(-1, 6)
     ctrl = VisualLearningController(p_d, exp.config)
-    plant = ToolPlant(exp.points_t)
     R_start, p_start = teacher_pose(0.0, exp.t_f)
+    if exp.carrier == 'puma560':
+        from ilc_ros.core.robot_carrier import RobotToolCarrier
+        plant = RobotToolCarrier(exp.points_t, (R_start, p_start))
+    else:
+        plant = ToolPlant(exp.points_t)
     records = []
     for trial in range(1, exp.n_iterations + 1):
         offset = trial_offset(exp.seed, trial, exp.initial_error)

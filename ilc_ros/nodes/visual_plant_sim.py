@@ -11,6 +11,8 @@ Publishes
         (if publish_features; else run feature_extractor on the images).
     /tool_pose (geometry_msgs/PoseStamped): the tool frame in the camera frame.
     /camera/image_raw (sensor_msgs/Image, bgr8), if publish_image.
+    /joint_states (joint1..joint6 positions), if carrier is puma560: the tool is then carried by
+        the 6-DOF PUMA 560 (resolved rate with the frame Jacobian, joint limits).
 Subscribes
     /servo_node/delta_twist_cmds (geometry_msgs/TwistStamped, frame_id = camera_frame): the
         twist [V, omega] of the tool frame, held over the servo period; a twist with NaN/Inf or
@@ -23,7 +25,7 @@ ROS parameters
 from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from ilc_ros import conversions as conv
 from ilc_ros import qos
@@ -75,13 +77,23 @@ class VisualPlantNode(TrialPlantNode):
                                                   qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, '/tool_pose', qos.STREAM)
         self.pub_image = self.create_publisher(Image, '/camera/image_raw', qos.IMAGES)
+        self.pub_joints = None
+        if self.params['carrier'] == 'puma560':
+            from ilc_ros.core.robot_carrier import NAMES_6
+            self.pub_joints = self.create_publisher(JointState, '/joint_states', qos.STREAM)
+            self._joint_msg = conv.JointStateFiller(NAMES_6)
 
     def configure(self, p):
         """Build the camera, the tool, and the taught trajectory (the reference)."""
         self.camera = PinholeCamera.from_lens(p['focal_mm'], p['pixel_um'], p['image_width'],
                                               p['image_height'], tuple(p['distortion']))
-        self.tool = ToolPlant(np.reshape(p['points_t'], (3, 3)), tuple(p['max_speed']),
-                              p['substeps'])
+        points = np.reshape(p['points_t'], (3, 3))
+        if p['carrier'] == 'puma560':
+            from ilc_ros.core.robot_carrier import RobotToolCarrier
+            self.tool = RobotToolCarrier(points, teacher_pose(0.0, p['t_f']),
+                                         tuple(p['max_speed']), p['substeps'])
+        else:
+            self.tool = ToolPlant(points, tuple(p['max_speed']), p['substeps'])
         n = int(round(p['t_f'] / p['dt'])) + 1
         if p['demonstration_bag']:
             demo = demonstration_from_bag(p['demonstration_bag'], n)
@@ -125,6 +137,8 @@ class VisualPlantNode(TrialPlantNode):
         if self._config['publish_features']:
             self.pub_features.publish(conv.polygon_msg(ns, self.frame, self._pixels))
         self.pub_pose.publish(conv.pose_msg(ns, self.frame, self.tool.R, self.tool.p))
+        if self.pub_joints is not None:
+            self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
             img = self._render(self.camera, self.tool.R, self.tool.p, self.tool.points_t,
                                noise_sigma=self._config['image_noise'], rng=self._rng)
