@@ -138,3 +138,27 @@ def test_puma_carrier_over_ros_publishes_joint_states(ros):
     assert joints and list(joints[-1].name) == [f'joint{i}' for i in range(1, 7)]
     h = ctrl.memory.history['rms_px_after']
     assert h[1] < 0.6 * h[0]
+
+
+def test_visual_memory_errors_are_clear(tmp_path):
+    """Missing, corrupt or foreign visual memories: MemoryFileError naming the problem."""
+    import pytest
+    from ilc_ros.core.errors import MemoryFileError
+    from ilc_ros.core.trajectory import Reference
+    from ilc_ros.core.visual_memory import save_visual_memory, VisualMemory
+    with pytest.raises(MemoryFileError, match='does not exist'):
+        load_visual_memory(str(tmp_path / 'none.npz'))
+    bad = tmp_path / 'bad.npz'
+    bad.write_bytes(b'not a memory')
+    with pytest.raises(MemoryFileError, match='corrupt'):
+        load_visual_memory(str(bad))
+    ref = Reference(dt=0.02, q=np.zeros((11, 6)), dq=np.zeros((11, 6)), ddq=np.zeros((11, 6)))
+    other = Reference(dt=0.04, q=np.zeros((11, 6)), dq=np.zeros((11, 6)),
+                      ddq=np.zeros((11, 6)))
+    mem = VisualMemory.empty(ref, np.zeros((3, 3)))
+    path = tmp_path / 'm.npz'
+    save_visual_memory(mem, str(path))
+    loaded = load_visual_memory(str(path))
+    assert loaded.history['s'].shape == (0, 11, 6)
+    with pytest.raises(MemoryFileError, match='another taught trajectory'):
+        loaded.check_compatible(other)

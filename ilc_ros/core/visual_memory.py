@@ -12,6 +12,8 @@ from ilc_ros.core.memory import read_arrays_checked, write_arrays_atomic
 
 VISUAL_FORMAT = 101
 HISTORY = ('iterations', 'rms_px_after', 'rms_px', 'min_det')
+# Per-sample arrays of every learned trial: image error s (normalized) and |det J-hat|.
+TRIAL_ARRAYS = ('s', 'det_J')
 
 
 @dataclass
@@ -31,10 +33,11 @@ class VisualMemory:
     def empty(cls, reference, prior):
         """Return a fresh memory (nothing learned) for a pixel-space reference."""
         n = reference.n_samples
+        history = {name: np.zeros(0) for name in HISTORY}
+        history.update(s=np.zeros((0, n, 6)), det_J=np.zeros((0, n)))
         return cls(np.zeros((n, 6)), np.zeros((n, 6)),
                    np.repeat(np.asarray(prior, float).reshape(1, 3, 3), n, axis=0),
-                   np.zeros((n, 6)), 1, reference.fingerprint(), reference.dt,
-                   {name: np.zeros(0) for name in HISTORY})
+                   np.zeros((n, 6)), 1, reference.fingerprint(), reference.dt, history)
 
     @property
     def n_completed(self):
@@ -58,6 +61,8 @@ class VisualMemory:
         h['iterations'] = np.append(h['iterations'], record.iteration)
         for name in HISTORY[1:]:
             h[name] = np.append(h[name], figures[name])
+        h['s'] = np.concatenate((h['s'], record.s[None]), axis=0)
+        h['det_J'] = np.concatenate((h['det_J'], record.det_J[None]), axis=0)
 
 
 def save_visual_memory(memory, path):
@@ -78,7 +83,7 @@ def load_visual_memory(path):
         mem = VisualMemory(np.array(a['u_l'], float), np.array(a['W'], float),
                            np.array(a['P_hat'], float), np.array(a['s_prev'], float),
                            int(a['iteration']), str(a['fingerprint']), float(a['dt']),
-                           {name: a['history_' + name] for name in HISTORY})
+                           {name: a['history_' + name] for name in HISTORY + TRIAL_ARRAYS})
     except (KeyError, TypeError, ValueError) as exc:
         raise MemoryFileError(f'memory file {path} lacks or mangles a field: {exc}') from None
     n = mem.u_l.shape[0]
