@@ -32,6 +32,7 @@ ilc_controller:
   ros__parameters:
     use_sim_time: true
     camera_frame: camera
+    coordinates: normalized      # normalized | pixel (see the README)
     Kd: 10.0                     # K_d = 10 I
     gain: 10.0                   # "F = diag[10]", the gain of (13)
     kernel: lowpass              # (13); p = P-type

@@ -170,11 +170,22 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
     try:
         overrides = {'plant_sim': dict(plant_overrides, exit_when_done=True, min_subscribers=2),
                      'ilc_controller': controller_overrides}
+        sample_topic, command_topic = {
+            'kuc': ('/joint_states', '/joint_commands'),
+            'visual': ('/tool_pose', '/servo_node/delta_twist_cmds')}[scenario]
         for node in ('ilc_controller', 'plant_sim'):
             logs[node] = open(os.path.join(bag_path, f'{node}.log'), 'w', encoding='utf-8')
             procs[node] = subprocess.Popen(
                 node_command(node, params_file, overrides[node], scenario), env=env,
                 stdout=logs[node], stderr=subprocess.STDOUT)
+            if node == 'ilc_controller':
+                # The recorder must have matched the controller's publishers before the first
+                # sample, or the first commands (volatile) never reach the bag.
+                t_wait = time.monotonic() + 60.0
+                while time.monotonic() < t_wait and procs[node].poll() is None and (
+                        recorder.count_publishers(command_topic) < 1
+                        or recorder.count_publishers('/ilc/metrics') < 1):
+                    executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
         while True:
@@ -194,9 +205,6 @@ def run_experiment(params_file, bag_path, plant_overrides, controller_overrides,
             if now > deadline:
                 raise RuntimeError('the experiment took too long')
         # Drain: wait until every published sample and the last trial's metrics are in the bag.
-        sample_topic, command_topic = {
-            'kuc': ('/joint_states', '/joint_commands'),
-            'visual': ('/tool_pose', '/servo_node/delta_twist_cmds')}[scenario]
         want = run_status.get('states_published', 0)
         t_end = time.monotonic() + 10.0
         while time.monotonic() < t_end:

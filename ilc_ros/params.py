@@ -176,6 +176,10 @@ VISUAL_PLANT_PARAMS = trial_params(5.0, 0.02, 10, '/camera/features',
 # kernels, estimates), so they are set at start-up (YAML or -p), not changed mid-run.
 VISUAL_CONTROLLER_PARAMS = (
     ParamSpec('camera_frame', 'camera', 'Frame id of the static camera.', read_only=True),
+    ParamSpec('coordinates', 'normalized',
+              'Image coordinates in the control equations: normalized (unit focal length, as '
+              '(24) is written) or pixel (then eps0 is in pixels and the depth learning is '
+              'f^2 times stronger).', choices=('normalized', 'pixel'), read_only=True),
     ParamSpec('Kd', 10.0, 'Feedback gain K_d (1/s).', low=0.0, open_low=True, high=1000.0,
               read_only=True),
     ParamSpec('gain', 10.0, 'Learning gain F of (13) ("F = diag[10]").', low=0.0,

@@ -4,7 +4,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 # /joint_states, /joint_commands, /clock: every sample matters (the bag must hold all of them),
 # so reliable with a deep keep-last history that a briefly slow subscriber cannot overrun.
-STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 

@@ -196,3 +196,18 @@ def test_puma_carrier_follows_twists_and_learning_still_works():
     recs = run_visual_batch(VisualExperiment(n_iterations=5, carrier='puma560'))
     e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in recs]
     assert all(r.completed for r in recs) and e[4] < 0.1 * e[0]
+
+
+def test_pixel_coordinates_equal_normalized_with_rescaled_settings():
+    """Pixels = normalized with eps0 x f and G / f^2; with the paper's G it fails to learn."""
+    base = run_visual_batch(VisualExperiment(n_iterations=4))
+    px = run_visual_batch(VisualExperiment(config=VisualIlcConfig(
+        coordinates='pixel', eps0=0.12 * 1600, G=50.0 / 1600 ** 2), n_iterations=4))
+    e0 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in base]
+    e1 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in px]
+    # Equal up to rounding, which the sign(g) of the robust term amplifies a little.
+    np.testing.assert_allclose(e1, e0, rtol=1e-3)
+    literal = run_visual_batch(VisualExperiment(config=VisualIlcConfig(
+        coordinates='pixel', eps0=0.12 * 1600), n_iterations=4))
+    e2 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in literal]
+    assert e2[3] > 10 * e0[3]

@@ -109,7 +109,12 @@ def run_visual_batch(exp, progress=None, demo=None):
 
 
 def image_error_metrics(rec, dt, fx=1600.0, t_min=1.0):
-    """Compute the rms image error (pixels, all six coordinates) after ``t_min`` and overall."""
+    """Compute the rms image error (pixels, all six coordinates) after ``t_min`` and overall.
+
+    ``fx`` converts normalized errors to pixels; a record in pixel coordinates is used as is.
+    """
+    if rec.extra.get('coordinates') == 'pixel':
+        fx = 1.0
     s = rec.s
     n = len(s)
     k0 = min(int(round(t_min / dt)), n - 1)

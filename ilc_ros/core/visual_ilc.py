@@ -101,6 +101,8 @@ class VisualIlcConfig:
     box: float = 0.05                     # Delta (m)
     learn_depth: bool = True
     learning: bool = True
+    coordinates: str = 'normalized'       # normalized (unit focal length) or pixel
+    focal: tuple = (1600.0, 1600.0)       # fx, fy (px), used by coordinates = pixel
     det_min: float = 1e-9                 # |det J| below this stops the trial
     learning_shift: int = 0               # remedy: store W from s_D(k + shift) (0: the paper)
     q_cutoff: float = 0.0                 # remedy: zero-phase low-pass of u_l, Hz (0: off)
@@ -114,6 +116,11 @@ class VisualIlcConfig:
         for name in ('Kd', 'gain', 'G', 'eps0', 'T_quadratic', 'box'):
             if not getattr(self, name) > 0:
                 raise IlcConfigError(f'{name} must be > 0; got {getattr(self, name)}')
+        if self.coordinates not in ('normalized', 'pixel'):
+            raise IlcConfigError(f'coordinates must be normalized or pixel; got '
+                                 f'{self.coordinates!r}')
+        if self.coordinates == 'pixel' and not (self.focal[0] > 0 and self.focal[1] > 0):
+            raise IlcConfigError(f'focal lengths must be > 0 px; got {self.focal}')
         if self.deadzone not in ('exponential', 'quadratic'):
             raise IlcConfigError(f'deadzone must be exponential or quadratic; got '
                                  f'{self.deadzone!r}')
@@ -194,6 +201,8 @@ class VisualLearningController:
         self.iteration = 1
         self._k = None
         self.missing_samples = 0
+        self._f6 = (np.tile(np.asarray(config.focal, dtype=float), 3)
+                    if config.coordinates == 'pixel' else np.ones(6))
         t = np.arange(n) * config.dt
         if config.deadzone == 'exponential':
             self.eps = config.eps0 * np.exp(-config.Kd * t)
@@ -266,7 +275,10 @@ class VisualLearningController:
                 raise IlcValueError(f'sample {k} out of order: expected {self._k}')
         cfg, b = self.cfg, self._buf
         xy = np.asarray(xy, dtype=float).reshape(3, 2)
-        s = self.p_d[k] - xy.reshape(6)
+        # Pixel coordinates scale the errors and the Jacobian rows by the focal lengths
+        # (u = fx x + cx), so eps0 is then in pixels; the twist law is otherwise the same.
+        f6 = self._f6
+        s = f6 * (self.p_d[k] - xy.reshape(6))
         s_d = self.deadzone(s, k)
         if cfg.deadzone == 'exponential':
             u_f = cfg.Kd * s
@@ -291,8 +303,9 @@ class VisualLearningController:
             raise SingularJacobian(f'tool origin depth Z_o = {Z_o} m is not positive at t = '
                                    f'{self.t[k]:.2f} s (sample {k})')
         Vp = self._last_twist_prime
-        g = np.array([s_d[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
-                      + s_d[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2]) for j in range(3)])
+        g = np.array([s_d[2 * j] * f6[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
+                      + s_d[2 * j + 1] * f6[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2])
+                      for j in range(3)])
         P_hat = self.P_hat[k].copy()
         P_use = P_hat
         if cfg.learn_depth and cfg.learning:
@@ -311,7 +324,7 @@ class VisualLearningController:
         Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
         if Z_true is not None:
             inv_Z = 1.0 / Z_hat
-        J = image_jacobian(xy, Z_hat)
+        J = f6[:, None] * image_jacobian(xy, Z_hat)
         det = abs(np.linalg.det(J))
         b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
         if np.any(inv_Z <= 0):
@@ -340,7 +353,8 @@ class VisualLearningController:
         b = self._buf
         rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
                                 b['depth_est'], completed=True)
-        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'])
+        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'],
+                         coordinates=self.cfg.coordinates)
         self._k = None
         return rec
 
@@ -375,5 +389,6 @@ class VisualLearningController:
         b = self._buf
         rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
                                 b['depth_est'], completed=False, stop_reason=reason)
+        rec.extra['coordinates'] = self.cfg.coordinates
         self._k = None
         return rec

@@ -71,6 +71,7 @@ class TrialPlantNode(Node):
         self.last_abort_reason = None
         self._configure()
         self._t_wait_start = time.monotonic()
+        self._ready_since = None       # when the start conditions were first met
         self._t_published = None
         self._t_sample = None          # when the current sample was first published
         self._resent = None            # start of the trial whose sample 0 was sent again
@@ -141,8 +142,15 @@ class TrialPlantNode(Node):
     def _ready_to_start(self):
         want = self._config['min_subscribers']
         have = self.count_subscribers(self.STATE_TOPIC)
-        if have >= want and (want == 0 or self.count_publishers(self.COMMAND_TOPIC) > 0):
-            return True
+        # The command topic's subscribers (this plant, a recorder) must be known as well, and a
+        # short grace lets the other nodes match each other before the first sample.
+        if have >= want and (want == 0 or (
+                self.count_publishers(self.COMMAND_TOPIC) > 0
+                and self.count_subscribers(self.COMMAND_TOPIC) >= want)):
+            now = time.monotonic()
+            if self._ready_since is None:
+                self._ready_since = now
+            return want == 0 or now - self._ready_since >= 0.5
         timeout = self._config['startup_timeout']
         if timeout > 0 and time.monotonic() - self._t_wait_start > timeout:
             self.get_logger().warning(

@@ -37,14 +37,15 @@ from ilc_ros.params import VISUAL_CONTROLLER_PARAMS, VISUAL_NAMES
 OK = DiagnosticStatus.OK[0]
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CONFIG_KEYS = ('Kd', 'gain', 'kernel', 'a', 'learning_error', 'deadzone', 'eps0',
+CONFIG_KEYS = ('coordinates', 'Kd', 'gain', 'kernel', 'a', 'learning_error', 'deadzone', 'eps0',
                'T_quadratic', 'delta_max', 'G', 'box', 'learn_depth', 'det_min', 'q_cutoff',
                'depth_leak', 'depth_update')
 
 
-def config_of(values, dt=0.02):
+def config_of(values, dt=0.02, focal=(1600.0, 1600.0)):
     """Build and validate a :class:`VisualIlcConfig` (IlcConfigError names the bad setting)."""
     kw = {k: values[k] for k in CONFIG_KEYS}
+    kw['focal'] = tuple(float(f) for f in focal)
     kw['learning'] = values['learning_enabled']
     kw['prior'] = tuple(tuple(r) for r in np.reshape(values['prior'], (3, 3)).tolist())
     return VisualIlcConfig(dt=dt, **kw).validate()
@@ -136,7 +137,8 @@ class VisualIlcControllerNode(TrialControllerNode):
     def make_controller(self, reference, memory):
         """Build the controller on the normalized taught trajectory, resuming the memory."""
         memory.check_compatible(reference)
-        cfg = config_of(self.params.values, dt=reference.dt)
+        cfg = config_of(self.params.values, dt=reference.dt,
+                        focal=(self.camera.fx, self.camera.fy))
         p_d = self.camera.normalize(reference.q.reshape(-1, 2)).reshape(-1, 6)
         ctrl = VisualLearningController(p_d, cfg, reference=reference)
         ctrl.u_l, ctrl.W, ctrl.P_hat, ctrl.s_prev = (memory.u_l, memory.W, memory.P_hat,
