@@ -211,3 +211,14 @@ def test_pixel_coordinates_equal_normalized_with_rescaled_settings():
         coordinates='pixel', eps0=0.12 * 1600), n_iterations=4))
     e2 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in literal]
     assert e2[3] > 10 * e0[3]
+
+
+def test_fig5_less_prior_knowledge_is_caught_by_the_monitor():
+    """Delta = 0.2 (Fig. 5): with the paper's threshold some trials stop at |det J| < 5e-8."""
+    stops = []
+    for seed in (0, 5, 9):
+        recs = run_visual_batch(VisualExperiment(
+            config=VisualIlcConfig(box=0.2, det_min=5e-8), n_iterations=20, seed=seed))
+        stops += [r.stop_reason for r in recs if not r.completed]
+        assert all(r.completed == (r.stop_reason == '') for r in recs)
+    assert any('det J-hat' in why for why in stops)

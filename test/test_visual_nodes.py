@@ -162,3 +162,13 @@ def test_visual_memory_errors_are_clear(tmp_path):
     assert loaded.history['s'].shape == (0, 11, 6)
     with pytest.raises(MemoryFileError, match='another taught trajectory'):
         loaded.check_compatible(other)
+
+
+def test_visual_realtime_mode_runs_and_learns(ros):
+    """Realtime (wall timer at the 50 Hz servo rate): trials complete and are learned from."""
+    plant = ros.add(VisualPlantNode(context=ros.context, parameter_overrides=params(
+        n_trials=2, mode='realtime', t_f=1.0, exit_when_done=True)))
+    ctrl = ros.add(VisualIlcControllerNode(context=ros.context))
+    assert ros.spin_until(lambda: plant.done, timeout=30)
+    ros.spin_until(lambda: ctrl.stats['learned'] + ctrl.stats['discarded'] >= 2, timeout=5)
+    assert plant.n_complete == 2 and ctrl.stats['learned'] == 2
