@@ -2,10 +2,11 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ilc_ros</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>
-    Iterative learning controllers for robot manipulators as ROS 2 nodes: a plant simulator
-    (PUMA 560, Pinocchio), the Kuc-Nam-Lee learning controller, MCAP trial recording, replay and
+    Learning controllers for robot manipulators as ROS 2 nodes, one folder per system (see
+    ilc_ros/systems): plant simulators (Pinocchio, OpenCV), learning controllers (iterative
+    learning control and its rivals), MCAP trial recording in rosbag2's layout, replay and
     analysis.
   </description>
   <maintainer email="dev@ilc-ros.local">ilc_ros developers</maintainer>
@@ -24,12 +25,16 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>pinocchio</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>rosbag2_storage_mcap</exec_depend>
+  <!-- Also needed, from PyPI (no rosdep key): mcap, mcap-ros2-support, rosbags
+       (pip install mcap mcap-ros2-support rosbags). -->
 
   <test_depend>python3-pytest</test_depend>
 

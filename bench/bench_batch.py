@@ -21,8 +21,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def main():
     """Measure and print."""
     import pinocchio as pin
-    from ilc_ros.core.batch import KucExperiment, make_plant, run_trial
-    from ilc_ros.core.laws import KucLearningController
+    from ilc_ros.systems.kuc1991.core.batch import KucExperiment, make_plant, run_trial
+    from ilc_ros.systems.kuc1991.core.law import KucLearningController
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--trials', type=int, default=30)

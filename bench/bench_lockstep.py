@@ -29,7 +29,7 @@ def pingpong_rate(context, executor, n=3000):
     """Round trips per second against bench/pingpong.py."""
     import rclpy
     from sensor_msgs.msg import JointState
-    from ilc_ros import qos
+    from ilc_ros.ros import qos
     node = rclpy.create_node('bench_ping', context=context)
     pub = node.create_publisher(JointState, '/bench/ping', qos.STREAM)
     got = []
@@ -60,23 +60,34 @@ def pingpong_rate(context, executor, n=3000):
     return rate
 
 
+def module_of(executable):
+    """Return the module of a node executable (from the system registry)."""
+    from ilc_ros.systems import all_systems
+    for system in all_systems():
+        for node in system.nodes:
+            if node.executable == executable:
+                return node.entry.partition(':')[0]
+    raise KeyError(executable)
+
+
 def timed_trials(context, executor, nodes, config, trials, env):
     """Run node processes for ``trials + 1`` trials; return the wall time per trial (s).
 
-    ``nodes``: ``[(module under ilc_ros.nodes, extra ros args)]``, started in that order with
-    ``config``. The first trial includes start-up, so the trials after it are timed.
+    ``nodes``: ``[(executable, extra ros args)]`` (node executables of the registry), started in
+    that order with ``config``. The first trial includes start-up, so the trials after it are
+    timed.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from ilc_ros import qos
+    from ilc_ros.ros import qos
     node = rclpy.create_node('bench_watch', context=context)
     ends = []
     node.create_subscription(
         DiagnosticArray, '/ilc/trial_status',
         lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
-                              if s.name == 'plant_sim/trial'), qos.PER_TRIAL)
+                              if s.name.endswith('/trial')), qos.PER_TRIAL_READER)
     executor.add_node(node)
-    procs = [subprocess.Popen([sys.executable, '-m', f'ilc_ros.nodes.{n}', '--ros-args',
+    procs = [subprocess.Popen([sys.executable, '-m', module_of(n), '--ros-args',
                                '--params-file', config] + extra, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for n, extra in nodes]
@@ -102,11 +113,11 @@ def timed_trials(context, executor, nodes, config, trials, env):
 
 def lockstep_rate(context, executor, trials, env):
     """Measure the samples per second of the lockstep experiment (plant + controller processes)."""
-    cfg = os.path.join(os.path.dirname(HERE), 'config', 'puma560_kuc.yaml')
+    cfg = os.path.join(os.path.dirname(HERE), 'config', 'kuc1991.yaml')
     per_trial = timed_trials(context, executor, [
-        ('ilc_controller', CONTROLLER_EXTRA),
-        ('plant_sim', ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true',
-                       '-p', 'payload_first_trial:=0'])], cfg, trials, env)
+        ('kuc1991_controller', CONTROLLER_EXTRA),
+        ('kuc1991_plant', ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true',
+                           '-p', 'payload_first_trial:=0'])], cfg, trials, env)
     return 1201 / per_trial, per_trial
 
 
@@ -122,10 +133,11 @@ def main():
     os.environ['ILC_ROS_EXECUTOR'] = args.executor
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
     env = dict(os.environ, PYTHONPATH=os.path.dirname(HERE))
     import numpy as np
     import rclpy
-    from ilc_ros.nodes.common import make_executor
+    from ilc_ros.ros.node import make_executor
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)
@@ -145,7 +157,7 @@ def main():
     print(f'executor: {args.executor}; {args.rounds} rounds, medians (all rounds in brackets)')
     print(f'bare rclpy ping-pong (JointState, 2 processes): {base:8.0f} round trips/s '
           f'({1e3 / base:.3f} ms each) {[round(b) for b in bases]}')
-    print(f'lockstep plant_sim <-> ilc_controller:           {rate:8.0f} samples/s '
+    print(f'lockstep kuc1991_plant <-> controller:        {rate:8.0f} samples/s '
           f'({1e3 / rate:.3f} ms each) {[round(r) for r in rates]}')
     print(f'ratio lockstep / ping-pong: median {float(np.median(ratios)):.2f} '
           f'{[round(x, 2) for x in ratios]} (target >= 0.7)')

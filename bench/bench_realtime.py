@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def bare_timer_jitter(context, rate, seconds):
     """Jitter of an empty timer at ``rate`` Hz (s)."""
     import rclpy
-    from ilc_ros.nodes.common import make_executor, steady_timer
+    from ilc_ros.ros.node import make_executor, steady_timer
     node = rclpy.create_node('bench_timer', context=context)
     ticks = []
     steady_timer(node, 1.0 / rate, lambda: ticks.append(time.monotonic()))
@@ -46,10 +46,11 @@ def main():
     args = parser.parse_args()
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
     import rclpy
     from rclpy.parameter import Parameter
-    from ilc_ros.nodes.common import make_executor
-    from ilc_ros.nodes.plant_sim import PlantSimNode
+    from ilc_ros.ros.node import make_executor
+    from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
 
     dt = 1.0 / args.rate
     t_f = 6.0
@@ -59,11 +60,12 @@ def main():
     base = bare_timer_jitter(context, args.rate, min(10.0, args.seconds))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     ctrl = subprocess.Popen(
-        [sys.executable, '-m', 'ilc_ros.nodes.ilc_controller', '--ros-args', '--params-file',
-         os.path.join(root, 'config', 'puma560_kuc.yaml')],
+        [sys.executable, '-m', 'ilc_ros.systems.kuc1991.nodes.controller', '--ros-args',
+         '--params-file',
+         os.path.join(root, 'config', 'kuc1991.yaml')],
         env=dict(os.environ, PYTHONPATH=root), stdout=subprocess.DEVNULL,
         stderr=open(os.environ.get('BENCH_CONTROLLER_LOG', os.devnull), 'w'))
-    plant = PlantSimNode(context=context, parameter_overrides=[
+    plant = Kuc1991PlantNode(context=context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('dt', value=dt),
         Parameter('t_f', value=t_f), Parameter('n_trials', value=n_trials),
         Parameter('exit_when_done', value=True), Parameter('payload_first_trial', value=0)])

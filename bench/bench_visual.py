@@ -23,13 +23,13 @@ sys.path.insert(0, HERE)
 def visual_rate(context, executor, trials, env, extracted):
     """Measure the samples per second of the visual lockstep loop."""
     from bench_lockstep import timed_trials
-    cfg = os.path.join(ROOT, 'config', 'visual_servo_jiang.yaml')
+    cfg = os.path.join(ROOT, 'config', 'jiang2002.yaml')
     plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true']
-    nodes = [('visual_ilc_controller', [])]
+    nodes = [('jiang2002_controller', [])]
     if extracted:
         plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
-        nodes.append(('feature_extractor', []))
-    nodes.append(('visual_plant_sim', plant_extra))
+        nodes.append(('jiang2002_features', []))
+    nodes.append(('jiang2002_plant', plant_extra))
     return 251 / timed_trials(context, executor, nodes, cfg, trials, env)
 
 
@@ -41,10 +41,11 @@ def main():
     args = parser.parse_args()
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
     env = dict(os.environ, PYTHONPATH=ROOT)
     import rclpy
     from bench_lockstep import pingpong_rate
-    from ilc_ros.nodes.common import make_executor
+    from ilc_ros.ros.node import make_executor
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)

@@ -6,8 +6,8 @@ import sys
 import rclpy
 from sensor_msgs.msg import JointState
 
-from ilc_ros import qos
-from ilc_ros.nodes.common import make_executor
+from ilc_ros.ros import qos
+from ilc_ros.ros.node import make_executor
 
 
 def main():

@@ -4,4 +4,4 @@ Importing this package (or :mod:`ilc_ros.core`) never imports rclpy; the ROS glu
 :mod:`ilc_ros.nodes`.
 """
 
-__version__ = '0.1.0'
+__version__ = '0.2.0'

@@ -8,6 +8,8 @@ import time
 import pytest
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+# Keep the tests' DDS traffic on loopback (a user's explicit setting wins).
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 # Domain ids 0..101 are all that isolate runs; start at a per-process offset so two test runs on
 # one machine are unlikely to share one, and never use 0 (the default domain).
@@ -30,7 +32,7 @@ class RosGraph:
 
     def __init__(self):
         import rclpy
-        from ilc_ros.nodes.common import make_executor
+        from ilc_ros.ros.node import make_executor
         self.domain_id = next_domain_id()
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)

@@ -1,0 +1,107 @@
+"""Laser-grid system (Tseng-Chen): accuracy per route and condition, calibration, prior, speed.
+
+    nice -n 10 python bench/bench_tseng1991.py [--poses 20] [--seed 0]
+        [--shapes vs_cube truncated_pyramid] [--calibration-trials 10] [--prior-seeds 5]
+        [--timing-rounds 5]
+
+Prints, per shape, the median and 95th percentile of the normal error (deg), the plane
+distance error (% of the true distance) and the depth error at each face's grid centroid (mm),
+per route (vp, direct, refine, object) and condition (clean, image noise, grid-point noise
+0.5/1/2 px), with the share of eligible faces found, over ``--poses`` random poses
+(:func:`ilc_ros.systems.tseng1991.core.accuracy.run_batch`); then the laser calibration's axis
+errors (plane parallel to the plate against a known generic plane, 0.5 px grid noise), the
+measured feature-point prior against the true points and the hand-set prior (28), and the
+pipeline's time per 640x480 image (best of ``--timing-rounds``, with and without the lit
+background plane).
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def timing(rounds):
+    """Best-of-rounds times (ms) of grid extraction and the refine route on the cube image."""
+    from ilc_ros.core.models.camera import PinholeCamera
+    from ilc_ros.systems.jiang2002.core.batch import teacher_pose
+    from ilc_ros.systems.tseng1991.core.pipeline import measure_report
+    from ilc_ros.systems.tseng1991.core.projector import GridProjector
+    from ilc_ros.systems.tseng1991.core.render import render
+    from ilc_ros.systems.tseng1991.core.scene import vs_cube
+    cam = PinholeCamera.from_lens()
+    proj = GridProjector.from_settings()
+    R, p = teacher_pose(0.0)
+    out = {}
+    for bg in (1.5, 0.0):
+        t0 = time.perf_counter()
+        img = render([vs_cube().posed(R, p)], cam, proj, {'background_distance': bg}).image
+        t_render = time.perf_counter() - t0
+        best = None
+        for _ in range(rounds):
+            rep = measure_report(img, cam, proj.calibration(), routes=('refine',))
+            t = rep.timings
+            if best is None or t['total'] < best['total']:
+                best = dict(t, points=len(rep.grid.junctions))
+        out[bg] = dict(best, render=t_render)
+    return out
+
+
+def main():
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--poses', type=int, default=20)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--shapes', nargs='+', default=['vs_cube', 'truncated_pyramid'])
+    parser.add_argument('--calibration-trials', type=int, default=10)
+    parser.add_argument('--prior-seeds', type=int, default=5)
+    parser.add_argument('--timing-rounds', type=int, default=5)
+    args = parser.parse_args()
+    from ilc_ros.systems.tseng1991.core import accuracy
+    print(f'load average at start: {os.getloadavg()[0]:.2f} (2 cores)')
+    for shape in args.shapes:
+        t0 = time.perf_counter()
+        batch = accuracy.run_batch(n_poses=args.poses, seed=args.seed, shape=shape)
+        summary = accuracy.summarize(batch)
+        n_faces = summary['clean']['refine']['n_eligible']
+        print(accuracy.format_summary(
+            summary, f'\n== {shape}: {args.poses} random poses, seed {args.seed}, '
+            f'{n_faces} eligible faces ({time.perf_counter() - t0:.0f} s) =='))
+    if args.calibration_trials > 0:
+        print(f'\n== laser calibration, {args.calibration_trials} random set-ups, '
+              '0.5 px grid noise: largest axis error (deg) ==')
+        for label, kw in (('exact assumptions', {}),
+                          ('parallel plane tilted 0.5 deg', {'tilt_deg': 0.5}),
+                          ('generic normal known to 0.5 deg', {'normal_error_deg': 0.5})):
+            c = accuracy.calibration_accuracy(args.calibration_trials, args.seed, 0.5, **kw)
+            print(f'{label:<34} parallel plane: median {np.median(c["parallel_deg"]):.4f} '
+                  f'p95 {np.percentile(c["parallel_deg"], 95):.4f}; generic known plane: '
+                  f'median {np.median(c["generic_deg"]):.4f} '
+                  f'p95 {np.percentile(c["generic_deg"], 95):.4f}')
+    if args.prior_seeds > 0:
+        print(f'\n== feature-point prior, {args.prior_seeds} seeds (image noise 3 grey levels, '
+              'markers by MarkerExtractor) ==')
+        for label, jit in (('start pose', (0.0, 0.0)),
+                           ('start pose jittered 0.1 rad / 2 cm', (0.1, 0.02))):
+            pr = accuracy.prior_accuracy(args.prior_seeds, args.seed, pose_jitter=jit)
+            e = pr['error_mm']
+            print(f'{label}: |prior - true| mm per point, median {np.median(e, axis=0).round(3)},'
+                  f' max {e.max():.3f}; box Delta {np.median(pr["delta"]) * 1e3:.1f} mm, '
+                  f'truth inside in {pr["inside"].sum()}/{len(pr["inside"])}; hand-set (28): '
+                  f'{pr["paper_error_mm"].round(1)} mm, Delta {pr["paper_delta"] * 1e3:.0f} mm')
+    if args.timing_rounds > 0:
+        print(f'\n== time per 640x480 image (best of {args.timing_rounds}, refine route) ==')
+        for bg, t in timing(args.timing_rounds).items():
+            what = 'with the lit background plane' if bg else 'cube only, no background'
+            print(f'{what:<31}: {t["points"]:5d} grid points, grid {t["grid"] * 1e3:6.1f} ms, '
+                  f'estimate {t["estimate"] * 1e3:6.1f} ms, total {t["total"] * 1e3:6.1f} ms '
+                  f'(render {t["render"] * 1e3:.0f} ms)')
+    print(f'load average at end: {os.getloadavg()[0]:.2f}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,68 @@
+# Kuc, Nam and Lee (1991), section IV: PUMA 560 joints 1-3, the paper's settings.
+# Generated from the parameter tables (ilc_ros/systems/kuc1991/params.py); a test checks that the
+# values here equal the tables' defaults.
+# Use with:  kuc1991_plant --ros-args --params-file config/kuc1991.yaml  (and kuc1991_controller)
+#            ilc_experiment kuc1991 --params config/kuc1991.yaml
+kuc1991_plant:
+  ros__parameters:
+    joint_names: [joint1, joint2, joint3]  # Names of the simulated joints, in model order.
+    trajectory: kuc1991           # Desired trajectory (section IV of Kuc, Nam, Lee). One of
+                                  # ['kuc1991'].
+    t_f: 6.0                      # Trial duration t_f (s); a whole number of samples dt.
+    dt: 0.005                     # Sample (servo) period (s): the command is held over each
+                                  # sample.
+    mode: lockstep                # lockstep: step when the command for the current sample arrives;
+                                  # realtime: step on a wall timer at dt, holding the latest
+                                  # command. One of ['lockstep', 'realtime'].
+    command_timeout: 2.0          # Lockstep: seconds (wall) to wait for a command before aborting
+                                  # the trial.
+    n_trials: 80                  # Trials to run, then stop (0: run until stopped).
+    exit_when_done: false         # Shut the node down after the last trial.
+    min_subscribers: 1            # Wait until joint_states has this many subscribers and
+                                  # joint_commands a publisher before the first trial.
+    startup_timeout: 60.0         # Seconds (wall) to wait for subscribers before starting anyway
+                                  # (0: forever).
+    max_consecutive_aborts: 10    # Stop the run (with an ERROR run status) after this many aborted
+                                  # trials in a row (0: never stop).
+    substeps: 1                   # RK4 steps per sample period (1 as in the paper).
+    payload_mass: 5.0             # Payload (kg), a point mass at the wrist centre.
+    payload_first_trial: 51       # First trial with the payload (0: never).
+    disturbance_amplitude: [0.0, 0.0, 0.0]  # Repetitive disturbance T_a = offset + amplitude sin(2
+                                            # pi f t + phase): amplitude per joint (N m).
+    disturbance_frequency: [0.0, 0.0, 0.0]  # Disturbance frequency per joint (Hz).
+    disturbance_phase: [0.0, 0.0, 0.0]  # Disturbance phase per joint (rad).
+    disturbance_offset: [0.0, 0.0, 0.0]  # Disturbance offset per joint (N m).
+    torque_limits: [97.6, 186.4, 89.4]  # Actuator torque limits (N m), enforced on every command.
+kuc1991_controller:
+  ros__parameters:
+    joint_names: [joint1, joint2, joint3]  # Names of the simulated joints, in model order.
+    K: [100.0, 200.0, 100.0]      # Position gains K (N m/rad), diagonal, > 0.
+    L: [30.0, 70.0, 30.0]         # Velocity gains L (N m s/rad), diagonal, > 0.
+    beta: [0.6, 0.6, 0.6]         # Training factor beta per joint, in (0, 2).
+    shift: 1                      # Update time shift (samples): H(k) += beta T_e(k + shift); 1 is
+                                  # the sampled-data form, 0 the literal same-sample rule (its
+                                  # first sample never learns and its velocity error stalls; it can
+                                  # diverge on stiff plants).
+    learning_enabled: true        # Learn after each trial (false: PD feedback only).
+    memory_keep_trials: 0         # Keep per-sample arrays of only the last N trials in the memory
+                                  # (0: all).
+    publish_effort_controller: false  # Also publish std_msgs/Float64MultiArray on
+                                      # effort_controller/commands.
+    check_convergence: true       # Evaluate the Theorem's sufficient conditions at start and on
+                                  # gain changes.
+    memory_path: ''               # Memory file (.npz); empty: keep the memory in RAM only.
+    memory_mode: auto             # auto: resume from memory_path if it exists, else start fresh;
+                                  # resume: the file must exist; new: the file must not exist. One
+                                  # of ['auto', 'resume', 'new'].
+    pending_timeout: 5.0          # Seconds (wall) a sample waits for its trial's reference, and a
+                                  # closed trial for the plant's verdict, before it is dropped with
+                                  # an error.
+    gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
+                                  # missing samples before it is answered anyway (the trial is then
+                                  # not learned from); keep it below the plant's command_timeout.
+trial_recorder:
+  ros__parameters:
+    system: kuc1991               # System whose topics and node settings are recorded (a name of
+                                  # the registry, ilc_ros.systems).
+    bag_path: ''                  # Bag folder to create (empty: bags/<time>_<system>).
+    chunk_size: 262144            # MCAP chunk size (bytes).

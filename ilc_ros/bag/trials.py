@@ -1,0 +1,253 @@
+"""The trials of a recorded run, as every system's analysis sees them (ROS-free).
+
+:func:`load_trials` reads what the shared trial protocol records (:mod:`ilc_ros.interface`):
+one trial per ``ilc/reference`` message, the plant's verdict (``<plant>/trial``) and the
+controller's figures (``<controller>/iteration``) matched to it by start stamp, and the run's
+settings from the bag's custom data. :meth:`BagTrials.locate` bins a sample stamp into
+``(trial, k)``; :meth:`BagTrials.samples` yields the first well-formed message per sample, so
+junk recorded from a stray publisher (off-grid, outside every trial, NaN, wrong names) never
+replaces the real sample of a trial.
+"""
+
+from dataclasses import dataclass, field
+import json
+import math
+
+import numpy as np
+
+from ilc_ros import interface
+from ilc_ros.bag.reader import open_bag
+from ilc_ros.core.errors import BagError
+
+NS = 1_000_000_000
+
+
+def stamp_ns(stamp):
+    """Integer nanoseconds of a decoded ``builtin_interfaces/Time`` or ``Duration``."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
+
+
+@dataclass
+class Trial:
+    """One trial of a bag.
+
+    Attributes
+    ----------
+    index : int
+        1-based order in the bag (the plant's trial number when nothing was lost).
+    start_ns, dt_ns : int
+        Trial start (sim time) and sample period.
+    names : list of str
+        The reference's joint (or coordinate) names.
+    positions, velocities : ndarray, shape (n_samples, n)
+        The reference.
+    status : str
+        The plant's verdict message (``complete``, ``aborted: ...``) or ``unknown``.
+    status_values : dict
+        The verdict's values (JSON decoded).
+    figures : dict or None
+        The controller's iteration figures, if it learned from the trial.
+    """
+
+    index: int
+    start_ns: int
+    dt_ns: int
+    names: list
+    positions: np.ndarray
+    velocities: np.ndarray
+    status: str = 'unknown'
+    status_values: dict = field(default_factory=dict)
+    figures: dict = None
+
+    @property
+    def n_samples(self):
+        """Return the number of samples, N + 1 (samples 0..N)."""
+        return len(self.positions)
+
+    @property
+    def end_ns(self):
+        """Stamp of the last sample."""
+        return self.start_ns + (self.n_samples - 1) * self.dt_ns
+
+    @property
+    def iteration(self):
+        """Return the controller's iteration number (None if it did not learn from the trial)."""
+        return None if self.figures is None else int(self.figures['iteration'])
+
+    @property
+    def complete(self):
+        """Whether the plant reported the trial complete."""
+        return self.status == 'complete'
+
+    @property
+    def times(self):
+        """Sample times since the trial start (s)."""
+        return np.arange(self.n_samples) * self.dt_ns / NS
+
+
+@dataclass
+class BagTrials:
+    """Everything of a bag the analyses share; see the module docstring."""
+
+    path: str
+    reader: object
+    trials: list
+    custom_data: dict
+    system: str
+    namespace: str
+    run: dict = None
+
+    def topic(self, name):
+        """Resolve a declared topic name as recorded (relative names: in the namespace)."""
+        if name.startswith('/'):
+            return name
+        ns = self.namespace.rstrip('/')
+        return f'{ns}/{name}'
+
+    def settings(self, executable):
+        """Return the recorded parameters of a node (``{}`` if they were not recorded)."""
+        try:
+            value = json.loads(self.custom_data.get(f'{executable}.parameters', '{}'))
+        except ValueError:
+            return {}
+        return value if isinstance(value, dict) else {}
+
+    def locate(self, stamp):
+        """Return ``(trial, k)`` of a sample stamp, or ``(None, None)`` (outside, off-grid)."""
+        i = int(np.searchsorted(self._starts, stamp, side='right')) - 1
+        if i < 0:
+            return None, None
+        tr = self.trials[i]
+        k, rem = divmod(stamp - tr.start_ns, tr.dt_ns)
+        if rem or k >= tr.n_samples:
+            return None, None
+        return tr, int(k)
+
+    def samples(self, name, parse):
+        """Yield ``(trial, k, value)``: the first message per sample that ``parse`` accepts.
+
+        ``parse(msg)`` returns ``(stamp_ns, value)`` or None for a malformed message.
+        """
+        seen = set()
+        topic = self.topic(name)
+        if topic not in self.reader.topics:
+            return
+        for _, _, _, msg in self.reader.messages([topic]):
+            parsed = parse(msg)
+            if parsed is None:
+                continue
+            stamp, value = parsed
+            tr, k = self.locate(stamp)
+            if tr is None or (tr.index, k) in seen:
+                continue
+            seen.add((tr.index, k))
+            yield tr, k, value
+
+    def learned(self):
+        """Trials the controller learned from, in order."""
+        return [t for t in self.trials if t.figures is not None and t.complete]
+
+    @property
+    def _starts(self):
+        return np.array([t.start_ns for t in self.trials], dtype=np.int64)
+
+
+def finite(values):
+    """Whether every value of a sequence is a finite number."""
+    try:
+        return all(math.isfinite(float(v)) for v in values)
+    except (TypeError, ValueError):
+        return False
+
+
+def _sample_stamps(reader, topic):
+    """Sorted header stamps of every message of ``topic`` (without decoding the rest)."""
+    stamps = []
+    if topic in reader.topics:
+        for _, _, _, msg in reader.messages([topic]):
+            try:
+                stamps.append(stamp_ns(msg.header.stamp))
+            except AttributeError:
+                continue
+    return np.sort(np.asarray(stamps, dtype=np.int64))
+
+
+def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=None):
+    """Read the trials of a bag (BagError when it is unusable or holds no trial).
+
+    A reference counts as a trial only when a sample of ``sample_topic`` confirms it (a stamp
+    on its grid, in its slot), as the controller decides: references a stray publisher sent
+    (recorded like everything else) are not trials.
+
+    Parameters
+    ----------
+    path : str
+        Bag folder or ``.mcap`` file.
+    allow_truncated : bool
+        Read a killed recording up to its last complete chunk.
+    expect_system : str, optional
+        Raise BagError if the bag records another system.
+    sample_topic : str, optional
+        Declared name of the plant's sample topic (default: keep every well-formed reference).
+    """
+    reader = open_bag(path, allow_truncated=allow_truncated)
+    custom = dict(reader.custom_data or {})
+    system = custom.get('ilc_ros.system', '')
+    if expect_system is not None and system and system != expect_system:
+        raise BagError(f'{path} records system {system!r}, not {expect_system!r}')
+    namespace = custom.get('ilc_ros.namespace', '/') or '/'
+    bag = BagTrials(path=str(path), reader=reader, trials=[], custom_data=custom,
+                    system=system, namespace=namespace)
+    ref_topic = bag.topic(interface.REFERENCE)
+    if ref_topic not in reader.topics:
+        raise BagError(f'{path} is not an ilc_ros run: it has no {ref_topic} topic '
+                       f'(topics: {sorted(reader.topics)})')
+    statuses, figures, refs = {}, {}, {}
+    wanted = [t for t in (ref_topic, bag.topic(interface.TRIAL_STATUS),
+                          bag.topic(interface.METRICS)) if t in reader.topics]
+    for topic, _, _, msg in reader.messages(wanted):
+        if topic == ref_topic:
+            pts = msg.points
+            if len(pts) < 2:
+                continue
+            start, dt = stamp_ns(msg.header.stamp), stamp_ns(pts[1].time_from_start)
+            try:
+                positions = np.array([p.positions for p in pts], dtype=float)
+                velocities = np.array([p.velocities for p in pts], dtype=float)
+            except ValueError:
+                continue
+            if dt <= 0 or positions.ndim != 2 or positions.shape != velocities.shape:
+                continue        # malformed (junk): not a trial
+            refs.setdefault(start, (dt, list(msg.joint_names), positions, velocities))
+            continue
+        for status in msg.status:
+            kind = interface.status_kind(status.name)
+            values = {kv.key: interface.decode_value(kv.value) for kv in status.values}
+            start = values.get('start_ns')
+            if kind == interface.TRIAL and isinstance(start, int):
+                statuses.setdefault(start, (status.message, values))
+            elif kind == interface.ITERATION and isinstance(start, int):
+                figures.setdefault(start, values)
+            elif kind == interface.RUN:
+                bag.run = dict(values, message=status.message)
+    stamps = None if sample_topic is None else _sample_stamps(reader, bag.topic(sample_topic))
+    end_of_last = None
+    for start in sorted(refs):
+        dt, names, positions, velocities = refs[start]
+        end = start + (len(positions) - 1) * dt
+        if stamps is not None:
+            lo, hi = np.searchsorted(stamps, [start, end + 1])
+            if not np.any((stamps[lo:hi] - start) % dt == 0):
+                continue        # no sample of it: a stray reference
+        if end_of_last is not None and start <= end_of_last:
+            continue            # overlaps the trial before it
+        bag.trials.append(Trial(index=len(bag.trials) + 1, start_ns=start, dt_ns=dt,
+                                names=names, positions=positions, velocities=velocities))
+        end_of_last = end
+    if not bag.trials:
+        raise BagError(f'{path} holds no trial (no {ref_topic} message with samples)')
+    for tr in bag.trials:
+        if tr.start_ns in statuses:
+            tr.status, tr.status_values = statuses[tr.start_ns]
+        tr.figures = figures.get(tr.start_ns)
+    return bag

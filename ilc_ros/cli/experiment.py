@@ -1,0 +1,297 @@
+"""ilc_experiment: run a system's learning experiment over ROS 2, recorded, with a figure.
+
+    ilc_experiment [SYSTEM] [options]        (SYSTEM: kuc1991 when none is given)
+
+The system's plant and controller run as separate processes that talk over DDS (on their own
+``ROS_DOMAIN_ID``, discovery kept on loopback); an in-process ``trial_recorder`` writes every
+topic of the system into a bag under ``bags/``; a progress bar shows each iteration's figures.
+Then the bag is analysed: the per-iteration table, the paper's claims as measured, a CSV and
+the figure, beside the bag.
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from ilc_ros import systems
+from ilc_ros.cli.common import (choose_domain_id, find_params_file, main_wrapper, output_options,
+                                parse_set, Progress, read_params_file, ros_environment,
+                                ros_options, run_options, split_system, UsageError)
+from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.systems.base import load
+
+
+def ros_value(v):
+    """Format a value in ``-p name:=value`` syntax (JSON is valid YAML)."""
+    if isinstance(v, tuple):
+        v = list(v)
+    return json.dumps(v)
+
+
+def node_command(node, params_file, overrides, namespace=None):
+    """Build the argv of a node process from its :class:`NodeSpec`."""
+    module = node.entry.partition(':')[0]
+    cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', params_file]
+    for k, v in overrides.items():
+        cmd += ['-p', f'{k}:={ros_value(v)}']
+    if namespace:
+        ns = namespace.strip('/')
+        # /clock is absolute (rclpy's time source listens there): each namespaced run gets its
+        # own, or two sim-time runs on one graph would share one clock.
+        cmd += ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock']
+    return cmd
+
+
+def _merge(*dicts):
+    out = {}
+    for d in dicts:
+        for who, values in (d or {}).items():
+            out.setdefault(who, {}).update(values)
+    return out
+
+
+def _by_executable(system, overrides):
+    out = {}
+    for who, values in overrides.items():
+        node = next((n for n in system.nodes if who in (n.role, n.executable)), None)
+        if node is None:
+            raise UsageError(f'system {system.name} has no node {who!r}; its nodes: '
+                             f'{", ".join(n.role for n in system.nodes)}')
+        out.setdefault(node.executable, {}).update(values)
+    return out
+
+
+def check_settings(system, file_params, overrides):
+    """Validate the parameter file and the overrides against the tables; return the settings."""
+    known = {n.executable for n in system.nodes}
+    from_file = {exe: {k: v for k, v in values.items() if k != 'use_sim_time'}
+                 for exe, values in file_params.items() if exe in known}
+    try:
+        return system.settings(_merge(from_file, overrides))
+    except IlcConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def run_experiment(system, params_file, bag_path, overrides, domain_id, progress=True,
+                   namespace=None, timeout_per_trial=60.0, custom_data=None):
+    """Run the system's nodes as processes and record the bag.
+
+    Parameters
+    ----------
+    system : SystemSpec or str
+        The system (or its registry name).
+    params_file : str
+        The parameter YAML every node gets.
+    bag_path : str
+        Bag folder to create.
+    overrides : dict
+        ``{role or executable: {param: value}}``, passed as ``-p`` to the nodes.
+    domain_id : int
+        ROS_DOMAIN_ID of the run.
+    progress : bool
+        Show a progress bar.
+    namespace : str, optional
+        Namespace of every node and of the recorder.
+    timeout_per_trial : float, optional
+        Wall seconds without a finished trial after which the run is given up.
+    custom_data : dict, optional
+        Extra ``custom_data`` entries for the bag's metadata.
+
+    Returns
+    -------
+    (str, dict)
+        The bag folder and the plant's run status values (with ``message`` and ``level``).
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from ilc_ros.ros.node import make_executor
+    from ilc_ros.ros.recorder import TrialRecorderNode
+
+    if isinstance(system, str):
+        system = systems.get(system)
+    per_exe = _by_executable(system, overrides)
+    plant_exe = system.node('plant').executable
+    n_trials = int(per_exe.get(plant_exe, {}).get('n_trials', 0))
+    with open(params_file, encoding='utf-8') as f:
+        params_text = f.read()
+    custom = {
+        'experiment.params_file': os.path.abspath(params_file),
+        'experiment.params_yaml': params_text,
+        'experiment.overrides': json.dumps(per_exe),
+        'experiment.ros_domain_id': str(domain_id),
+        'experiment.command': ' '.join(sys.argv),
+        **(custom_data or {}),
+    }
+    env = ros_environment(domain_id)
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        os.environ[key] = env[key]
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    recorder = None
+    executor = None
+    procs, logs = {}, {}
+    bar = Progress(n_trials, load(system.cli).progress_text, progress)
+    try:
+        remap = ['--ros-args', '-r', f'/clock:=/{namespace.strip("/")}/clock'] \
+            if namespace else None
+        recorder = TrialRecorderNode(
+            custom_data=custom, context=context, namespace=namespace or '', cli_args=remap,
+            parameter_overrides=[Parameter('bag_path', value=bag_path),
+                                 Parameter('system', value=system.name)])
+        bag_path = recorder.bag_path
+        recorder.on_metrics = bar.on_metrics
+        recorder.on_status = bar.on_status
+        executor = make_executor(context)
+        executor.add_node(recorder)
+        per_exe[plant_exe] = dict(per_exe.get(plant_exe, {}), exit_when_done=True,
+                                  min_subscribers=2)
+        command_topic = system.command_topic
+        for node in system.experiment_nodes:
+            logs[node.executable] = open(os.path.join(bag_path, f'{node.executable}.log'), 'w',
+                                         encoding='utf-8')
+            procs[node.executable] = subprocess.Popen(
+                node_command(node, params_file, per_exe.get(node.executable, {}), namespace),
+                env=env, stdout=logs[node.executable], stderr=subprocess.STDOUT)
+            if node.role == 'controller':
+                # The recorder must have matched the controller's publishers before the first
+                # sample, or the first commands (volatile) never reach the bag.
+                t_wait = time.monotonic() + 60.0
+                while time.monotonic() < t_wait and procs[node.executable].poll() is None and (
+                        recorder.count_publishers(command_topic) < 1
+                        or recorder.count_publishers('ilc/metrics') < 1):
+                    executor.spin_once(timeout_sec=0.05)
+        deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
+        last_progress = (time.monotonic(), -1)
+        exited_at = None
+        while recorder.run_status is None:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            dead = {exe: p.returncode for exe, p in procs.items() if p.poll() is not None}
+            if dead and exited_at is None:
+                exited_at = now           # let its last messages (the run status) arrive
+            if dead and now - exited_at > 2.0:
+                exe, code = next(iter(dead.items()))
+                raise UsageError(f'{exe} exited with code {code}: '
+                                 f'{_last_line(os.path.join(bag_path, exe + ".log"))}')
+            if bar.trials != last_progress[1]:
+                last_progress = (now, bar.trials)
+            elif now - last_progress[0] > timeout_per_trial:
+                raise UsageError(f'no trial finished for {timeout_per_trial} s; see the logs in '
+                                 f'{bag_path}')
+            if now > deadline:
+                raise UsageError('the experiment took too long')
+        run_status = dict(recorder.run_status, level=recorder.run_level)
+        # Drain: wait until every published sample and the last trial's figures are in the bag.
+        want_states = run_status.get('states_published', 0)
+        t_end = time.monotonic() + 10.0
+        while time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.05)
+            counts = recorder.counts
+            if counts.get(system.sample_topic, 0) >= want_states and \
+                    counts.get(command_topic, 0) >= run_status.get('commands_received', 0) \
+                    and recorder.n_iterations >= run_status.get('complete', 0) \
+                    and recorder.settings_recorded:
+                break
+    finally:
+        bar.close()
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        if executor is not None:
+            for _ in range(10):
+                executor.spin_once(timeout_sec=0.02)
+        if recorder is not None:
+            recorder.close()
+        if executor is not None:
+            executor.shutdown()
+        if recorder is not None:
+            recorder.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for f in logs.values():
+            f.close()
+    return bag_path, run_status
+
+
+def _last_line(path):
+    try:
+        with open(path, encoding='utf-8', errors='replace') as f:
+            lines = [ln.strip() for ln in f if ln.strip()]
+    except OSError:
+        return '(no log)'
+    return lines[-1] if lines else '(empty log)'
+
+
+def build_parser(system):
+    """Return the argument parser of ``ilc_experiment`` for one system."""
+    names = ', '.join(systems.names())
+    parser = argparse.ArgumentParser(
+        prog='ilc_experiment', usage='ilc_experiment [SYSTEM] [options]',
+        description=f'{__doc__.splitlines()[0].split(": ", 1)[1]} Systems: {names} (default '
+        f'{systems.DEFAULT}). This help shows the options of {system.name}: {system.title}.',
+        parents=[run_options(), output_options(), ros_options()])
+    load(system.cli).add_arguments(parser.add_argument_group(f'{system.name} options'))
+    return parser
+
+
+def overrides_from(system, args, file_params):
+    """``{role: {param: value}}`` from the options (shared, the system's, ``--set``)."""
+    plant_exe = system.node('plant').executable
+    table = {s.name: s.default for s in system.node('plant').table}
+    n_trials = args.iterations if args.iterations is not None else \
+        file_params.get(plant_exe, {}).get('n_trials', table['n_trials'])
+    if args.iterations is not None and args.iterations < 1:
+        raise UsageError(f'--iterations must be >= 1; got {args.iterations}')
+    shared = {'plant': {'n_trials': n_trials}, 'controller': {}}
+    if args.mode:
+        shared['plant']['mode'] = args.mode
+    if args.no_learning:
+        shared['controller']['learning_enabled'] = False
+    return _merge(shared, load(system.cli).overrides(args), parse_set(args.set))
+
+
+def _main(argv):
+    name, rest = split_system(argv)
+    system = systems.get(name)
+    args = build_parser(system).parse_args(rest)
+    from ilc_ros.ros.recorder import default_bag_path
+
+    params_file = args.params or find_params_file(system.config_file)
+    file_params = read_params_file(params_file)
+    overrides = overrides_from(system, args, file_params)
+    bag = args.bag or default_bag_path(system.name)
+    if os.path.exists(bag) and (not os.path.isdir(bag) or os.listdir(bag)):
+        raise UsageError(f'bag folder {bag} exists and is not empty')
+    overrides.setdefault('controller', {})['memory_path'] = os.path.join(bag, 'memory.npz')
+    settings = check_settings(system, file_params, overrides)
+    n = settings[system.node('plant').executable]['n_trials']
+    domain = choose_domain_id(args.domain_id)
+    print(f'ilc_experiment: {system.name}, {n} trials, parameters {params_file}, '
+          f'ROS_DOMAIN_ID={domain}, bag {bag}', flush=True)
+    bag, status = run_experiment(system, params_file, bag, overrides, domain,
+                                 progress=not args.no_progress, namespace=args.namespace)
+    print(f'run: {status.get("message")} ({status.get("complete", 0)} complete, '
+          f'{status.get("aborted", 0)} aborted of {status.get("trials", 0)} trials)')
+    from ilc_ros.cli.analyze import analyse
+    analyse(system, bag, figure=not args.no_figure)
+    print(f'bag: {bag}')
+    return 0
+
+
+def main(argv=None):
+    """Console script ``ilc_experiment``."""
+    return main_wrapper('ilc_experiment', _main, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

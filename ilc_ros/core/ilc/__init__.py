@@ -1,0 +1,1 @@
+"""Learning-law building blocks shared by every system: filters, stability checks."""

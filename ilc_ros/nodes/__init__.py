@@ -1,1 +1,0 @@
-"""ROS 2 nodes: thin glue between DDS and :mod:`ilc_ros.core`."""

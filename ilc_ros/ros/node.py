@@ -1,0 +1,97 @@
+"""What every node shares: sim time, steady timers, the executor and the main() shape."""
+
+import os
+import signal
+import sys
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from ilc_ros.core.errors import IlcError
+
+
+def use_sim_time(node):
+    """Run the node on sim time (/clock) unless its parameters say otherwise."""
+    if 'use_sim_time' not in node._parameter_overrides:
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+
+
+def steady_timer(node, period, callback):
+    """Create a timer on the steady (wall) clock: it fires even while sim time stands still."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def make_executor(context=None, kind=None):
+    """Create an executor: ``events`` (rclpy's EventsExecutor, faster) or ``single``.
+
+    The default comes from ``ILC_ROS_EXECUTOR`` (``events`` if unset).
+    """
+    kind = kind or os.environ.get('ILC_ROS_EXECUTOR', 'events')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f'ILC_ROS_EXECUTOR must be events or single; got {kind!r}')
+
+
+def spin_until_done(node, executor, period=0.1, stop=None):
+    """Spin in bounded steps until the node is done or ``stop()`` is true.
+
+    (EventsExecutor.spin() busy-loops and ignores SIGTERM in this rclpy wheel.)
+    """
+    while node.context.ok() and not getattr(node, 'done', False) and not (stop and stop()):
+        executor.spin_once(timeout_sec=period)
+
+
+def _node_name(node_class):
+    system = getattr(node_class, 'SYSTEM', None)
+    if system is not None:
+        return system.node(node_class.ROLE).executable
+    return getattr(node_class, 'NODE_NAME', node_class.__name__)
+
+
+def run(node_class, args=None):
+    """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
+
+    A user's mistake (a bad parameter value or type, an unreadable parameter file, bad ROS
+    arguments, an unusable memory file) ends with one line naming it and exit code 1, never a
+    traceback. SIGINT and SIGTERM only raise a flag: the callback running at that moment
+    finishes, then the node is closed and destroyed cleanly (no publish on a dead context).
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+    from rclpy.signals import SignalHandlerOptions
+    name = _node_name(node_class)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _impl.RCLError as exc:
+        print(f'[{name}] error: bad ROS arguments: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return 1
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until_done(node, executor, stop=lambda: bool(stopping))
+        code = getattr(node, 'exit_code', 0)
+    except IlcError as exc:
+        print(f'[{name}] error: {exc}', file=sys.stderr)
+        code = 1
+    except _impl.RCLError as exc:
+        print(f'[{name}] error: {str(exc).splitlines()[0]}', file=sys.stderr)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, 'close'):
+                node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

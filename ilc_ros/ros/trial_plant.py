@@ -1,0 +1,390 @@
+"""The trial machinery every plant simulator shares (lockstep/realtime, time slots, status).
+
+A system's plant subclasses :class:`TrialPlantNode` and provides the physics and the messages:
+``configure`` (from the parameter snapshot), ``reset_trial``, ``reference_msg``,
+``publish_state``, ``parse_command``, ``apply_command``, ``zero_command`` and ``trial_values``.
+
+Protocol (the same for every system, see :mod:`ilc_ros.interface`): ``/clock`` at every sample,
+the reference at every trial start (``ilc/reference``), ``<node>/trial`` OK/ERROR on
+``ilc/trial_status`` at every trial end and ``<node>/run`` when the run ends. Trial i owns the
+time slot [start_i, start_i + t_f]; trial i + 1 starts one sample after it.
+
+Commands are matched by stamp before anything else: a command stamped for a sample that is not
+the one awaited (another trial, off the grid, a sample that does not exist) is ignored, counted
+(``ignored_commands`` in the trial status) and logged at most once a second; it never moves the
+plant and never aborts the trial. A bad command (NaN/Inf, wrong names or lengths) stamped for
+the awaited sample aborts the trial safely. Whatever the command, the actuator limits hold.
+"""
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import interface
+from ilc_ros.core.errors import IlcError
+from ilc_ros.ros import conversions as conv
+from ilc_ros.ros import qos
+from ilc_ros.ros.node import steady_timer
+from ilc_ros.ros.parameters import ParameterTable
+
+OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
+
+
+def slot_cross_check(v):
+    """Check that t_f is a whole number of samples and dt a whole number of nanoseconds."""
+    n = round(v['t_f'] / v['dt'])
+    if abs(n * v['dt'] - v['t_f']) > 1e-9 * max(1.0, v['t_f']):
+        return f't_f ({v["t_f"]} s) must be a whole number of samples dt ({v["dt"]} s)'
+    if abs(round(v['dt'] * 1e9) - v['dt'] * 1e9) > 1e-3:
+        return f'dt ({v["dt"]} s) must be a whole number of nanoseconds'
+    return None
+
+
+class TrialPlantNode(Node):
+    """Base of the plant simulators; see the module docstring."""
+
+    SYSTEM = None                  # the SystemSpec of the subclass
+    ROLE = 'plant'
+    STATE_TOPIC = 'joint_states'   # its subscribers must be there before the first trial
+    COMMAND_TOPIC = 'joint_commands'
+    COMMAND_TYPE = None
+
+    def __init__(self, **kwargs):
+        spec = self.SYSTEM.node(self.ROLE)
+        super().__init__(spec.executable, **kwargs)
+        self.params = ParameterTable(self, spec.table, self.cross_check,
+                                     on_change=self._params_changed)
+        self.pub_clock = self.create_publisher(Clock, interface.CLOCK, qos.STREAM)
+        self._clock_msg = conv.ClockFiller()
+        self.pub_ref = self.create_publisher(JointTrajectory, interface.REFERENCE,
+                                             qos.REFERENCE)
+        self.pub_status = self.create_publisher(DiagnosticArray, interface.TRIAL_STATUS,
+                                                qos.PER_TRIAL)
+        self.create_publishers()
+        self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
+                                 qos.STREAM)
+        self.done = False
+        self.exit_code = 0
+        self.trial = 0                 # number of the running (or last) trial, 1-based
+        self.n_complete = 0
+        self.n_aborted = 0
+        self.consecutive_aborts = 0
+        self.n_states = 0              # samples published
+        self.n_commands = 0            # valid commands received for an awaited sample
+        self.n_ignored = 0             # commands ignored (not for the awaited sample), all trials
+        self.next_start_ns = 0
+        self.k = None                  # sample published last in the running trial
+        self.stats = {}
+        self.last_abort_reason = None
+        self.last_ignored = None
+        self.run_stopped = None        # why the run was stopped early, if it was
+        self._run_finished = False
+        self._configure()
+        self._t_wait_start = time.monotonic()
+        self._ready_since = None       # when the start conditions were first met
+        self._t_published = None
+        self._t_sample = None          # when the current sample was first published
+        self._resent = None            # start of the trial whose sample 0 was sent again
+        self._held = None              # realtime: latest command (stamp_ns, command)
+        self._watch = steady_timer(self, 0.05, self._watchdog)
+        self._tick_timer = None
+        self._tick_period = None
+        self._tick_times = []
+        c = self._config
+        self.get_logger().info(
+            f'plant ready: mode {c["mode"]}, dt {c["dt"]} s, t_f {c["t_f"]} s, '
+            f'{c["n_trials"]} trials; waiting for {c["min_subscribers"]} subscriber(s) on '
+            f'{self.resolve_topic_name(self.STATE_TOPIC)}')
+
+    # ---------------------------------------------------------------- system hooks
+    def cross_check(self, values):
+        """Cross-parameter check (reason or None); the time-slot checks by default."""
+        return slot_cross_check(values)
+
+    def create_publishers(self):
+        """Create the system's publishers."""
+
+    def configure(self, p):
+        """Build the reference (``self.reference``, with ``n_samples``) and the plant."""
+        raise NotImplementedError
+
+    def reset_trial(self, trial):
+        """Put the plant at the start of trial number ``trial``."""
+        raise NotImplementedError
+
+    def reference_msg(self, start_ns):
+        """Return the reference message of a trial starting at ``start_ns``."""
+        raise NotImplementedError
+
+    def publish_state(self, ns):
+        """Publish the sample at sim time ``ns``."""
+        raise NotImplementedError
+
+    def parse_command(self, msg):
+        """Return the command of a message stamped for the awaited sample (IlcError if bad)."""
+        raise NotImplementedError
+
+    def apply_command(self, command):
+        """Hold ``command`` over one sample; raise IlcError to abort the trial."""
+        raise NotImplementedError
+
+    def zero_command(self):
+        """Return the command used in realtime mode before any has arrived."""
+        raise NotImplementedError
+
+    def trial_values(self):
+        """Return extra values for the trial status (e.g. the payload)."""
+        return {}
+
+    @property
+    def hardware_id(self):
+        """Return the ``hardware_id`` of the statuses: the system's name."""
+        return self.SYSTEM.name
+
+    # ---------------------------------------------------------------- configuration
+    def _params_changed(self, names):
+        self._config_stale = True
+
+    def _configure(self):
+        """Snapshot the parameters; called at start-up and at trial boundaries."""
+        p = dict(self.params.values)
+        self.configure(p)
+        self._config = p
+        self._config_stale = False
+        self.dt_ns = conv.seconds_to_ns(p['dt'])
+
+    # ---------------------------------------------------------------- trial flow
+    def _ready_to_start(self):
+        want = self._config['min_subscribers']
+        have = self.count_subscribers(self.STATE_TOPIC)
+        # The command topic's subscribers (this plant, a recorder) must be known as well, and a
+        # short grace lets the other nodes match each other before the first sample.
+        if have >= want and (want == 0 or (
+                self.count_publishers(self.COMMAND_TOPIC) > 0
+                and self.count_subscribers(self.COMMAND_TOPIC) >= want)):
+            now = time.monotonic()
+            if self._ready_since is None:
+                self._ready_since = now
+            return want == 0 or now - self._ready_since >= 0.5
+        timeout = self._config['startup_timeout']
+        if timeout > 0 and time.monotonic() - self._t_wait_start > timeout:
+            self.get_logger().warning(
+                f'starting after {timeout} s with {have} of {want} subscribers')
+            return True
+        return False
+
+    def _start_trial(self):
+        if self._config_stale:
+            try:
+                self._configure()
+            except (IlcError, OSError) as exc:
+                self.get_logger().error(f'new parameters not applied ({exc}); keeping the '
+                                        'previous ones')
+                self._config_stale = False
+        cfg = self._config
+        if self._tick_timer is not None and (cfg['mode'] != 'realtime'
+                                             or self._tick_period != cfg['dt']):
+            self._tick_timer.cancel()          # mode or dt changed: no stale wall timer
+            self._tick_timer = None
+        if cfg['n_trials'] and self.trial >= cfg['n_trials']:
+            self._finish_run()
+            return
+        self.trial += 1
+        self.start_ns = self.next_start_ns
+        self.n_samples = self.reference.n_samples
+        self.stats = {'late_commands': 0, 'missing_commands': 0, 'saturated_samples': 0,
+                      'ignored_commands': 0}
+        try:
+            self.reset_trial(self.trial)
+        except IlcError as exc:
+            self.k = 0
+            self._end_trial(f'cannot start: {exc}', start_next=False)   # the watchdog retries
+            return
+        self.pub_ref.publish(self.reference_msg(self.start_ns))
+        self.k = 0
+        self._held = None
+        self._publish_sample()
+        if cfg['mode'] == 'realtime' and self._tick_timer is None:
+            self._tick_period = cfg['dt']
+            self._tick_timer = steady_timer(self, cfg['dt'], self._tick)
+
+    def _sample_ns(self, k):
+        return self.start_ns + k * self.dt_ns
+
+    def _publish_sample(self, again=False):
+        ns = self._sample_ns(self.k)
+        self.publish_state(ns)
+        # /clock after the sample: the controller answers the sample first and updates its
+        # clock while the plant waits for the answer (the two overlap instead of adding up).
+        self.pub_clock.publish(self._clock_msg(ns))
+        self.n_states += 1
+        self._t_published = time.monotonic()
+        if not again:
+            self._t_sample = self._t_published
+
+    def _step(self, command):
+        """Apply a command and publish the next sample (or abort)."""
+        try:
+            self.apply_command(command)
+        except IlcError as exc:
+            self._end_trial(str(exc))
+            return
+        self.k += 1
+        self._publish_sample()
+
+    def _status(self, level, kind, message, values):
+        return (level, interface.status_name(self.get_name(), kind), message, self.hardware_id,
+                values)
+
+    def _end_trial(self, reason=None, start_next=True):
+        last_ns = self._sample_ns(self.k)
+        # Each trial owns the time slot [start, start + t_f]; the next starts one sample after
+        # it, also after an abort, so no stamp of the next trial falls inside this one.
+        self.next_start_ns = self._sample_ns(self.n_samples)
+        values = {'trial': self.trial, 'start_ns': self.start_ns, 'end_ns': last_ns,
+                  'samples': self.k + 1, 'n_samples': self.n_samples, **self.trial_values(),
+                  **self.stats}
+        if reason is None:
+            self.n_complete += 1
+            self.consecutive_aborts = 0
+            status = self._status(OK, interface.TRIAL, 'complete', values)
+            self.get_logger().info(f'trial {self.trial} complete', throttle_duration_sec=5.0)
+        else:
+            self.n_aborted += 1
+            self.consecutive_aborts += 1
+            values['reason'] = reason
+            self.last_abort_reason = reason
+            status = self._status(ERROR, interface.TRIAL, f'aborted: {reason}', values)
+            self.get_logger().error(f'trial {self.trial} aborted at sample {self.k}: {reason}')
+        self.k = None
+        limit = self._config['max_consecutive_aborts']
+        if reason is not None and limit and self.consecutive_aborts >= limit:
+            self._finish_run(stopped=f'{self.consecutive_aborts} consecutive trials aborted '
+                                     f'(max_consecutive_aborts {limit}); the last: {reason}',
+                             with_status=(last_ns, status))
+            return
+        if self._config['n_trials'] and self.trial >= self._config['n_trials'] \
+                and not self._config_stale:
+            # The last trial's verdict and the run's travel in one message: the per-trial
+            # topics keep only the latest message for late joiners.
+            self._finish_run(with_status=(last_ns, status))
+            return
+        self.pub_status.publish(conv.diagnostic_msg(last_ns, [status]))
+        if start_next:
+            self._start_trial()
+
+    def _finish_run(self, stopped=None, with_status=None):
+        if self._run_finished:
+            return
+        values = {'trials': self.trial, 'complete': self.n_complete,
+                  'aborted': self.n_aborted, 'states_published': self.n_states,
+                  'commands_received': self.n_commands, 'ignored_commands': self.n_ignored}
+        if stopped is None:
+            status = self._status(OK, interface.RUN, 'done', values)
+            self.get_logger().info(f'all {self.trial} trials ran ({self.n_complete} complete, '
+                                   f'{self.n_aborted} aborted)')
+        else:
+            values['reason'] = stopped
+            self.run_stopped = stopped
+            status = self._status(ERROR, interface.RUN, f'stopped: {stopped}', values)
+            self.get_logger().error(f'run stopped after {self.trial} trials: {stopped}')
+            self.exit_code = 1
+        statuses = [status] if with_status is None else [with_status[1], status]
+        self.pub_status.publish(conv.diagnostic_msg(self.next_start_ns, statuses))
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+        self.k = None
+        self._run_finished = True
+        if self._config['exit_when_done']:
+            # Let the subscribers (a recorder) acknowledge the last verdict before exiting.
+            from rclpy.duration import Duration
+            self.pub_status.wait_for_all_acked(Duration(seconds=2.0))
+            self.done = True
+
+    # ---------------------------------------------------------------- callbacks
+    def _watchdog(self):
+        if self._run_finished:
+            return
+        if self.k is None:
+            if self._ready_to_start():
+                self._start_trial()
+            return
+        if self._config['mode'] == 'lockstep':
+            waited = time.monotonic() - self._t_sample
+            if self.k == 0 and waited > 0.5 * self._config['command_timeout'] \
+                    and self._resent != self.start_ns:
+                # A trial's first sample can be lost when a subscriber (e.g. a feature
+                # extractor between plant and controller) matched late: send it once more.
+                self._resent = self.start_ns
+                self.get_logger().warning(f'no command for sample {self.k} after {waited:.2f} s;'
+                                          ' publishing it again')
+                self._publish_sample(again=True)
+                return
+            if waited > self._config['command_timeout']:
+                self._end_trial(f'no command for sample {self.k} (t = '
+                                f'{self._sample_ns(self.k) / 1e9:.3f} s) within '
+                                f'{self._config["command_timeout"]} s')
+
+    def _ignore(self, stamp, why):
+        self.n_ignored += 1
+        if self.stats:
+            self.stats['ignored_commands'] += 1
+        self.last_ignored = f'command stamped {stamp} ns ignored: {why}'
+        self.get_logger().warning(self.last_ignored + ' (logged at most once a second)',
+                                  throttle_duration_sec=1.0)
+
+    def _on_command(self, msg):
+        stamp = conv.stamp_ns(msg.header.stamp)
+        if self.k is None:
+            self._ignore(stamp, 'no trial is running')
+            return
+        expected = self._sample_ns(self.k)
+        realtime = self._config['mode'] == 'realtime'
+        offset = stamp - self.start_ns
+        if not realtime and stamp != expected:
+            self._ignore(stamp, f'waiting for sample {self.k} at {expected} ns')
+            return
+        if realtime and (offset < 0 or offset % self.dt_ns or stamp > expected):
+            self._ignore(stamp, f'not a sample of the running trial up to sample {self.k} '
+                                f'({self.start_ns}..{expected} ns, dt {self.dt_ns} ns)')
+            return
+        try:
+            command = self.parse_command(msg)
+        except IlcError as exc:
+            if stamp == expected:
+                self._end_trial(f'rejected command for sample {self.k}: {exc}')
+            else:
+                self._ignore(stamp, f'late and invalid ({exc})')
+            return
+        self.n_commands += 1
+        if realtime:
+            if stamp < expected:
+                self.stats['late_commands'] += 1
+            if self._held is None or stamp > self._held[0]:
+                self._held = (stamp, command)
+            return
+        if self.k == self.n_samples - 1:
+            self._end_trial()
+            return
+        self._step(command)
+
+    def _tick(self):
+        """Realtime mode: one sample period has passed (wall clock)."""
+        if self.k is None or self._config['mode'] != 'realtime':
+            return
+        self._tick_times.append(time.monotonic())
+        held = self._held
+        if held is None or held[0] != self._sample_ns(self.k):
+            self.stats['missing_commands'] += 1
+        if self.k == self.n_samples - 1:
+            self._end_trial()
+            return
+        self._step(held[1] if held is not None else self.zero_command())
+
+    def tick_intervals(self):
+        """Return the wall intervals between realtime ticks (s)."""
+        return np.diff(np.asarray(self._tick_times))

@@ -1,0 +1,59 @@
+"""Jiang and Unbehauen (2002): visual servoing with iterative learning control.
+
+Teaching by showing: a static camera records three corner points of a cube moved by a teacher;
+the robot learns to replay them with a deadzone ILC law (positive-real kernel) and on-line
+learning of the feature points' depths (Theorem 2, bounded scheme (27)).
+"""
+
+from ilc_ros.systems.base import NodeSpec, SystemSpec, TopicSpec
+
+_P = 'ilc_ros.systems.jiang2002'
+
+SYSTEM = SystemSpec(
+    name='jiang2002',
+    title='Jiang, Unbehauen (2002): visual servoing with iterative learning control',
+    nodes=(
+        NodeSpec('plant', 'jiang2002_plant', f'{_P}.nodes.plant:main',
+                 f'{_P}.params:PLANT_PARAMS',
+                 description='the tool holding the cube, seen by a static camera'),
+        NodeSpec('controller', 'jiang2002_controller', f'{_P}.nodes.controller:main',
+                 f'{_P}.params:CONTROLLER_PARAMS',
+                 description='deadzone ILC with depth learning, twists in the camera frame'),
+        NodeSpec('features', 'jiang2002_features', f'{_P}.nodes.features:main',
+                 f'{_P}.params:EXTRACTOR_PARAMS', in_experiment=False,
+                 description='OpenCV marker extraction: camera/image_raw -> camera/features'),
+    ),
+    topics=(
+        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
+                  'sim time of every servo sample'),
+        TopicSpec('camera/camera_info', 'sensor_msgs/msg/CameraInfo', 'latched', 'plant',
+                  'the intrinsics a reader needs to turn pixels into normalized coordinates'),
+        TopicSpec('camera/features', 'geometry_msgs/msg/PolygonStamped', 'stream', 'plant',
+                  'pixel u, v of P1, P2, P3 in x, y (or from jiang2002_features)'),
+        TopicSpec('tool_pose', 'geometry_msgs/msg/PoseStamped', 'stream', 'plant',
+                  'the tool frame in the camera frame (m, unit quaternion)'),
+        TopicSpec('camera/image_raw', 'sensor_msgs/msg/Image', 'images', 'plant',
+                  'rendered 640x480 bgr8 frames (publish_image)', optional=True),
+        TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
+                  'joint1..6 of the carrying PUMA 560 (carrier puma560)', optional=True),
+        TopicSpec('servo_node/delta_twist_cmds', 'geometry_msgs/msg/TwistStamped', 'stream',
+                  'controller', 'twist [V, omega] of the tool in the camera frame (m/s, rad/s)'),
+        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
+                  'the taught image trajectories p1_u .. p3_v (px), one point per sample'),
+        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'plant', 'jiang2002_plant/trial (complete/aborted) and jiang2002_plant/run'),
+        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'controller', 'jiang2002_controller/iteration figures'),
+        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
+                  'controller', 'the iteration figures as plottable numbers'),
+        TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'features', 'markers the extractor could not find', optional=True),
+    ),
+    sample_topic='tool_pose',
+    command_topic='servo_node/delta_twist_cmds',
+    batch=f'{_P}.core.batch:run',
+    analysis=f'{_P}.analysis',
+    cli=f'{_P}.cli',
+    extra_tools={'ilc_teach': f'{_P}.teach:main'},
+    ros_batch_rtol=1e-6,     # the batch run rounds pixels to float32 like camera/features
+)

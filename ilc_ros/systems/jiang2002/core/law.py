@@ -1,0 +1,373 @@
+"""Learning visual servoing of Jiang and Unbehauen (2002): deadzone ILC with depth learning.
+
+Per sample k of trial i, with image error ``s = p_d - p`` of the three feature points (6,):
+
+* deadzone (2): ``s_D = s - eps(t) sat(s / eps(t))``, with the exponential width (21)
+  ``eps(t) = eps0 exp(-K_d t)`` and feedback (19) ``u_f = K_d s``, or the quadratic width (16)
+  ``eps(t) = eps0 (t - T)^2 / T^2`` (t <= T) and feedback (17)
+  ``u_f = 2 eps0 (T - t) sgn(s_D) / T^2``;
+* learning law (10) with kernel W: P-type ``u_l(i) = u_l(i-1) + F s_D(i)``, or the low-pass
+  kernel (13) ``W(i) = a W(i-1) + (1 - a) s_D(i); u_l(i) = u_l(i-1) + F W(i)``; the error is the
+  current trial's (13) or, as an option, the previous trial's (12);
+* depth learning, Theorem 2 with the bounded scheme (27): per point j,
+  ``1/Z_j = 1/Z_o - R_z . P_j / Z_o^2 - |delta|_max sgn(g_j)``, the estimate ``P_j`` of the
+  point in the tool frame accumulating ``G d_j``, ``d_j = g_j R_z / Z_o^2``, inside the prior
+  box; ``g_j = s_Dj . (V'_x - x_j V'_z, V'_y - y_j V'_z)``;
+* control (26): ``T = Theta^{-1} J^{-1} (u_l + u_f)``, J from (24) with the estimated depths.
+
+Decisions (the paper leaves them open; each is a parameter):
+* coordinates: normalized (unit focal length) image coordinates in every equation, as (24) is
+  written; ``eps0`` and ``|delta|_max`` in those units, Z_o in metres;
+* "F = diag[10]" is the learning gain multiplying W in (13) (``gain``); the literal unit gain is
+  ``gain = 1``;
+* ``g_j`` needs the twist being applied, which the control of the same sample computes: the
+  twist applied over the previous sample of the same trial is used (zero at k = 0).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcConfigError, IlcValueError
+from ilc_ros.core.ilc.filters import zero_phase_lowpass
+from ilc_ros.core.ilc.stability import positive_real
+from ilc_ros.core.models.camera import image_jacobian, theta_inverse
+
+
+def kernel_check(kernel, a, learning_error='current'):
+    """Positive-realness of ``F(z) = W(z) z / (z - 1)`` for a kernel; returns (ok, reason).
+
+    ``p``: W = 1. ``lowpass``: W = (1 - a) z / (z - a) with the current error (13), or
+    (1 - a) / (z - a) with the previous trial's (12).
+    """
+    if kernel == 'p':
+        return positive_real([1.0, 0.0], [1.0, -1.0])
+    if kernel != 'lowpass':
+        return False, f'unknown kernel {kernel!r}; use p or lowpass'
+    if not 0.0 < a < 1.0:
+        return False, f'a must lie in (0, 1); got {a}'
+    if learning_error == 'current':
+        ok, why = positive_real([1 - a, 0.0, 0.0], np.polymul([1.0, -1.0], [1.0, -a]))
+    else:
+        ok, why = positive_real([1 - a, 0.0], np.polymul([1.0, -1.0], [1.0, -a]))
+    return ok, (why if ok else f'F(z) = W(z) z/(z-1) is not positive real for a = {a}: {why}')
+
+
+# The VisualIlcConfig fields that are controller parameters under the same name.
+CONFIG_KEYS = ('coordinates', 'Kd', 'gain', 'kernel', 'a', 'learning_error', 'deadzone', 'eps0',
+               'T_quadratic', 'delta_max', 'G', 'box', 'learn_depth', 'det_min', 'q_cutoff',
+               'depth_leak', 'depth_update')
+
+
+@dataclass(frozen=True)
+class VisualIlcConfig:
+    """Settings; defaults are the paper's section IV (see the module docstring for units)."""
+
+    dt: float = 0.02                      # servo period (s)
+    Kd: float = 10.0                      # feedback gain K_d (1/s), all six components
+    gain: float = 10.0                    # learning gain F
+    kernel: str = 'lowpass'               # lowpass (13) or p
+    a: float = 0.2                        # low-pass coefficient, 0 < a < 1/3
+    learning_error: str = 'current'       # current (13) or previous (12)
+    deadzone: str = 'exponential'         # exponential (19)-(21) or quadratic (16)-(17)
+    eps0: float = 0.12                    # initial deadzone width (normalized units)
+    T_quadratic: float = 1.0              # run-up time of the quadratic deadzone (s)
+    delta_max: float = 0.001              # |delta|_max
+    G: float = 50.0                       # depth-learning gain G_jm
+    prior: tuple = ((0.1, 0.1, 0.0), (0.1, 0.0, 0.1), (0.0, 0.1, 0.1))   # (28), m
+    box: float = 0.05                     # Delta (m)
+    learn_depth: bool = True
+    learning: bool = True
+    coordinates: str = 'normalized'       # normalized (unit focal length) or pixel
+    focal: tuple = (1600.0, 1600.0)       # fx, fy (px), used by coordinates = pixel
+    det_min: float = 1e-9                 # |det J| below this stops the trial
+    learning_shift: int = 0               # remedy: store W from s_D(k + shift) (0: the paper)
+    q_cutoff: float = 0.0                 # remedy: zero-phase low-pass of u_l, Hz (0: off)
+    depth_leak: float = 0.0               # remedy: pull P-hat back to the prior, per trial
+    depth_update: str = 'previous'        # trial i uses P-hat(t, i-1) ('current': P-hat(t, i))
+
+    @classmethod
+    def from_params(cls, values, dt=0.02, focal=(1600.0, 1600.0)):
+        """Build and validate the config from the controller's parameter values.
+
+        ``values`` holds the names of the parameter table
+        (:data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS`).
+        """
+        kw = {k: values[k] for k in CONFIG_KEYS}
+        kw['focal'] = tuple(float(f) for f in focal)
+        kw['learning'] = values['learning_enabled']
+        kw['prior'] = tuple(tuple(r) for r in np.reshape(values['prior'], (3, 3)).tolist())
+        return cls(dt=dt, **kw).validate()
+
+    def validate(self):
+        """Raise :class:`IlcConfigError` naming the first invalid setting."""
+        if not self.dt > 0:
+            raise IlcConfigError(f'dt must be > 0; got {self.dt}')
+        for name in ('Kd', 'gain', 'G', 'eps0', 'T_quadratic', 'box'):
+            if not getattr(self, name) > 0:
+                raise IlcConfigError(f'{name} must be > 0; got {getattr(self, name)}')
+        if self.coordinates not in ('normalized', 'pixel'):
+            raise IlcConfigError(f'coordinates must be normalized or pixel; got '
+                                 f'{self.coordinates!r}')
+        if self.coordinates == 'pixel' and not (self.focal[0] > 0 and self.focal[1] > 0):
+            raise IlcConfigError(f'focal lengths must be > 0 px; got {self.focal}')
+        if self.deadzone not in ('exponential', 'quadratic'):
+            raise IlcConfigError(f'deadzone must be exponential or quadratic; got '
+                                 f'{self.deadzone!r}')
+        if self.learning_error not in ('current', 'previous'):
+            raise IlcConfigError(f'learning_error must be current or previous; got '
+                                 f'{self.learning_error!r}')
+        ok, why = kernel_check(self.kernel, self.a, self.learning_error)
+        if not ok:
+            raise IlcConfigError(f'kernel: {why}')
+        if not self.delta_max >= 0 or not self.det_min >= 0:
+            raise IlcConfigError('delta_max and det_min must be >= 0')
+        if int(self.learning_shift) != self.learning_shift or self.learning_shift < 0:
+            raise IlcConfigError(f'learning_shift must be an integer >= 0; got '
+                                 f'{self.learning_shift}')
+        if self.depth_update not in ('current', 'previous'):
+            raise IlcConfigError(f'depth_update must be current or previous; got '
+                                 f'{self.depth_update!r}')
+        if not 0.0 <= self.depth_leak < 1.0:
+            raise IlcConfigError(f'depth_leak must be in [0, 1); got {self.depth_leak}')
+        if not self.q_cutoff >= 0 or self.q_cutoff >= 0.5 / self.dt:
+            raise IlcConfigError(f'q_cutoff must be in [0, {0.5 / self.dt}) Hz (0 = off); got '
+                                 f'{self.q_cutoff}')
+        return self
+
+
+@dataclass
+class VisualTrialRecord:
+    """One trial: per-sample arrays (n_samples, ...)."""
+
+    iteration: int
+    s: np.ndarray            # image error (n, 6), normalized
+    s_delta: np.ndarray      # deadzone error (n, 6)
+    twist: np.ndarray        # commanded twist T (n, 6)
+    det_J: np.ndarray        # |det J-hat| (n,)
+    depth_est: np.ndarray    # estimated depths (n, 3)
+    completed: bool = True
+    stop_reason: str = ''
+    extra: dict = field(default_factory=dict)
+
+
+class SingularJacobian(IlcValueError):
+    """|det J-hat| fell below the threshold."""
+
+
+class VisualLearningController:
+    """Sample-by-sample controller of Jiang and Unbehauen with per-iteration memory.
+
+    Parameters
+    ----------
+    p_d : ndarray, shape (n_samples, 6)
+        Desired normalized image coordinates of P1, P2, P3 at each servo sample.
+    config : VisualIlcConfig
+    """
+
+    def __init__(self, p_d, config, reference=None):
+        self.cfg = config.validate()
+        self.reference = reference      # the pixel-space Reference (identifies the experiment)
+        self.p_d = np.array(p_d, dtype=float)
+        n = self.p_d.shape[0]
+        self.n_samples = n
+        self.u_l = np.zeros((n, 6))          # learned term u_l(t, i-1)
+        self.W = np.zeros((n, 6))            # filter state W(t, i-1)
+        self.s_prev = np.zeros((n, 6))       # s_D(t, i-1) (for the 'previous' option)
+        box = np.asarray(config.prior, dtype=float)
+        self.prior = box
+        self.P_hat = np.repeat(box[None], n, axis=0)    # (n, 3, 3) estimates per sample
+        self.iteration = 1
+        self._k = None
+        self.missing_samples = 0
+        self._f6 = (np.tile(np.asarray(config.focal, dtype=float), 3)
+                    if config.coordinates == 'pixel' else np.ones(6))
+        t = np.arange(n) * config.dt
+        if config.deadzone == 'exponential':
+            self.eps = config.eps0 * np.exp(-config.Kd * t)
+        else:
+            T = config.T_quadratic
+            self.eps = np.where(t <= T, config.eps0 * (t - T) ** 2 / T ** 2, 0.0)
+        self.t = t
+
+    # ------------------------------------------------------------------ trial state
+    @property
+    def in_trial(self):
+        """Whether a trial is running."""
+        return self._k is not None
+
+    @property
+    def next_sample(self):
+        """Return the sample the running trial expects next (None outside a trial)."""
+        return self._k
+
+    @property
+    def trial_ended(self):
+        """Whether the last sample has been commanded."""
+        return self._k == self.n_samples
+
+    def abort_trial(self):
+        """Discard the running trial; nothing is learned."""
+        self._k = None
+
+    def reset(self):
+        """Forget what was learned (u_l = 0, W = 0, estimates = prior, iteration 1)."""
+        n = self.n_samples
+        self.u_l = np.zeros((n, 6))
+        self.W = np.zeros((n, 6))
+        self.s_prev = np.zeros((n, 6))
+        self.P_hat = np.repeat(self.prior[None], n, axis=0)
+        self.iteration = 1
+        self._k = None
+
+    # ------------------------------------------------------------------ per sample
+    def begin_trial(self):
+        """Start a trial."""
+        n = self.n_samples
+        self._k = 0
+        self.missing_samples = 0
+        self._buf = {'s': np.zeros((n, 6)), 's_delta': np.zeros((n, 6)),
+                     'twist': np.zeros((n, 6)), 'det_J': np.zeros(n),
+                     'depth_est': np.zeros((n, 3)), 'u_l': self.u_l.copy(),
+                     'W': self.W.copy(), 'P_hat': self.P_hat.copy()}
+        self._last_twist_prime = np.zeros(6)
+
+    def deadzone(self, s, k):
+        """``s_D`` of eq. (2) at sample k."""
+        eps = self.eps[k]
+        if eps <= 0:
+            return s.copy()
+        return s - eps * np.clip(s / eps, -1.0, 1.0)
+
+    def command(self, k, xy, R, p_origin, Z_true=None, allow_gap=False):
+        """Twist T (6,) for sample k from the measured normalized points ``xy`` (3, 2).
+
+        ``R``, ``p_origin``: the tool pose in the camera frame (the paper's measured
+        ``F_c R_F_t`` and ``F_c P_F_t o``). ``Z_true`` (3,): use these depths instead of the
+        estimates (the ideal-Jacobian baseline). Raises :class:`SingularJacobian` when |det J-hat|
+        falls below ``det_min`` (the caller must stop commanding).
+        """
+        if k != self._k:
+            if self._k is None:
+                raise IlcValueError('no trial is running')
+            if not (allow_gap and self._k < k < self.n_samples):
+                raise IlcValueError(f'sample {k} out of order: expected {self._k}')
+        cfg, b = self.cfg, self._buf
+        xy = np.asarray(xy, dtype=float).reshape(3, 2)
+        # Pixel coordinates scale the errors and the Jacobian rows by the focal lengths
+        # (u = fx x + cx), so eps0 is then in pixels; the twist law is otherwise the same.
+        f6 = self._f6
+        s = f6 * (self.p_d[k] - xy.reshape(6))
+        s_d = self.deadzone(s, k)
+        if cfg.deadzone == 'exponential':
+            u_f = cfg.Kd * s
+        else:
+            T = cfg.T_quadratic
+            u_f = (2 * cfg.eps0 * (T - self.t[k]) * np.sign(s_d) / T ** 2 if self.t[k] <= T
+                   else np.zeros(6))
+        # Learning term u_l(t, i) (current-trial error: eq. 13, causal in time).
+        if cfg.learning:
+            err = s_d if cfg.learning_error == 'current' else self.s_prev[k]
+            if cfg.kernel == 'lowpass':
+                W_k = cfg.a * self.W[k] + (1 - cfg.a) * err
+            else:
+                W_k = err
+            u_l = self.u_l[k] + cfg.gain * W_k
+        else:
+            W_k, u_l = self.W[k], self.u_l[k]
+        # Depth learning (Theorem 2, bounded scheme 27).
+        Rz = np.asarray(R, dtype=float)[2]
+        Z_o = float(p_origin[2])
+        if not Z_o > 0:
+            raise SingularJacobian(f'tool origin depth Z_o = {Z_o} m is not positive at t = '
+                                   f'{self.t[k]:.2f} s (sample {k})')
+        Vp = self._last_twist_prime
+        g = np.array([s_d[2 * j] * f6[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
+                      + s_d[2 * j + 1] * f6[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2])
+                      for j in range(3)])
+        P_hat = self.P_hat[k].copy()
+        P_use = P_hat
+        if cfg.learn_depth and cfg.learning:
+            for j in range(3):
+                d = g[j] * Rz / Z_o ** 2
+                cand = P_hat[j] + cfg.G * d
+                hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
+                cand = np.where((cand > hi) & (d > 0), hi, cand)
+                cand = np.where((cand < lo) & (d < 0), lo, cand)
+                P_hat[j] = cand
+            if cfg.depth_update == 'current':
+                P_use = P_hat
+            else:
+                P_use = self.P_hat[k]      # this trial uses what earlier trials learned
+        inv_Z = 1.0 / Z_o - (P_use @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
+        Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
+        if Z_true is not None:
+            inv_Z = 1.0 / Z_hat
+        J = f6[:, None] * image_jacobian(xy, Z_hat)
+        det = abs(np.linalg.det(J))
+        b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
+        if np.any(inv_Z <= 0):
+            raise SingularJacobian(f'estimated depth not positive (1/Z = {inv_Z.tolist()}) at '
+                                   f't = {self.t[k]:.2f} s (sample {k})')
+        if not np.isfinite(det) or det <= cfg.det_min:
+            raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_min:.3g} at t = '
+                                   f'{self.t[k]:.2f} s (sample {k})')
+        try:
+            twist_prime = np.linalg.solve(J, u_l + u_f)
+        except np.linalg.LinAlgError:
+            raise SingularJacobian(f'J-hat is singular at t = {self.t[k]:.2f} s (sample {k})') \
+                from None
+        twist = theta_inverse(p_origin) @ twist_prime
+        b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
+        b['twist'][k] = twist
+        self._last_twist_prime = twist_prime
+        self.missing_samples += k - self._k
+        self._k = k + 1
+        return twist
+
+    def close_trial(self):
+        """End the completed trial and return its record; nothing is learned yet."""
+        if not self.trial_ended or self.missing_samples:
+            raise IlcValueError(f'trial {self.iteration} is incomplete; it is not learned from')
+        b = self._buf
+        rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
+                                b['depth_est'], completed=True)
+        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'],
+                         coordinates=self.cfg.coordinates)
+        self._k = None
+        return rec
+
+    def learn(self, record):
+        """Take over what a closed trial learned (with the remedy options applied)."""
+        cfg = self.cfg
+        if cfg.learning:
+            u_l, W = record.extra['u_l'], record.extra['W']
+            if cfg.learning_shift:
+                # Remedy: the twist held over sample k shows in the error at k + shift.
+                sd = record.s_delta
+                shifted = np.concatenate((sd[cfg.learning_shift:],
+                                          np.repeat(sd[-1:], cfg.learning_shift, axis=0)))
+                W = (cfg.a * self.W + (1 - cfg.a) * shifted if cfg.kernel == 'lowpass'
+                     else shifted)
+                u_l = self.u_l + cfg.gain * W
+            if cfg.q_cutoff > 0:
+                u_l = zero_phase_lowpass(u_l, cfg.q_cutoff, cfg.dt)
+            P_hat = record.extra['P_hat']
+            if cfg.depth_leak > 0:
+                P_hat = P_hat - cfg.depth_leak * (P_hat - self.prior[None])
+            self.u_l, self.W, self.P_hat = u_l, W, P_hat
+            self.s_prev = record.s_delta
+        self.iteration = record.iteration + 1
+
+    def end_trial(self, completed=True, reason=''):
+        """Close the trial and learn from it if ``completed`` (all samples commanded)."""
+        if completed and self.trial_ended and not self.missing_samples:
+            rec = self.close_trial()
+            self.learn(rec)
+            return rec
+        b = self._buf
+        rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
+                                b['depth_est'], completed=False, stop_reason=reason)
+        rec.extra['coordinates'] = self.cfg.coordinates
+        self._k = None
+        return rec

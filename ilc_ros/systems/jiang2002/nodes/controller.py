@@ -1,0 +1,183 @@
+"""jiang2002_controller: learning visual servoing of Jiang and Unbehauen as a ROS 2 node.
+
+The trial machinery is the shared one (:class:`~ilc_ros.ros.trial_controller.TrialControllerNode`).
+
+Subscribes (names relative to the node's namespace)
+    camera/features (geometry_msgs/PolygonStamped, pixels of P1, P2, P3) and tool_pose
+        (geometry_msgs/PoseStamped), paired by stamp into one sample;
+    camera/camera_info (the intrinsics that turn pixels into normalized coordinates);
+    ilc/reference (the taught image trajectories, pixels), ilc/trial_status.
+Publishes
+    servo_node/delta_twist_cmds (geometry_msgs/TwistStamped in the camera frame, stamped with
+        the sample it answers; MoveIt Servo's convention); ilc/metrics, ilc/metrics_values.
+When |det J-hat| falls below det_min (or an estimated depth is not positive) the controller
+reports the time and value, answers the rest of the trial with the zero twist, and does not
+learn from it; the memory of earlier trials stays intact.
+ROS parameters
+    :data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS` (config/jiang2002.yaml).
+"""
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+import numpy as np
+from sensor_msgs.msg import CameraInfo
+
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.ros import conversions as conv
+from ilc_ros.ros import qos
+from ilc_ros.ros.node import run
+from ilc_ros.ros.trial_controller import StopTrial, TrialControllerNode
+from ilc_ros.systems.jiang2002 import SYSTEM
+from ilc_ros.systems.jiang2002.core.batch import image_error_metrics
+from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfig,
+                                                VisualLearningController)
+from ilc_ros.systems.jiang2002.core.memory import (load_visual_memory, save_visual_memory,
+                                                   VisualMemory)
+from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
+
+
+OK = DiagnosticStatus.OK[0]
+
+
+def config_of(values, dt=0.02, focal=(1600.0, 1600.0)):
+    """Build and validate a :class:`VisualIlcConfig` (IlcConfigError names the bad setting)."""
+    return VisualIlcConfig.from_params(values, dt=dt, focal=focal)
+
+
+class Jiang2002ControllerNode(TrialControllerNode):
+    """The visual learning controller; see the module docstring."""
+
+    SYSTEM = SYSTEM
+    SAMPLE_TOPIC = 'camera/features'
+
+    def cross_check(self, values):
+        """Check the learning settings (e.g. the kernel's positive realness)."""
+        try:
+            config_of(values)
+        except IlcConfigError as exc:
+            return str(exc)
+        return None
+
+    def create_io(self):
+        """Create the twist publisher and the features/pose/camera subscriptions."""
+        self.frame = self.params['camera_frame']
+        self.camera = None
+        self._halves = {}          # stamp -> {'px': ..., 'pose': ...}
+        self.pub_twist = self.create_publisher(TwistStamped, 'servo_node/delta_twist_cmds',
+                                               qos.STREAM)
+        self.create_subscription(PolygonStamped, 'camera/features', self._on_features,
+                                 qos.STREAM)
+        self.create_subscription(PoseStamped, 'tool_pose', self._on_pose, qos.STREAM)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info,
+                                 qos.LATCHED_READER)
+
+    def _on_info(self, msg):
+        try:
+            self.camera = conv.parse_camera_info(msg)
+        except IlcError as exc:
+            self.get_logger().error(f'rejected camera/camera_info: {exc}',
+                                    throttle_duration_sec=1.0)
+            return
+        self._pump()
+
+    def _on_features(self, msg):
+        try:
+            stamp, px = conv.parse_polygon(msg)
+        except IlcError as exc:
+            self._reject(str(exc))
+            return
+        self._half(stamp, 'px', px)
+
+    def _on_pose(self, msg):
+        try:
+            stamp, R, p = conv.parse_pose(msg)
+        except IlcError as exc:
+            self._reject(str(exc))
+            return
+        self._half(stamp, 'pose', (R, p))
+
+    def _half(self, stamp, key, value):
+        entry = self._halves.get(stamp)
+        if entry is None:
+            if len(self._halves) >= 1000:
+                # Drop the half that waited longest (a real pair completes within a sample).
+                old = next(iter(self._halves))
+                del self._halves[old]
+                self._reject(f'stamp {old} ns: features and tool pose never both arrived')
+            entry = self._halves[stamp] = {}
+        if key in entry:
+            self._reject(f'stamp {stamp} ns: a second {key} for this stamp (duplicate)')
+            return
+        entry[key] = value
+        if len(entry) == 2:
+            del self._halves[stamp]
+            R, p = entry['pose']
+            self._on_sample(stamp, (entry['px'], R, p))
+
+    def ready_for_trials(self):
+        """Trials start once the camera intrinsics are known."""
+        return self.camera is not None
+
+    def parse_reference(self, msg):
+        """Parse the taught image trajectories (pixels)."""
+        return conv.parse_reference(msg, list(FEATURE_NAMES))
+
+    def load_memory_file(self, path):
+        """Read a visual memory."""
+        return load_visual_memory(path)
+
+    def save_memory_file(self, memory, path):
+        """Write a visual memory atomically."""
+        save_visual_memory(memory, path)
+
+    def new_memory(self, reference):
+        """Return an empty visual memory."""
+        return VisualMemory.empty(reference, np.reshape(self.params['prior'], (3, 3)))
+
+    def make_controller(self, reference, memory):
+        """Build the controller on the normalized taught trajectory, resuming the memory."""
+        memory.check_compatible(reference)
+        cfg = config_of(self.params.values, dt=reference.dt,
+                        focal=(self.camera.fx, self.camera.fy))
+        p_d = self.camera.normalize(reference.q.reshape(-1, 2)).reshape(-1, 6)
+        ctrl = VisualLearningController(p_d, cfg, reference=reference)
+        ctrl.u_l, ctrl.W, ctrl.P_hat, ctrl.s_prev = (memory.u_l, memory.W, memory.P_hat,
+                                                     memory.s_prev)
+        ctrl.iteration = memory.iteration
+        return ctrl
+
+    def compute(self, k, sample):
+        """Return the twist of eq. (26) for sample k."""
+        px, R, p = sample
+        xy = self.camera.normalize(px)
+        try:
+            return self.ctrl.command(k, xy, R, p, allow_gap=True)
+        except SingularJacobian as exc:
+            raise StopTrial(str(exc)) from None
+
+    def stop_command(self):
+        """Return the zero twist."""
+        return np.zeros(6)
+
+    def publish_command(self, stamp, twist):
+        """Publish the twist in the camera frame."""
+        self.pub_twist.publish(conv.twist_msg(stamp, self.frame, twist))
+
+    def learn(self, record, start_ns):
+        """Take over the trial's learning, update the memory; return the figures."""
+        self.ctrl.learn(record)
+        fig = image_error_metrics(record, self.ctrl.cfg.dt, fx=self.camera.fx)
+        self.memory.take(self.ctrl, record, fig)
+        self.get_logger().info(f'iteration {record.iteration}: rms image error after 1 s '
+                               f'{fig["rms_px_after"]:.3g} px, min |det J| {fig["min_det"]:.3g}')
+        return {'learned': self.ctrl.cfg.learning, **fig,
+                'det_J': np.round(record.det_J, 12).tolist()}
+
+
+def main(args=None):
+    """Console script ``jiang2002_controller``."""
+    return run(Jiang2002ControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

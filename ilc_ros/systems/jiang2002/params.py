@@ -1,0 +1,104 @@
+"""Parameter tables of the Jiang-Unbehauen system: the one source of every setting.
+
+The defaults are the paper's section IV settings (with the decisions the README lists where the
+paper is open). ``config/jiang2002.yaml`` equals these defaults (a test checks it), the nodes
+declare them, and the batch run starts from them.
+"""
+
+from ilc_ros.core.params import controller_params, ParamSpec, trial_params
+
+FEATURE_NAMES = ('p1_u', 'p1_v', 'p2_u', 'p2_v', 'p3_u', 'p3_v')
+_TRUE_POINTS = [0.12, 0.07, 0.01, 0.075, 0.02, 0.13, 0.03, 0.11, 0.08]
+_PRIOR = [0.1, 0.1, 0.0, 0.1, 0.0, 0.1, 0.0, 0.1, 0.1]
+
+PLANT_PARAMS = trial_params(5.0, 0.02, 10, 'camera/features',
+                            'servo_node/delta_twist_cmds') + (
+    ParamSpec('camera_frame', 'camera', 'Frame id of the static camera (twists must use it).',
+              read_only=True),
+    ParamSpec('focal_mm', 16.0, 'Lens focal length (mm).', low=0.0, open_low=True, high=1000.0),
+    ParamSpec('pixel_um', 10.0, 'Pixel pitch (um).', low=0.0, open_low=True, high=1000.0),
+    ParamSpec('image_width', 640, 'Image width (px).', low=16, high=10000),
+    ParamSpec('image_height', 480, 'Image height (px).', low=16, high=10000),
+    ParamSpec('distortion', [0.0] * 5, 'Lens distortion k1, k2, p1, p2, k3 (OpenCV).',
+              length=5),
+    ParamSpec('points_t', list(_TRUE_POINTS),
+              'True P1, P2, P3 in the tool frame (m), 9 values (unknown to the controller).',
+              length=9),
+    ParamSpec('initial_error', 0.05,
+              'Random initial error of the tool origin, +- m per axis, per trial.', low=0.0,
+              high=1.0),
+    ParamSpec('seed', 0, 'Seed of the initial errors (each trial draws from (seed, trial)).',
+              low=0, high=2 ** 31 - 1),
+    ParamSpec('carrier', 'free',
+              'What moves the tool: free (the twist integrated on SE(3)) or puma560 (the 6-DOF '
+              'arm, damped least-squares resolved rate with joint limits; also publishes '
+              'joint_states).', choices=('free', 'puma560')),
+    ParamSpec('substeps', 10, 'Integration steps per servo period.', low=1, high=10000),
+    ParamSpec('max_speed', [2.0, 6.0], 'Limits on |V| (m/s) and |omega| (rad/s).', length=2,
+              positive_elements=True),
+    ParamSpec('publish_features', True,
+              'Publish the exact projections on camera/features (false: let the extractor).'),
+    ParamSpec('publish_image', False, 'Publish the rendered camera image on camera/image_raw.'),
+    ParamSpec('image_noise', 0.0, 'Gaussian pixel noise of the rendered image (grey levels).',
+              low=0.0, high=100.0),
+    ParamSpec('demonstration_bag', '',
+              'Bag recorded by ilc_teach whose camera/features is the taught trajectory '
+              "('': the built-in teacher's demonstration)."),
+)
+
+# The learning settings are read-only: they shape the per-sample memory (deadzone widths,
+# kernels, estimates), so they are set at start-up (YAML or -p), not changed mid-run.
+CONTROLLER_PARAMS = (
+    ParamSpec('camera_frame', 'camera', 'Frame id of the static camera.', read_only=True),
+    ParamSpec('coordinates', 'normalized',
+              'Image coordinates in the control equations: normalized (unit focal length, as '
+              '(24) is written) or pixel (then eps0 is in pixels and the depth learning is '
+              'f^2 times stronger).', choices=('normalized', 'pixel'), read_only=True),
+    ParamSpec('Kd', 10.0, 'Feedback gain K_d (1/s).', low=0.0, open_low=True, high=1000.0,
+              read_only=True),
+    ParamSpec('gain', 10.0, 'Learning gain F of (13) ("F = diag[10]").', low=0.0,
+              open_low=True, high=1000.0, read_only=True),
+    ParamSpec('kernel', 'lowpass', 'Learning kernel: lowpass (13) or p (P-type).',
+              choices=('lowpass', 'p'), read_only=True),
+    ParamSpec('a', 0.2, 'Low-pass coefficient a; F(z) must be positive real: 0 < a < 1/3.',
+              low=0.0, open_low=True, high=1.0, read_only=True),
+    ParamSpec('learning_error', 'current',
+              'Error learned from: current trial (13) or previous trial (12).',
+              choices=('current', 'previous'), read_only=True),
+    ParamSpec('deadzone', 'exponential', 'Deadzone width: exponential (19-21) or quadratic '
+              '(16-17).', choices=('exponential', 'quadratic'), read_only=True),
+    ParamSpec('eps0', 0.12, 'Initial deadzone width (normalized image units).', low=0.0,
+              open_low=True, high=10.0, read_only=True),
+    ParamSpec('T_quadratic', 1.0, 'Run-up time T of the quadratic deadzone (s).', low=0.0,
+              open_low=True, high=100.0, read_only=True),
+    ParamSpec('delta_max', 0.001, '|delta|_max of Theorem 2.', low=0.0, high=1.0, read_only=True),
+    ParamSpec('G', 50.0, 'Depth-learning gain G_jm.', low=0.0, open_low=True, high=1e6,
+              read_only=True),
+    ParamSpec('prior', list(_PRIOR), 'Prior (28) of P1, P2, P3 in the tool frame (m).',
+              length=9, read_only=True),
+    ParamSpec('box', 0.05, 'Bound Delta of the prior box (m).', low=0.0, open_low=True,
+              high=10.0, read_only=True),
+    ParamSpec('learn_depth', True, 'Learn the feature points (false: the prior depths).',
+              read_only=True),
+    ParamSpec('learning_enabled', True, 'Learn after each trial (false: feedback only).',
+              read_only=True),
+    ParamSpec('det_min', 1e-9, 'Stop commanding when |det J-hat| falls below this.', low=0.0,
+              high=1e6, read_only=True),
+    ParamSpec('q_cutoff', 0.0, 'Remedy: zero-phase low-pass of u_l after each trial, Hz '
+              "(0: the paper's law).", low=0.0, high=1000.0, read_only=True),
+    ParamSpec('depth_leak', 0.0, 'Remedy: pull the estimates back to the prior by this '
+              "fraction per trial (0: the paper's law).", low=0.0, high=0.999, read_only=True),
+    ParamSpec('depth_update', 'previous',
+              'Depths used in trial i: learned up to trial i-1 (previous) or including the '
+              'current sample (current).', choices=('previous', 'current'), read_only=True),
+    *controller_params(),
+)
+
+EXTRACTOR_PARAMS = (
+    ParamSpec('marker_radius_px', 6.0, 'Radius of the markers in the image (px).', low=0.5,
+              high=200.0),
+    ParamSpec('threshold', 100, 'Colour-difference threshold (grey levels).', low=1, high=254),
+    ParamSpec('min_area_ratio', 0.6,
+              'A blob smaller than this fraction of a whole marker counts as not found.',
+              low=0.0, open_low=True, high=1.0),
+)

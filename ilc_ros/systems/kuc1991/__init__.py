@@ -1,0 +1,46 @@
+"""Kuc, Nam and Lee (1991): PD feedback plus a learned feedforward torque on a PUMA 560.
+
+``H^{i+1} = H^i + beta T_e^i`` on the first three links of a simulated PUMA 560 (Table I),
+with torque limits, a 5 kg payload from trial 51, RK4 at 5 ms.
+"""
+
+from ilc_ros.systems.base import NodeSpec, SystemSpec, TopicSpec
+
+_P = 'ilc_ros.systems.kuc1991'
+
+SYSTEM = SystemSpec(
+    name='kuc1991',
+    title='Kuc, Nam, Lee (1991): iterative learning control of a PUMA 560 (joints 1-3)',
+    nodes=(
+        NodeSpec('plant', 'kuc1991_plant', f'{_P}.nodes.plant:main', f'{_P}.params:PLANT_PARAMS',
+                 description='simulated PUMA 560 joints 1-3 (Pinocchio, RK4, torque limits)'),
+        NodeSpec('controller', 'kuc1991_controller', f'{_P}.nodes.controller:main',
+                 f'{_P}.params:CONTROLLER_PARAMS',
+                 description="PD feedback plus the learned feedforward H (the paper's law)"),
+    ),
+    topics=(
+        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
+                  'sim time of every sample'),
+        TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
+                  'joint1..3 position (rad), velocity (rad/s), effort = torque applied over '
+                  'the previous sample (N m); stamp = sim time of the sample'),
+        TopicSpec('joint_commands', 'sensor_msgs/msg/JointState', 'stream', 'controller',
+                  'effort = commanded torque T_e + H (N m), stamped with the sample it answers'),
+        TopicSpec('effort_controller/commands', 'std_msgs/msg/Float64MultiArray', 'stream',
+                  'controller', 'the same torques in the ros2_control forward-command form',
+                  optional=True),
+        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
+                  'desired q, dq, ddq of the trial, one point per sample; stamp = trial start'),
+        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'plant', 'kuc1991_plant/trial (complete/aborted) and kuc1991_plant/run'),
+        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'controller', 'kuc1991_controller/iteration figures and /convergence'),
+        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
+                  'controller', 'the iteration figures as plottable numbers'),
+    ),
+    sample_topic='joint_states',
+    command_topic='joint_commands',
+    batch=f'{_P}.core.batch:run',
+    analysis=f'{_P}.analysis',
+    cli=f'{_P}.cli',
+)

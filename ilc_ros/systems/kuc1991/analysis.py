@@ -1,0 +1,382 @@
+"""Analyse a kuc1991 bag: per-iteration table, the paper's claims, Figs. 3-6 of Kuc, Nam and Lee.
+
+Everything is recomputed from the bag alone: the reference (ilc/reference), the measured
+samples (joint_states), the commands (joint_commands), the plant's verdict on each trial
+(ilc/trial_status) and the gains each trial ran with (ilc/metrics). The feedback torque is
+``T_e = K e + L de`` with the trial's gains, the feedforward ``H = T - T_e``.
+``ilc_analyze BAG`` runs it (it reads the system from the bag's metadata).
+"""
+
+from dataclasses import dataclass, field
+import os
+
+import numpy as np
+
+from ilc_ros.bag.trials import finite, load_trials, stamp_ns
+from ilc_ros.core.errors import BagError
+from ilc_ros.core.models.puma560 import PUMA560_KUC
+from ilc_ros.systems.kuc1991 import SYSTEM
+from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES, trial_metrics
+
+NS = 1_000_000_000
+
+
+@dataclass
+class TrialData:
+    """One trial as recovered from a bag (arrays of shape (n_samples, n_joints))."""
+
+    index: int                    # 1-based order in the bag (the plant's trial number)
+    start_ns: int
+    dt_ns: int
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    q: np.ndarray                 # NaN where a sample is missing
+    dq: np.ndarray
+    T: np.ndarray                 # commanded torque, NaN where missing
+    applied: np.ndarray           # torque the plant applied over the previous sample
+    status: str = 'unknown'       # complete | aborted: ... | unknown
+    payload_mass: float = float('nan')
+    iteration: int = None         # the controller's iteration number, if it learned from it
+    gains: dict = None
+    reported: dict = None         # the controller's own figures (from /ilc/metrics)
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def complete(self):
+        """Whether every sample and command is present and the plant reported it complete."""
+        return (self.status == 'complete' and not np.isnan(self.q).any()
+                and not np.isnan(self.T).any())
+
+    @property
+    def times(self):
+        """Sample times since the trial start (s)."""
+        return np.arange(len(self.q_d)) * self.dt_ns / NS
+
+
+@dataclass
+class BagAnalysis:
+    """All trials of a bag plus its metadata."""
+
+    path: str
+    trials: list
+    custom_data: dict
+    joint_names: list
+    truncated: bool = False
+
+    def completed(self):
+        """Trials the controller learned from (complete, with an iteration number)."""
+        return [t for t in self.trials if t.complete and t.iteration is not None]
+
+    def series(self, name):
+        """Return a metric over the completed trials: ``(iterations (m,), values (m, n))``."""
+        done = self.completed()
+        return (np.array([t.iteration for t in done]),
+                np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
+
+
+def _joint_sample(names, fields):
+    """Return a parser for :meth:`BagTrials.samples`: JointStates with ``names``, finite."""
+    def parse(msg):
+        msg_names = list(msg.name)
+        if set(msg_names) != set(names) or len(msg_names) != len(names):
+            return None
+        idx = [msg_names.index(n) for n in names]
+        out = []
+        for f in fields:
+            values = list(getattr(msg, f))
+            if len(values) != len(names) or not finite(values):
+                return None
+            out.append(np.asarray(values, dtype=float)[idx])
+        return stamp_ns(msg.header.stamp), out
+    return parse
+
+
+def load_bag(path, allow_truncated=False):
+    """Read a bag and rebuild every trial; raises :class:`BagError` on unusable input.
+
+    The feedback torque is recomputed with the gains each trial ran with (from the
+    controller's figures, else the recorded settings); the torque limits come from the
+    recorded plant settings.
+    """
+    bag = load_trials(path, allow_truncated=allow_truncated, expect_system=SYSTEM.name,
+                      sample_topic=SYSTEM.sample_topic)
+    needed = [bag.topic(SYSTEM.sample_topic), bag.topic(SYSTEM.command_topic)]
+    missing = [t for t in needed if t not in bag.reader.topics]
+    if missing:
+        raise BagError(f'{path} is not a {SYSTEM.name} bag: topics {missing} are missing')
+    names = bag.trials[0].names
+    n = len(names)
+    plant_settings = bag.settings(SYSTEM.node('plant').executable)
+    limits = tuple(plant_settings.get('torque_limits', PUMA560_KUC.torque_limits))
+    trials = []
+    for tr in bag.trials:
+        shape = (tr.n_samples, n)
+        trials.append(TrialData(
+            index=tr.index, start_ns=tr.start_ns, dt_ns=tr.dt_ns, q_d=tr.positions,
+            dq_d=tr.velocities, q=np.full(shape, np.nan), dq=np.full(shape, np.nan),
+            T=np.full(shape, np.nan), applied=np.full(shape, np.nan), status=tr.status,
+            payload_mass=_number(tr.status_values.get('payload_mass'))))
+    by_index = {t.index: t for t in trials}
+    for tr, k, (q, dq) in bag.samples(SYSTEM.sample_topic,
+                                      _joint_sample(names, ('position', 'velocity'))):
+        by_index[tr.index].q[k] = q
+        by_index[tr.index].dq[k] = dq
+    for tr, k, (eff,) in bag.samples(SYSTEM.sample_topic, _joint_sample(names, ('effort',))):
+        by_index[tr.index].applied[k] = eff
+    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, _joint_sample(names, ('effort',))):
+        by_index[tr.index].T[k] = eff
+    last_gains = _gains_of(bag.settings(SYSTEM.node('controller').executable))
+    for raw, tr in zip(bag.trials, trials):
+        rep = raw.figures
+        if rep is not None:
+            tr.iteration = int(rep['iteration'])
+            tr.reported = rep
+            last_gains = _gains_of(rep) or last_gains
+        tr.gains = last_gains
+        if tr.gains is not None and not np.isnan(tr.q).all():
+            e = tr.q_d - tr.q
+            de = tr.dq_d - tr.dq
+            Te = tr.gains['K'] * e + tr.gains['L'] * de
+            H = tr.T - Te
+            tr.metrics = trial_metrics(e, de, H, Te, tr.T, limits)
+            tr.metrics.update(e=e, de=de, H=H, Te=Te)
+    return BagAnalysis(path=str(path), trials=trials, custom_data=bag.custom_data,
+                       joint_names=names, truncated=getattr(bag.reader, 'truncated', False))
+
+
+def _number(value):
+    return float(value) if isinstance(value, (int, float)) and value is not None else np.nan
+
+
+def _gains_of(values):
+    try:
+        return {'K': np.asarray(values['K'], dtype=float),
+                'L': np.asarray(values['L'], dtype=float)}
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def format_table(analysis):
+    """Per-iteration table (text)."""
+    names = analysis.joint_names
+    n = len(names)
+    j = ' '.join
+    head = (f'{"trial":>5} {"iter":>4} {"load":>4} {"status":<9} '
+            + j(f'{"rms_e" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"rms_de" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"sumH2_" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"sumTe2_" + str(i + 1):>9}' for i in range(n)) + ' '
+            + j(f'{"peakT" + str(i + 1):>7}' for i in range(n)) + ' '
+            + j(f'{"sat" + str(i + 1):>5}' for i in range(n)))
+    lines = ['units: rms_e rad, rms_de rad/s, sums N^2 m^2 over samples 0..N, peak |T| N m, '
+             'sat = samples over the torque limit', head]
+    for tr in analysis.trials:
+        status = 'complete' if tr.complete else ('aborted' if tr.status.startswith('aborted')
+                                                 else 'partial')
+        it = '-' if tr.iteration is None else str(tr.iteration)
+        load = '-' if np.isnan(tr.payload_mass) else f'{tr.payload_mass:g}'
+        m = tr.metrics
+        if not m or not tr.complete:
+            lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} ({tr.status})')
+            continue
+        lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} '
+                     + j(f'{v:9.3e}' for v in m['rms_e']) + ' '
+                     + j(f'{v:9.3e}' for v in m['rms_de']) + ' '
+                     + j(f'{v:9.3e}' for v in m['sum_H2']) + ' '
+                     + j(f'{v:9.3e}' for v in m['sum_Te2']) + ' '
+                     + j(f'{v:7.2f}' for v in m['peak_torque']) + ' '
+                     + j(f'{int(v):5d}' for v in m['saturated_samples']))
+    return '\n'.join(lines)
+
+
+def write_csv(analysis, path):
+    """One row per trial, one column per metric and joint."""
+    cols = ['trial', 'iteration', 'payload_mass', 'status']
+    n = len(analysis.joint_names)
+    cols += [f'{m}_{i + 1}' for m in METRIC_NAMES for i in range(n)]
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(','.join(cols) + '\n')
+        for tr in analysis.trials:
+            row = [str(tr.index), '' if tr.iteration is None else str(tr.iteration),
+                   f'{tr.payload_mass:g}', 'complete' if tr.complete else 'incomplete']
+            for m in METRIC_NAMES:
+                vals = tr.metrics.get(m) if tr.complete else None
+                row += [repr(float(v)) for v in vals] if vals is not None else [''] * n
+            f.write(','.join(row) + '\n')
+
+
+def paper_claims(analysis, payload_trial=None, settle=10):
+    """Check the paper's claims on the learned trials; returns a dict of numbers and verdicts.
+
+    * rms position and velocity errors after 30 iterations below 1% of iteration 1;
+    * role exchange (Fig. 4): sum H^2 rises, sum T_e^2 falls;
+    * payload (Fig. 6): the errors jump at the first payload trial and fall back within about
+      ``settle`` iterations (rule used here: every rms error below 10% of its jump); also the
+      first iteration at which every rms error is again below 1% of iteration 1.
+    """
+    out = {}
+    if not analysis.completed():
+        return out
+    it, e = analysis.series('rms_e')
+    _, de = analysis.series('rms_de')
+    _, h2 = analysis.series('sum_H2')
+    _, te2 = analysis.series('sum_Te2')
+    by_it = {int(i): k for k, i in enumerate(it)}
+    first = by_it.get(1, 0)
+    if 30 in by_it:
+        k = by_it[30]
+        out['ratio_e_30'] = e[k] / e[first]
+        out['ratio_de_30'] = de[k] / de[first]
+        out['claim_1pct_after_30'] = bool(np.all(out['ratio_e_30'] < 0.01)
+                                          and np.all(out['ratio_de_30'] < 0.01))
+        out['role_exchange'] = bool(np.all(h2[k] > te2[k]) and np.all(te2[k] < te2[first])
+                                    and np.all(h2[k] > h2[first]))
+    if payload_trial is None:
+        loads = [t.iteration for t in analysis.completed()
+                 if not np.isnan(t.payload_mass) and t.payload_mass > 0]
+        payload_trial = min(loads) if loads else None
+    below = np.all(e / e[first] < 0.01, axis=1) & np.all(de / de[first] < 0.01, axis=1)
+    before = it < payload_trial if payload_trial else np.ones(len(it), bool)
+    hits = it[below & before]
+    out['first_iteration_below_1pct'] = int(hits[0]) if len(hits) else None
+    if payload_trial and payload_trial in by_it and payload_trial - 1 in by_it:
+        k0, k1 = by_it[payload_trial - 1], by_it[payload_trial]
+        out['payload_trial'] = payload_trial
+        out['jump_e'] = e[k1] / e[k0]
+        out['jump_de'] = de[k1] / de[k0]
+        after = payload_trial + settle
+        back = it[(it >= payload_trial) & below]
+        out['first_iteration_below_1pct_with_payload'] = int(back[0]) if len(back) else None
+        if after in by_it:
+            k2 = by_it[after]
+            out['recovered_e'] = e[k2] / e[k1]
+            out['recovered_de'] = de[k2] / de[k1]
+            out['after_settle_vs_first_e'] = e[k2] / e[first]
+            out['after_settle_vs_first_de'] = de[k2] / de[first]
+            out['claim_payload_recovers'] = bool(np.all(out['jump_e'] > 1)
+                                                 and np.all(out['recovered_e'] < 0.1)
+                                                 and np.all(out['recovered_de'] < 0.1))
+    return out
+
+
+def plot(analysis, path, title=None):
+    """Draw Figs. 3-6 of the paper from the bag into one PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    done = analysis.completed()
+    if not done:
+        raise BagError(f'{analysis.path}: no completed trial to plot')
+    by_it = {t.iteration: t for t in done}
+    names = analysis.joint_names
+    n = len(names)
+    colors = plt.get_cmap('tab10').colors
+    fig = plt.figure(figsize=(15, 15), constrained_layout=True)
+    grid = fig.add_gridspec(4, n)
+    first = done[0]
+    late = by_it.get(30) or done[min(29, len(done) - 1)]
+    payload_it = next((t.iteration for t in done if t.payload_mass > 0), None)
+    t_s = first.times
+    for j in range(n):
+        for row, (key, dkey, unit) in enumerate((('q', 'q_d', 'rad'), ('dq', 'dq_d', 'rad/s'))):
+            ax = fig.add_subplot(grid[row, j])
+            ax.plot(t_s, getattr(first, dkey)[:, j], color='k', ls=':', lw=2, label='desired')
+            ax.plot(t_s, getattr(first, key)[:, j], color=colors[3], lw=1.2,
+                    label=f'iteration {first.iteration} (no learning)')
+            ax.plot(t_s, getattr(late, key)[:, j], color=colors[0], lw=1.2,
+                    label=f'iteration {late.iteration}')
+            ax.set_title(f'{names[j]}: {"position" if row == 0 else "velocity"} (Fig. 3)',
+                         fontsize=10)
+            ax.set_xlabel('t (s)')
+            ax.set_ylabel(unit)
+            ax.grid(alpha=0.3)
+            if j == 0 and row == 0:
+                ax.legend(fontsize=8, loc='upper right', framealpha=0.9)
+        ax = fig.add_subplot(grid[2, j])
+        picks = [done[0].iteration, late.iteration]
+        if payload_it:
+            picks = [payload_it - 1, payload_it, min(payload_it + 10, done[-1].iteration),
+                     done[-1].iteration]
+        for c, it in enumerate(p for p in picks if p in by_it):
+            tr = by_it[it]
+            ax.plot(t_s, np.degrees(tr.metrics['e'][:, j]), lw=1.0, color=colors[c],
+                    label=f'iteration {it}' + (' (payload)' if tr.payload_mass > 0 else ''))
+        ax.set_title(f'{names[j]}: position error q_d - q'
+                     + (' around the payload (Fig. 5)' if payload_it else ''),
+                     fontsize=10)
+        ax.set_xlabel('t (s)')
+        ax.set_ylabel('deg')
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=8)
+    it, h2 = analysis.series('sum_H2')
+    _, te2 = analysis.series('sum_Te2')
+    _, e = analysis.series('rms_e')
+    _, de = analysis.series('rms_de')
+    ax = fig.add_subplot(grid[3, 0])
+    h2 = np.where(h2 > 0, h2, np.nan)      # H^1 = 0 has no place on a log axis
+    for j in range(n):
+        ax.semilogy(it, h2[:, j], color=colors[j], lw=1.5, label=f'sum H^2, {names[j]}')
+        ax.semilogy(it, te2[:, j], color=colors[j], lw=1.2, ls='--',
+                    label=f'sum T_e^2, {names[j]}')
+    ax.set_title('Fig. 4: role exchange', fontsize=10)
+    ax.set_xlabel('iteration')
+    ax.set_ylabel('N^2 m^2')
+    ax.legend(fontsize=7, ncol=2)
+    for col, (vals, label, unit) in enumerate(((e, 'rms position error', 'rad'),
+                                               (de, 'rms velocity error', 'rad/s')), start=1):
+        ax = fig.add_subplot(grid[3, min(col, n - 1)])
+        for j in range(n):
+            ax.semilogy(it, vals[:, j], color=colors[j], marker='.', ms=3, lw=1,
+                        label=names[j])
+        if payload_it:
+            ax.axvline(payload_it - 0.5, color='grey', ls='--', lw=1)
+            ax.text(payload_it, ax.get_ylim()[1], ' payload', va='top', fontsize=8,
+                    color='grey')
+        ax.set_title(f'Fig. 6: {label}', fontsize=10)
+        ax.set_xlabel('iteration')
+        ax.set_ylabel(unit)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which='both')
+    fig.suptitle(title or f'Kuc-Nam-Lee learning control, PUMA 560 joints 1-3 '
+                 f'({os.path.basename(analysis.path.rstrip(os.sep))})', fontsize=13)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def format_claims(c):
+    """Format the paper's claims, measured."""
+    pct = lambda a: '[' + ', '.join(f'{100 * x:.2f}%' for x in a) + ']'  # noqa: E731
+    lines = []
+    if 'ratio_e_30' in c:
+        lines.append(f'after 30 iterations: rms e = {pct(c["ratio_e_30"])}, rms de = '
+                     f'{pct(c["ratio_de_30"])} of iteration 1 -> paper claim (< 1%) '
+                     f'{"holds" if c["claim_1pct_after_30"] else "does NOT hold"}')
+        first_hit = c.get('first_iteration_below_1pct')
+        lines.append('first iteration with every rms error < 1% of iteration 1: '
+                     + (str(first_hit) if first_hit else 'none before the payload'))
+        lines.append(f'role exchange (sum H^2 > sum T_e^2 at 30, T_e^2 fell, H^2 rose): '
+                     f'{"yes" if c["role_exchange"] else "no"}')
+    if 'jump_e' in c:
+        jump = ', '.join(f'{x:.3g}x' for x in c['jump_e'])
+        line = f'payload at iteration {c["payload_trial"]}: rms e jumps [{jump}]'
+        if 'recovered_e' in c:
+            line += (f'; 10 iterations later rms e = {pct(c["recovered_e"])}, rms de = '
+                     f'{pct(c["recovered_de"])} of the jump -> recovers: '
+                     f'{"yes" if c["claim_payload_recovers"] else "no"} (rule: both < 10%); '
+                     f'vs iteration 1: rms e {pct(c["after_settle_vs_first_e"])}, rms de '
+                     f'{pct(c["after_settle_vs_first_de"])}')
+        back = c.get('first_iteration_below_1pct_with_payload')
+        line += ('; every rms error < 1% of iteration 1 again at iteration '
+                 + (str(back) if back else 'never (in this run)'))
+        lines.append(line)
+    return '\n'.join(lines)
+
+
+# The analysis interface every system offers (see ilc_ros.systems.base.SystemSpec.analysis).
+load = load_bag
+table = format_table
+claims = paper_claims
+figure = plot

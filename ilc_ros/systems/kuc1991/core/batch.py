@@ -1,0 +1,103 @@
+"""The Kuc-Nam-Lee experiment run in-process, without ROS: the reference for the ROS run.
+
+The ROS nodes call exactly the same core objects (:class:`ManipulatorPlant`,
+:class:`KucLearningController`) in the same order, so a lockstep ROS run reproduces the batch
+run's numbers to rounding.
+"""
+
+from dataclasses import dataclass, field
+
+from ilc_ros.core.models.manipulator import (ManipulatorPlant, PayloadSchedule,
+                                             SinusoidalDisturbance)
+from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
+from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
+from ilc_ros.systems.kuc1991.core.metrics import record_metrics
+from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
+
+
+@dataclass(frozen=True)
+class KucExperiment:
+    """Settings of one learning experiment; defaults are the paper's section IV."""
+
+    trajectory: str = 'kuc1991'
+    t_f: float = 6.0                 # s
+    dt: float = 0.005                # s
+    substeps: int = 1
+    gains: KucGains = field(default_factory=lambda: KucGains.create(
+        K=(100.0, 200.0, 100.0), L=(30.0, 70.0, 30.0), beta=0.6, shift=1))
+    payload: PayloadSchedule = PayloadSchedule(mass=5.0, first_trial=51)
+    disturbance: object = None       # callable T_a(t) or None
+    n_iterations: int = 80
+    learning: bool = True
+
+    def reference(self):
+        """Return the sampled desired trajectory."""
+        return sample_reference(self.trajectory, self.t_f, self.dt)
+
+    @classmethod
+    def from_settings(cls, settings, n_iterations=None):
+        """Build the experiment the nodes run with ``settings`` (``{executable: {param: v}}``).
+
+        ``settings`` is what :meth:`ilc_ros.systems.base.SystemSpec.settings` returns: the
+        parameter tables' defaults (the paper's settings) with overrides applied.
+        """
+        plant, ctrl = settings['kuc1991_plant'], settings['kuc1991_controller']
+        n = len(plant['joint_names'])
+        dist = SinusoidalDisturbance(tuple(plant['disturbance_amplitude']),
+                                     tuple(plant['disturbance_frequency']),
+                                     tuple(plant['disturbance_phase']),
+                                     tuple(plant['disturbance_offset']))
+        return cls(trajectory=plant['trajectory'], t_f=plant['t_f'], dt=plant['dt'],
+                   substeps=plant['substeps'],
+                   gains=KucGains.create(ctrl['K'], ctrl['L'], ctrl['beta'], ctrl['shift'], n=n),
+                   payload=PayloadSchedule(plant['payload_mass'], plant['payload_first_trial']),
+                   disturbance=None if dist.is_zero else dist,
+                   n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
+                   learning=ctrl['learning_enabled'])
+
+
+def make_plant(exp, trial=1):
+    """Build a plant for ``exp`` with the payload of trial number ``trial``."""
+    return ManipulatorPlant(build_model(exp.payload.mass_at(trial)), PUMA560_KUC.torque_limits,
+                            exp.dt, exp.substeps, exp.disturbance)
+
+
+def run_trial(plant, controller, learn=True):
+    """Run one trial from the reference's initial state; returns its record."""
+    ref = controller.reference
+    plant.reset(ref.q[0], ref.dq[0])
+    controller.begin_trial()
+    last = ref.n_samples - 1
+    command, step = controller.command, plant.step
+    for k in range(last):
+        step(command(k, plant.q, plant.dq))
+    command(last, plant.q, plant.dq)       # the last sample is measured, not applied
+    return controller.finish_trial(learn=learn)
+
+
+def run_batch(exp, progress=None):
+    """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts.
+
+    ``progress(iteration, metrics)`` is called after every trial when given.
+    """
+    ref = exp.reference()
+    controller = KucLearningController(ref, exp.gains)
+    plant = make_plant(exp, 1)
+    results = []
+    for trial in range(1, exp.n_iterations + 1):
+        plant.set_model(build_model(exp.payload.mass_at(trial)))
+        record = run_trial(plant, controller, learn=exp.learning)
+        metrics = record_metrics(record, PUMA560_KUC.torque_limits)
+        metrics['iteration'] = record.iteration
+        results.append(metrics)
+        if progress is not None:
+            progress(trial, metrics)
+    return results
+
+
+def run(settings, iterations=None, progress=None):
+    """Run the system in-process with ``settings`` as the nodes would run them.
+
+    Returns one dict of figures per trial (the iteration figures the controller publishes).
+    """
+    return run_batch(KucExperiment.from_settings(settings, iterations), progress=progress)

@@ -1,0 +1,1 @@
+"""Free-floating space manipulator with reaction wheels."""

@@ -1,0 +1,181 @@
+"""Parameter tables of the space manipulator (rows in :class:`ilc_ros.core.params.ParamSpec`).
+
+One source of truth: every default here is read from the core (the example system's dataclass
+defaults, :class:`~.batch.SpaceArmExperiment`, the gain constants of :mod:`.controllers`), so
+the ROS parameters and YAML generated from these tables, the nodes' defaults and the batch run
+agree by construction. :func:`validate` adds the checks across parameters (per-joint list
+lengths depend on ``n_links``), :func:`experiment_from_values` turns accepted values into a
+:class:`~.batch.SpaceArmExperiment`.
+
+Per-joint lists accept one value (used for every joint) or one per joint.
+"""
+
+import inspect
+
+from ilc_ros.core.params import check_value, ParamSpec, trial_params
+from ilc_ros.systems.kuc1991.core.law import KucGains
+from ilc_ros.systems.spacearm.core.batch import CONTROLLERS, SpaceArmExperiment
+from ilc_ros.systems.spacearm.core.controllers import (
+    AdaptiveGains, ARM_KD_FIRST, ATTITUDE_KD, default_arm_kd, ESTIMATE_LIMIT, GAMMA, LAMBDA,
+    PUMA_K, PUMA_L)
+from ilc_ros.systems.spacearm.core.model import MAX_LINKS, SpaceArmParams
+from ilc_ros.systems.spacearm.core.reduced import FORMULATIONS, GROUPS
+from ilc_ros.systems.spacearm.core.trajectory import TRAJECTORIES
+
+_EXP = SpaceArmExperiment()
+_DEFAULT = {name: p.default for name, p in
+            inspect.signature(SpaceArmParams.default).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+_N = _EXP.n_links
+_NY = _N + 3
+_KUC = KucGains.create(K=[PUMA_K[i % 3] for i in range(_NY)],
+                       L=[PUMA_L[i % 3] for i in range(_NY)], beta=0.6, shift=1, n=_NY)
+
+STATE_TOPIC = 'joint_states'
+COMMAND_TOPIC = 'joint_commands'
+IMU_TOPIC = 'base/imu'
+ODOM_TOPIC = 'base/odom'
+REFERENCE_TOPIC = 'ilc/reference'
+
+_N_LINKS = ParamSpec('n_links', _N, f'Arm joints n (1..{MAX_LINKS}); joint names arm_joint1..n, '
+                     'then wheel_x, wheel_y, wheel_z.', read_only=True, low=1, high=MAX_LINKS)
+
+PLANT_PARAMS = (
+    _N_LINKS,
+    ParamSpec('trajectory', _EXP.trajectory,
+              'Desired arm trajectory: quadratic q_0 + delta (t/t_f)^2 (the paper\'s "quadratic '
+              'polynomial") or quadratic_rest (two quadratic pieces, rest to rest). The base '
+              'attitude is held at its initial value.', choices=TRAJECTORIES, read_only=True),
+    ParamSpec('arm_start', [float(v) for v in _EXP.arm_start],
+              'Arm start q_0 (rad), cycled over the joints.', read_only=True),
+    ParamSpec('arm_delta', [float(v) for v in _EXP.arm_delta],
+              'Arm motion delta over the trial (rad), cycled over the joints.', read_only=True),
+    *trial_params(_EXP.t_f, _EXP.dt, _EXP.n_iterations, STATE_TOPIC, COMMAND_TOPIC),
+    ParamSpec('substeps', _EXP.substeps, 'RK4 (Munthe-Kaas) steps per sample period.',
+              low=1, high=10000),
+    ParamSpec('payload_mass', float(_EXP.payload_mass),
+              'Payload (kg) held at the arm tip; the controllers do not know it.', low=0.0,
+              high=1000.0),
+    ParamSpec('reach', float(_DEFAULT['reach']), 'Arm reach (m), split equally over the links.',
+              read_only=True, low=0.0, open_low=True, high=100.0),
+    ParamSpec('arm_mass', float(_DEFAULT['arm_mass']), 'Arm mass (kg), split equally.',
+              read_only=True, low=0.0, open_low=True, high=10000.0),
+    ParamSpec('arm_torque_limit', float(_DEFAULT['arm_torque_limit']),
+              'Arm joint torque limit (N m), enforced on every command.', read_only=True,
+              low=0.0, open_low=True, high=1e6),
+    ParamSpec('wheel_torque_limit', float(_DEFAULT['wheel_torque_limit']),
+              'Reaction wheel torque limit (N m), enforced on every command.', read_only=True,
+              low=0.0, open_low=True, high=1e4),
+    ParamSpec('wheel_speed_limit', float(_DEFAULT['wheel_speed_limit']),
+              'Reaction wheel speed limit (rad/s): no torque that would spin a wheel faster.',
+              read_only=True, low=0.0, open_low=True, high=1e5),
+)
+
+CONTROLLER_PARAMS = (
+    _N_LINKS,
+    ParamSpec('controller', _EXP.controller,
+              'adaptive (passivity-based, Walker-Wee), computed_torque (the same law, adaptation '
+              'off: nominal parameters) or ilc (Kuc-Nam-Lee).', choices=CONTROLLERS,
+              read_only=True),
+    ParamSpec('formulation', _EXP.formulation,
+              "Model of the model-based laws: reduced (the paper's: base translation eliminated, "
+              'O(n^2) pairwise parameters) or measured_base (base linear velocity from '
+              f'{ODOM_TOPIC}, acceleration by backward difference; O(n)).',
+              choices=FORMULATIONS, read_only=True),
+    ParamSpec('Lambda', float(LAMBDA), 's = de + Lambda e (1/s), every channel.', low=0.0,
+              open_low=True, high=1e4, read_only=True),
+    ParamSpec('KD_attitude', float(ATTITUDE_KD),
+              'Feedback K_D on the base attitude channels (N m s/rad).', low=0.0,
+              open_low=True, high=1e7, read_only=True),
+    ParamSpec('KD_arm', list(default_arm_kd(_N)),
+              f'Feedback K_D per arm joint (N m s/rad); default {ARM_KD_FIRST} (1 - i/n).',
+              positive_elements=True, read_only=True),
+    ParamSpec('gamma', [float(g) for g in GAMMA],
+              'Adaptation gain per parameter group ' + ', '.join(GROUPS) + '.',
+              length=len(GROUPS), low=0.0, read_only=True),
+    ParamSpec('estimate_limit', float(ESTIMATE_LIMIT),
+              'Runaway bound: an estimate this many group scales from nominal stops the trial.',
+              low=0.0, open_low=True, high=1e9, read_only=True),
+    ParamSpec('K', [float(v) for v in _KUC.K],
+              'ILC position gains K per channel (yaw, pitch, roll, arm...) (N m/rad).',
+              positive_elements=True, read_only=True),
+    ParamSpec('L', [float(v) for v in _KUC.L], 'ILC velocity gains L per channel (N m s/rad).',
+              positive_elements=True, read_only=True),
+    ParamSpec('beta', [float(v) for v in _KUC.beta], 'ILC training factor per channel, (0, 2).',
+              element_open_range=(0.0, 2.0), read_only=True),
+    ParamSpec('shift', int(_KUC.shift), 'ILC update time shift (samples).', low=0, high=100,
+              read_only=True),
+    ParamSpec('learning_enabled', bool(_EXP.learning),
+              'Carry what a trial learned (estimates or H) into the next.'),
+    ParamSpec('monitor', bool(_EXP.monitor),
+              'Report the Lyapunov function V per sample (simulation diagnostic: needs the true '
+              'parameters).'),
+    ParamSpec('memory_path', '', 'Memory file (.npz); empty: keep the memory in RAM only.'),
+    ParamSpec('memory_mode', 'auto',
+              'auto: resume from memory_path if it exists; resume: it must exist; new: it must '
+              'not exist.', choices=('auto', 'resume', 'new'), read_only=True),
+    ParamSpec('memory_keep_trials', 0,
+              'Keep per-trial arrays of only the last N trials in the memory (0: all).',
+              low=0, high=1000000),
+    ParamSpec('pending_timeout', 5.0,
+              "Seconds (wall) a sample waits for its trial's reference or status.",
+              low=0.0, open_low=True, high=3600.0),
+)
+
+
+def defaults(specs):
+    """``{name: default}`` of a table."""
+    return {s.name: s.default for s in specs}
+
+
+def validate(values, specs):
+    """Reasons (empty if none) why ``values`` are not acceptable for the table ``specs``.
+
+    Checks each value against its row (:func:`ilc_ros.core.params.check_value`), then the
+    per-joint list lengths against ``n_links`` (one value, or one per joint / channel).
+    """
+    reasons = []
+    table = {s.name: s for s in specs}
+    for name, value in values.items():
+        if name in table:
+            reason = check_value(table[name], value)
+            if reason:
+                reasons.append(reason)
+    n = values.get('n_links', _N)
+    if isinstance(n, int) and not isinstance(n, bool):
+        for name, size, what in (('KD_arm', n, 'arm joint'), ('K', n + 3, 'channel'),
+                                 ('L', n + 3, 'channel'), ('beta', n + 3, 'channel')):
+            if name in values and name in table and len(values[name]) not in (1, size):
+                reasons.append(f'{name} must have 1 or {size} values (one per {what} for '
+                               f'n_links = {n}); got {len(values[name])}')
+    return reasons
+
+
+def experiment_from_values(plant_values=None, controller_values=None, n_iterations=None):
+    """Build the :class:`SpaceArmExperiment` for (partial) plant and controller parameter values.
+
+    Missing names take the tables' defaults. Raises ``IlcConfigError`` on values the core
+    rejects (call :func:`validate` first for the reasons in table form).
+    """
+    p = defaults(PLANT_PARAMS)
+    p.update(plant_values or {})
+    c = defaults(CONTROLLER_PARAMS)
+    c.update(controller_values or {})
+    n = int(p['n_links'])
+    adaptive = AdaptiveGains.create(Lambda=c['Lambda'], KD=[c['KD_attitude']] * 3 + (
+        list(c['KD_arm']) * n if len(c['KD_arm']) == 1 else list(c['KD_arm'])),
+        gamma=c['gamma'], adapt=c['controller'] == 'adaptive',
+        estimate_limit=c['estimate_limit'], n_links=n)
+    ilc = KucGains.create(K=c['K'], L=c['L'], beta=c['beta'], shift=c['shift'], n=n + 3)
+    params = SpaceArmParams.default(
+        n, reach=p['reach'], arm_mass=p['arm_mass'], payload_mass=p['payload_mass'],
+        arm_torque_limit=p['arm_torque_limit'], wheel_torque_limit=p['wheel_torque_limit'],
+        wheel_speed_limit=p['wheel_speed_limit'])
+    return SpaceArmExperiment(
+        controller=c['controller'], formulation=c['formulation'], n_links=n,
+        trajectory=p['trajectory'], t_f=float(p['t_f']), dt=float(p['dt']),
+        substeps=int(p['substeps']), arm_start=tuple(p['arm_start']),
+        arm_delta=tuple(p['arm_delta']), payload_mass=float(p['payload_mass']),
+        n_iterations=int(n_iterations or p['n_trials'] or 1), adaptive_gains=adaptive,
+        ilc_gains=ilc, learning=bool(c['learning_enabled']), monitor=bool(c['monitor']),
+        params_override=params)

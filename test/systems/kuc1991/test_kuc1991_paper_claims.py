@@ -1,0 +1,79 @@
+"""The paper's claims, measured from a recorded bag (and the same-sample variant in batch).
+
+The full experiment (80 trials, payload from 51) runs over DDS with plant, controller and
+recorder in one process (one executor, own domain); the claims are then computed by the
+analysis code from the bag alone. The asserted figures are the ones the README reports.
+"""
+
+import numpy as np
+from rclpy.parameter import Parameter
+
+from ilc_ros.cli.analyze import main as analyze_main
+from ilc_ros.core.models.manipulator import PayloadSchedule, SinusoidalDisturbance
+from ilc_ros.ros.recorder import TrialRecorderNode
+from ilc_ros.systems.kuc1991.analysis import load_bag, paper_claims
+from ilc_ros.systems.kuc1991.core.batch import KucExperiment, run_batch
+from ilc_ros.systems.kuc1991.core.law import KucGains
+from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
+from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
+
+
+def test_claims_from_the_bag_of_the_full_experiment(ros, tmp_path):
+    """80 trials over DDS, recorded; the analysis of the bag shows the paper's behaviour."""
+    bag = str(tmp_path / 'kuc80')
+    rec = ros.add(TrialRecorderNode(context=ros.context, parameter_overrides=[
+        Parameter('bag_path', value=bag)]))
+    ros.add(Kuc1991ControllerNode(context=ros.context))
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=[
+        Parameter('min_subscribers', value=2), Parameter('exit_when_done', value=True)]))
+    assert ros.spin_until(lambda: rec.run_status is not None, timeout=240)
+    assert ros.spin_until(lambda: rec.counts['joint_commands'] == plant.n_commands
+                          and rec.n_iterations == 80, timeout=10)
+    rec.close()
+    analysis = load_bag(bag)
+    assert [t.iteration for t in analysis.completed()] == list(range(1, 81))
+    c = paper_claims(analysis)
+    # Position errors < 1 % of iteration 1 after 30 iterations; velocity of joint 1 not yet.
+    assert np.all(c['ratio_e_30'] < 0.01)
+    np.testing.assert_allclose(c['ratio_de_30'], [0.01223, 0.00815, 0.00294], rtol=0.01)
+    assert not c['claim_1pct_after_30']
+    assert c['first_iteration_below_1pct'] == 34
+    assert c['role_exchange']
+    # The payload makes every error jump and they fall back steeply within 10 iterations.
+    assert c['payload_trial'] == 51 and np.all(c['jump_e'] > 100)
+    assert np.all(c['recovered_e'] < 0.1)
+    assert np.all(c['after_settle_vs_first_e'] < 0.035)
+    # The same bag through the command-line tool: table, claims, csv and figure.
+    assert analyze_main([bag, '--figure', str(tmp_path / 'fig.png')]) == 0
+    assert (tmp_path / 'fig.png').stat().st_size > 50_000
+    assert (tmp_path / 'kuc80' / 'table.csv').exists()
+
+
+def test_same_sample_update_stalls():
+    """With shift = 0: H(0) never learns and the velocity error stops falling (joint 3 rises)."""
+    gains0 = KucGains.create((100.0, 200.0, 100.0), (30.0, 70.0, 30.0), 0.6, shift=0)
+    exp = KucExperiment(gains=gains0, n_iterations=50, payload=PayloadSchedule(0.0, 0))
+    res = run_batch(exp)
+    de = np.array([r['rms_de'] for r in res])
+    ratio = de / de[0]
+    assert not np.any(np.all(ratio < 0.01, axis=1))
+    assert ratio[49, 2] > 1.5 * ratio[17, 2]       # joint 3: worse at 50 than at 18
+    from ilc_ros.systems.kuc1991.core.law import KucLearningController
+    from ilc_ros.systems.kuc1991.core.batch import make_plant, run_trial
+    ctrl = KucLearningController(exp.reference(), gains0)
+    plant = make_plant(exp)
+    for _ in range(3):
+        run_trial(plant, ctrl)
+    assert not ctrl.H[0].any() and ctrl.H[1].any()
+
+
+def test_learning_rejects_a_repetitive_disturbance():
+    """With T_a(t) repeating each trial, learning reaches the undisturbed errors."""
+    dist = SinusoidalDisturbance(amplitude=(20.0, 30.0, 10.0), frequency=(0.5, 1.0, 2.0),
+                                 phase=(0.0, 0.0, 0.0), offset=(5.0, -10.0, 3.0))
+    clean = run_batch(KucExperiment(n_iterations=30, payload=PayloadSchedule(0.0, 0)))
+    dist_run = run_batch(KucExperiment(n_iterations=30, payload=PayloadSchedule(0.0, 0),
+                                       disturbance=dist))
+    assert np.all(dist_run[0]['rms_e'] > clean[0]['rms_e'] * 1.05)   # it does disturb
+    np.testing.assert_allclose(dist_run[29]['rms_e'], clean[29]['rms_e'], rtol=0.05)
+    assert np.all(dist_run[29]['rms_e'] < 0.01 * dist_run[0]['rms_e'])

@@ -1,0 +1,176 @@
+"""Every registered system, walked from the registry: settings, topics, executables, a short run.
+
+For each system: its YAML in config/ equals its parameter tables' defaults; every topic it
+declares has a findable definition, a known QoS profile and a publishing node; its executables
+are installed; a short experiment runs in-process (batch) and over DDS, the bag is analysed, the
+topics recorded are exactly the ones the system declares, and the ROS run's figures equal the
+batch run's. (That its core imports no rclpy is test_layout.py's walk.)
+"""
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ilc_ros.bag import message_definition, open_bag
+from ilc_ros.core.params import check_value, RECORDER_PARAMS
+from ilc_ros.systems import all_systems, DEFAULT, get, names, REGISTRY
+from ilc_ros.systems.base import load
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = list(names())
+
+
+def test_registry_names_and_default():
+    """The registry names each system once, as its folder; kuc1991 is the default."""
+    assert DEFAULT == 'kuc1991' and DEFAULT in REGISTRY
+    for name in SYSTEMS:
+        system = get(name)
+        assert system.name == name
+        assert (ROOT / 'ilc_ros' / 'systems' / name / '__init__.py').exists()
+    with pytest.raises(KeyError, match='unknown system'):
+        get('nope')
+
+
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_yaml_equals_the_tables_defaults(name):
+    """config/<system>.yaml: one section per node (and the recorder), every value the default."""
+    system = get(name)
+    with open(ROOT / 'config' / system.config_file, encoding='utf-8') as f:
+        doc = yaml.safe_load(f)
+    recorder = tuple(dataclasses.replace(s, default=name) if s.name == 'system' else s
+                     for s in RECORDER_PARAMS)
+    tables = {n.executable: n.table for n in system.nodes}
+    tables['trial_recorder'] = recorder
+    assert set(doc) == set(tables)
+    for node, table in tables.items():
+        params = doc[node]['ros__parameters']
+        assert set(params) == {s.name for s in table}, node
+        for spec in table:
+            value = params[spec.name]
+            assert value == spec.default, (node, spec.name, value, spec.default)
+            assert type(value) is type(spec.default), (node, spec.name)
+            assert check_value(spec, value) is None
+
+
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_declared_topics_are_well_formed(name):
+    """Each topic: a findable message definition, a QoS profile, a publishing node, unique."""
+    from ilc_ros.ros import qos
+    system = get(name)
+    roles = {n.role for n in system.nodes}
+    seen = set()
+    for topic in system.topics:
+        assert topic.name not in seen
+        seen.add(topic.name)
+        assert message_definition(topic.msgtype)
+        assert topic.qos in qos.PROFILES
+        assert topic.publisher in roles, topic
+        assert not topic.name.startswith('/') or topic.name in ('/clock', '/diagnostics'), \
+            f'{topic.name}: topics are relative so a namespace moves them'
+    for role in ('plant', 'controller'):
+        assert system.node(role).in_experiment
+    assert system.topic(system.sample_topic).publisher == 'plant'
+    assert system.topic(system.command_topic).publisher == 'controller'
+    analysis = load(system.analysis)
+    for attr in ('load', 'table', 'claims', 'format_claims', 'figure', 'write_csv'):
+        assert callable(getattr(analysis, attr)), (name, attr)
+    cli = load(system.cli)
+    for attr in ('add_arguments', 'overrides', 'progress_text'):
+        assert callable(getattr(cli, attr)), (name, attr)
+
+
+def test_executables_come_from_the_registry():
+    """The installed console scripts are exactly the registry's nodes and tools plus the shared."""
+    from importlib.metadata import entry_points, PackageNotFoundError, distribution
+    try:
+        distribution('ilc_ros')
+    except PackageNotFoundError:
+        pytest.skip('ilc_ros is not installed (pip install . does it)')
+    installed = {ep.name: ep.value for ep in entry_points(group='console_scripts')
+                 if ep.value.startswith('ilc_ros.')}
+    want = {'trial_recorder': 'ilc_ros.ros.recorder:main',
+            'ilc_experiment': 'ilc_ros.cli.experiment:main',
+            'ilc_analyze': 'ilc_ros.cli.analyze:main', 'ilc_replay': 'ilc_ros.cli.replay:main'}
+    for system in all_systems():
+        want.update({n.executable: n.entry for n in system.nodes})
+        want.update(system.extra_tools)
+    assert {k: v for k, v in installed.items() if k in want} == want
+    assert set(want) <= set(installed), set(want) - set(installed)
+
+
+def _numbers(values):
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, (list, tuple, np.ndarray)):
+            arr = np.asarray(value, dtype=object).reshape(-1)
+        else:
+            arr = [value]
+        if len(arr) and all(isinstance(v, (int, float, np.integer, np.floating))
+                            and not isinstance(v, (bool, np.bool_)) for v in arr):
+            out[key] = np.asarray(arr, dtype=float)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_short_experiment_in_process_and_over_dds(name, tmp_path, domain_id):
+    """Two trials in the batch run and over DDS: same figures; the bag: the declared topics."""
+    from ilc_ros.cli.analyze import analyse
+    from ilc_ros.cli.experiment import run_experiment
+    system = get(name)
+    os.environ['PYTHONPATH'] = str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', '')
+    overrides = {'plant': {'n_trials': 2}, 'controller': {'memory_path': str(tmp_path / 'm.npz')}}
+    batch = load(system.batch)(system.settings(overrides), iterations=2)
+    assert [r['iteration'] for r in batch] == [1, 2]
+    bag, status = run_experiment(system, str(ROOT / 'config' / system.config_file),
+                                 str(tmp_path / 'bag'), overrides, domain_id, progress=False)
+    assert status['complete'] == 2 and status['aborted'] == 0, status
+    lines = []
+    analyse(system, bag, figure=True, out=lines.append)
+    assert (tmp_path / 'bag' / 'figure.png').stat().st_size > 20_000
+    assert (tmp_path / 'bag' / 'table.csv').exists()
+    reader = open_bag(bag)
+    required = {t.name for t in system.topics if not t.optional}
+    declared = {t.name for t in system.topics}
+    recorded = {t.lstrip('/') if not t.startswith('/clock') and t != '/diagnostics' else t
+                for t in reader.topics}
+    assert required <= recorded <= declared, (recorded - declared, required - recorded)
+    assert reader.custom_data['ilc_ros.system'] == name
+    for node in system.experiment_nodes:
+        assert f'{node.executable}.parameters' in reader.custom_data
+    # The figures the controller published equal the batch run's.
+    from ilc_ros.bag.trials import load_trials
+    learned = load_trials(bag).learned()
+    assert [t.iteration for t in learned] == [1, 2]
+    for trial, ref in zip(learned, batch):
+        ros, want = _numbers(trial.figures), _numbers(ref)
+        common = set(ros) & set(want) - {'iteration', 'start_ns'}
+        assert common, (sorted(ros), sorted(want))
+        for key in common:
+            assert np.all(np.isfinite(ros[key])), (name, key)
+            np.testing.assert_allclose(ros[key], want[key], rtol=system.ros_batch_rtol,
+                                       atol=1e-12, err_msg=f'{name} {key}')
+
+
+def test_pip_extras_match_requirements_txt():
+    """setup.py's standalone extra lists exactly requirements.txt's runtime dependencies."""
+    import ast
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    lists = {node.targets[0].id: ast.literal_eval(node.value) for node in tree.body
+             if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name)
+             and node.targets[0].id in ('RUNTIME', 'TESTS')}
+    lines = (ROOT / 'requirements.txt').read_text().splitlines()
+    cut = lines.index('# tests only')
+    runtime = [ln for ln in lines[:cut] if ln and not ln.startswith('#')]
+    tests = [ln for ln in lines[cut:] if ln and not ln.startswith('#')]
+    assert sorted(lists['RUNTIME']) == sorted(runtime)
+    assert sorted(lists['TESTS']) == sorted(tests)
+    locked = {ln.split('==')[0].lower() for ln in (ROOT / 'requirements.lock').read_text()
+              .splitlines() if '==' in ln}
+    for req in runtime + tests:
+        name = req.split('[')[0].split('<')[0].lower().replace('_', '-')
+        assert name in {n.replace('_', '-') for n in locked}, f'{req} is not pinned'
