@@ -1,7 +1,7 @@
-# Jiang and Unbehauen (2002), section IV: teaching by showing with a static camera.
-# Generated from the parameter tables (ilc_ros/systems/jiang2002/params.py); a test checks that the
-# values here equal the tables' defaults.
-# Use with:  jiang2002_plant --ros-args --params-file config/jiang2002.yaml  (and jiang2002_controller)
+# Jiang, Unbehauen (2002): visual servoing with iterative learning control.
+# Generated from the parameter tables (ilc_ros/systems/jiang2002/params.py) by
+# scripts/make_config.py; a test checks that the values equal the defaults.
+# Use with:  jiang2002_plant --ros-args --params-file config/jiang2002.yaml  (and the other nodes)
 #            ilc_experiment jiang2002 --params config/jiang2002.yaml
 jiang2002_plant:
   ros__parameters:

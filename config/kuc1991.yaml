@@ -1,7 +1,7 @@
-# Kuc, Nam and Lee (1991), section IV: PUMA 560 joints 1-3, the paper's settings.
-# Generated from the parameter tables (ilc_ros/systems/kuc1991/params.py); a test checks that the
-# values here equal the tables' defaults.
-# Use with:  kuc1991_plant --ros-args --params-file config/kuc1991.yaml  (and kuc1991_controller)
+# Kuc, Nam, Lee (1991): iterative learning control of a PUMA 560 (joints 1-3).
+# Generated from the parameter tables (ilc_ros/systems/kuc1991/params.py) by
+# scripts/make_config.py; a test checks that the values equal the defaults.
+# Use with:  kuc1991_plant --ros-args --params-file config/kuc1991.yaml  (and the other nodes)
 #            ilc_experiment kuc1991 --params config/kuc1991.yaml
 kuc1991_plant:
   ros__parameters:
