@@ -1,0 +1,1 @@
+"""Tseng-Chen laser-grid vision system."""

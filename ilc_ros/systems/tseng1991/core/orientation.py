@@ -1,0 +1,226 @@
+"""Face orientation from the perceived grid lines, by the paper's two routes.
+
+Notation (camera frame, undistorted normalized coordinates ``x = (a/q, b/q, 1)`` of the
+paper's ``a_i = q x_i / z_i``): a face is the plane ``n . X + h = 0`` (``n`` its unit normal
+towards the camera, ``h > 0`` its distance); sheet ``k`` of family ``j`` is
+``n_j . X = s_k``, ``s_k = k d + c_j`` (:mod:`.projector`). The grid line where they meet has
+the direction ``t_j = n_j x n`` (the issue's ``t = n_j x m_i``) and its image is the line
+``l`` (``l . x = 0``) whose coefficients are the normal of the *interpretation plane* through
+the camera centre and the 3-D line. Eliminating ``X`` from the two plane equations gives (our
+derivation)::
+
+    l_k ~ s_k n + h n_j                                                     (O1)
+
+so every image line of family ``j`` lies in the span of ``n`` and ``n_j``.
+
+* **Vanishing points** (the abstract's first route): all lines of a family pass through the
+  image of the direction ``t_j`` (``l_k . t_j = 0`` by (O1)), so ``t_j`` is the null vector of
+  the stacked, normalised ``l_k`` and ``n ~ t_1 x t_2``. It needs no calibration, but the lines
+  of a family converge slowly (they are parallel in space and the face subtends a few degrees),
+  so ``t_j`` is ill-conditioned (measured in :mod:`.accuracy`).
+* **Direct line directions** (the second route): with the calibrated sheet normals each single
+  line gives its 3-D direction ``t = l x n_j`` (the line lies in both its interpretation plane
+  and its sheet), and ``n`` is the unit vector most orthogonal to all of them (smallest
+  eigenvector of ``sum t t^T``; unnormalised ``t``, so lines whose interpretation plane is nearly
+  the sheet, which carry little information, weigh little). Its sensitivity is set by
+  ``|s_k| / h``, the angle at the surface between the camera centre and the sheet (a family
+  whose sheets pass near the camera centre, i.e. that contains the baseline, is useless).
+
+Which label axis of a face belongs to which sheet family is decided by (O1): with the right
+assignment the ``t`` of each family are parallel (:func:`assign_families`).
+"""
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+
+
+def _lines(lines, name='lines'):
+    L = np.asarray(lines, dtype=float)
+    if L.ndim != 2 or L.shape[1] != 3:
+        raise IlcDimensionError(f'{name} must be (K, 3) homogeneous lines; got shape {L.shape}')
+    if not np.all(np.isfinite(L)):
+        raise IlcValueError(f'{name} contain non-finite values')
+    nrm = np.linalg.norm(L, axis=1)
+    if np.any(nrm < 1e-12):
+        raise IlcValueError(f'{name} contain a zero line')
+    return L / nrm[:, None]
+
+
+def orient_towards_camera(n, ray):
+    """Return the unit ``n`` with the sign that makes ``n . ray < 0`` (facing the camera).
+
+    Parameters
+    ----------
+    n : array_like, shape (3,)
+        A normal (any scale, non-zero).
+    ray : array_like, shape (3,)
+        A ray from the camera centre to a point of the face.
+    """
+    n = np.asarray(n, dtype=float)
+    nn = np.linalg.norm(n)
+    if not np.isfinite(nn) or nn < 1e-15:
+        raise IlcValueError(f'degenerate normal {n.tolist()}')
+    n = n / nn
+    return -n if n @ np.asarray(ray, dtype=float) > 0 else n
+
+
+def _weights(sigmas, n):
+    if sigmas is None:
+        return np.ones(n)
+    s = np.asarray(sigmas, dtype=float).reshape(-1)
+    if len(s) != n:
+        raise IlcDimensionError(f'need one sigma per line ({n}); got {len(s)}')
+    if not np.all(np.isfinite(s) & (s > 0)):
+        raise IlcValueError(f'line sigmas must be finite and > 0; got {s.tolist()}')
+    return 1.0 / s ** 2
+
+
+def vanishing_point(lines, sigmas=None):
+    """Weighted least-squares vanishing direction of a family of image lines.
+
+    Parameters
+    ----------
+    lines : array_like, shape (K, 3)
+        Homogeneous lines in normalized coordinates (K >= 2).
+    sigmas : array_like, shape (K,), optional
+        Standard errors of the lines' directions (rad); weights ``1 / sigma^2``.
+
+    Returns
+    -------
+    v : numpy.ndarray, shape (3,)
+        Unit vector ``v`` minimising ``sum w_k (l_k . v)^2`` (unit ``l_k``): the 3-D
+        direction of the family (its vanishing point is ``v[:2] / v[2]``).
+    singular_values : numpy.ndarray, shape (3,)
+        Of the weighted stacked lines; ``s[1] / s[0]`` small means the lines are nearly
+        concurrent everywhere along a direction (ill-conditioned).
+    """
+    L = _lines(lines)
+    if len(L) < 2:
+        raise IlcValueError(f'a vanishing point needs at least 2 lines; got {len(L)}')
+    w = np.sqrt(_weights(sigmas, len(L)))
+    _, sv, vt = np.linalg.svd(L * w[:, None], full_matrices=False)
+    sv = np.concatenate((sv, np.zeros(3 - len(sv))))
+    if len(L) >= 3:
+        return vt[-1], sv
+    v = np.cross(L[0], L[1])
+    return v / np.linalg.norm(v), sv
+
+
+def normal_from_vanishing_points(lines_a, lines_b, ray, sigmas_a=None, sigmas_b=None):
+    """Face normal ``n ~ t_a x t_b`` from the vanishing directions of its two line families.
+
+    Parameters
+    ----------
+    lines_a, lines_b : array_like, shapes (Ka, 3), (Kb, 3)
+        The two families' image lines (normalized coordinates).
+    ray : array_like, shape (3,)
+        A ray to the face (sets the sign).
+    sigmas_a, sigmas_b : array_like, optional
+        Line direction standard errors (rad), see :func:`vanishing_point`.
+
+    Returns
+    -------
+    n : numpy.ndarray, shape (3,)
+        Unit normal towards the camera.
+    info : dict
+        ``t_a``, ``t_b`` (unit directions) and ``conditioning`` = the smaller of the two
+        ratios ``s[1] / s[0]`` (:func:`vanishing_point`).
+
+    Raises
+    ------
+    IlcValueError
+        Fewer than two lines in a family, or parallel vanishing directions.
+    """
+    ta, sa = vanishing_point(lines_a, sigmas_a)
+    tb, sb = vanishing_point(lines_b, sigmas_b)
+    n = np.cross(ta, tb)
+    if np.linalg.norm(n) < 1e-9:
+        raise IlcValueError('the two vanishing directions are parallel: no face normal')
+    return orient_towards_camera(n, ray), {'t_a': ta, 't_b': tb,
+                                           'conditioning': float(min(sa[1] / sa[0],
+                                                                     sb[1] / sb[0]))}
+
+
+def line_directions(lines, sheet_normal):
+    """3-D directions ``t = l x n_j`` (K, 3), unnormalised, of image lines of one sheet family."""
+    L = _lines(lines)
+    nj = np.asarray(sheet_normal, dtype=float).reshape(3)
+    return np.cross(L, nj)
+
+
+def _direct(lines_a, lines_b, normal_a, normal_b, sigmas_a, sigmas_b):
+    ta = line_directions(lines_a, normal_a)
+    tb = line_directions(lines_b, normal_b)
+    T = np.vstack((ta, tb))
+    w = np.concatenate((_weights(sigmas_a, len(ta)), _weights(sigmas_b, len(tb))))
+    return np.linalg.eigh((T * w[:, None]).T @ T), len(T)
+
+
+def normal_from_directions(lines_a, lines_b, normal_a, normal_b, ray, sigmas_a=None,
+                           sigmas_b=None):
+    """Face normal from the directly available line directions (calibrated sheet normals).
+
+    Parameters
+    ----------
+    lines_a, lines_b : array_like, shapes (Ka, 3), (Kb, 3)
+        Image lines of the face's two label axes (normalized coordinates).
+    normal_a, normal_b : array_like, shape (3,)
+        Sheet normals of the families the axes belong to (camera frame).
+    ray : array_like, shape (3,)
+        A ray to the face (sets the sign).
+    sigmas_a, sigmas_b : array_like, optional
+        Line direction standard errors (rad); weights ``1 / sigma^2``.
+
+    Returns
+    -------
+    n : numpy.ndarray, shape (3,)
+        Unit normal towards the camera: the smallest eigenvector of ``sum w t t^T``.
+    info : dict
+        ``eigenvalues`` (ascending) of ``sum w t t^T``; ``chi2`` = the smallest.
+
+    Raises
+    ------
+    IlcValueError
+        No line in a family, or all directions parallel (rank < 2).
+    """
+    if len(lines_a) < 1 or len(lines_b) < 1:
+        raise IlcValueError('the direct route needs at least one line of each family')
+    (w, V), _ = _direct(lines_a, lines_b, normal_a, normal_b, sigmas_a, sigmas_b)
+    if w[1] < 1e-12 * max(w[2], 1e-300):
+        raise IlcValueError('all line directions are parallel: the face normal is undetermined')
+    return orient_towards_camera(V[:, 0], ray), {'eigenvalues': w, 'chi2': float(max(w[0], 0))}
+
+
+def assign_families(lines_a, lines_b, sheet_normals, sigmas_a=None, sigmas_b=None):
+    """Decide which sheet family each label axis of a face belongs to.
+
+    With the right assignment every ``t = l x n_j`` is orthogonal to the face normal (eq. (O1)
+    of the module docstring), so the direct route's weighted residual ``lambda_min`` of
+    ``sum w t t^T`` is at the noise level; with the wrong one the directions of each family
+    fan out (``t = s_k (n x n_b) + h (n_a x n_b)``) and no normal fits them all.
+
+    Parameters
+    ----------
+    lines_a, lines_b : array_like, shapes (Ka, 3), (Kb, 3)
+        Image lines of label axes 0 and 1 (each >= 2 lines).
+    sheet_normals : array_like, shape (2, 3)
+        ``n_1``, ``n_2``.
+    sigmas_a, sigmas_b : array_like, optional
+        Line direction standard errors (rad).
+
+    Returns
+    -------
+    perm : tuple of int
+        ``(j_a, j_b)``: the sheet family of axis 0 and of axis 1.
+    ratio : float
+        Residual of the rejected assignment over that of the chosen one (>= 1; near 1
+        means ambiguous).
+    """
+    N = np.asarray(sheet_normals, dtype=float).reshape(2, 3)
+    (w01, _), _ = _direct(lines_a, lines_b, N[0], N[1], sigmas_a, sigmas_b)
+    (w10, _), _ = _direct(lines_a, lines_b, N[1], N[0], sigmas_a, sigmas_b)
+    r01, r10 = max(w01[0], 1e-300), max(w10[0], 1e-300)
+    if r01 <= r10:
+        return (0, 1), float(r10 / r01)
+    return (1, 0), float(r01 / r10)

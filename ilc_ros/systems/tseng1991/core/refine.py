@@ -1,0 +1,402 @@
+"""Iterative refinement: the full grid model fitted per face, and the shared-rotation constraint.
+
+The abstract announces "a least squares estimation method and an iterative refinement method
+based on a geometric constraint criterion"; their form is lost. Ours (derivation ours):
+
+**Grid model of a face.** With the calibrated sheet normals, a face ``n . X + h = 0`` carries
+the grid point ``(k, l)`` at the intersection of three planes::
+
+    [n; n_a; n_b] X = [-h; k d + c_a; l d + c_b]                            (R1)
+
+(``n_a``, ``n_b`` the sheet normals of the face's label axes, ``c_a``, ``c_b`` unknown
+offsets absorbing the projector position, phases and the labels' offsets), and the line of
+axis ``a`` and index ``k`` is imaged as ``l ~ (k d + c_a) n + h n_a`` ((O1) of
+:mod:`.orientation`). The five unknowns ``(n`` (2 angles), ``h, c_a, c_b)`` are fitted by
+Levenberg-Marquardt to all the face's measurements at once: the reprojection errors of its
+grid points under (R1) (px) and the distances of its line-centre samples from their predicted
+lines (px), each kind weighted by its own noise level (median absolute residual after a first,
+unweighted fit). When line samples are present the grid points get one tenth of a sample's
+weight: they are intersections of local fits to the same samples, so not independent data,
+and biased near creases and borders (measured: 0.05-0.15 px rms at the true plane against
+0.02-0.04 px for the samples). ``n`` is updated on the sphere as ``n = exp([w]x) n0`` with
+``w`` orthogonal to ``n0`` (Pinocchio's ``exp3``). A second pass drops measurements farther than
+``max(4 sigma, 0.5 px)`` from the first fit (``sigma`` from the median absolute residual), which
+removes grid points that the segmentation took from across a crease. The covariance of
+``(w1, w2, h)`` is ``s^2 (J^T J)^-1`` at the solution.
+
+**Object constraint.** The faces of one known polyhedron (its outward normals ``N_i`` in its
+own frame; for a rectangular box they are the three axes whatever its dimensions) share one
+rotation: ``n_f = R N_sigma(f)``. The correspondence ``sigma`` and a first ``R`` come from
+pairs of refined normals whose angle matches a pair of model normals (most inliers within
+``object_tolerance``, then the least squared error); then ``R`` (3 parameters) and every face's
+``(h, c_a, c_b)`` are fitted jointly to all faces' measurements. Faces that match no model
+face (the background, another object), or whose weighted cost grows by more than 25 (in its
+own noise units; a true face's grows by about 2) under the shared rotation (released one at a
+time, worst first), keep their single-face estimate.
+"""
+
+from itertools import permutations
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from ilc_ros.core.errors import IlcValueError
+
+
+def _tangent_basis(n):
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+MAX_SAMPLES = 1500       # line-centre samples used per face at most
+JUNCTION_WEIGHT = 0.1    # weight of a grid point relative to a line-centre sample
+
+
+class FaceData:
+    """Measurements of one face, arranged for the grid model.
+
+    Parameters
+    ----------
+    face : FaceGrid
+        Labels oriented so that the sheet offset grows with each label (see
+        :func:`ilc_ros.systems.tseng1991.core.pipeline.estimate_face`).
+    perm : (int, int)
+        Sheet family of label axis 0 and of axis 1.
+    normals : numpy.ndarray, shape (2, 3)
+        Calibrated sheet normals.
+    pitch : float
+        ``d`` (m).
+    scale : float
+        Pixels per normalized unit (``fx``), so residuals are in px.
+    use_samples : bool
+        Use the line-centre samples as well as the grid points.
+    """
+
+    def __init__(self, face, perm, normals, pitch, scale, use_samples=True):
+        self.labels = face.labels.astype(float)
+        self.points = face.points.copy()
+        self.Na, self.Nb = normals[perm[0]], normals[perm[1]]
+        self.d = float(pitch)
+        self.f = float(scale)
+        if use_samples and len(face.samples):
+            # Beyond MAX_SAMPLES the samples add nothing but time: keep an even subset.
+            step = int(np.ceil(len(face.samples) / MAX_SAMPLES))
+            self.samples = face.samples[::step].copy()
+            self.s_axis = face.sample_axis[::step].copy()
+            self.s_index = face.sample_index[::step].astype(float)
+        else:
+            self.samples = np.zeros((0, 2))
+            self.s_axis = np.zeros(0, int)
+            self.s_index = np.zeros(0)
+        self.keep_p = np.ones(len(self.points), dtype=bool)
+        self.keep_s = np.ones(len(self.samples), dtype=bool)
+        self.w_p = 1.0
+        self.w_s = 1.0
+
+    def weighted(self, n, h, c):
+        """:meth:`residuals` divided by the per-kind noise levels (``w_p``, ``w_s``)."""
+        r = self.residuals(n, h, c)
+        n_p = 2 * int(self.keep_p.sum())
+        return np.concatenate((r[:n_p] * self.w_p, r[n_p:] * self.w_s))
+
+    def set_weights(self, n, h, c):
+        """Weights ``1 / sigma`` per kind, sigmas robust (MAD) from the residuals at a fit."""
+        r = self.residuals(n, h, c)
+        n_p = 2 * int(self.keep_p.sum())
+        sig = [1.4826 * float(np.median(np.abs(x))) if len(x) else 1.0
+               for x in (r[:n_p], r[n_p:])]
+        floor = 0.01                                     # px
+        self.w_p, self.w_s = (1.0 / max(sg, floor) for sg in sig)
+        if np.any(self.keep_s):
+            # The grid points are intersections of local fits to the same line-centre data
+            # (:func:`.grid.refine_junctions`): not independent of the samples, and biased
+            # near creases and face borders. With samples they only hold the labels' lattice.
+            self.w_p = JUNCTION_WEIGHT * self.w_s
+
+    def residuals(self, n, h, c):
+        """Residual vector (px): grid-point errors (2 per point) then sample distances."""
+        A = np.vstack((n, self.Na, self.Nb))
+        lab = self.labels[self.keep_p]
+        rhs = np.column_stack((np.full(len(lab), -h), lab * self.d + c))
+        X = np.linalg.solve(A, rhs.T)
+        pred = (X[:2] / X[2]).T
+        r_p = (pred - self.points[self.keep_p]).ravel() * self.f
+        if not np.any(self.keep_s):
+            return r_p
+        ax = self.s_axis[self.keep_s]
+        idx = self.s_index[self.keep_s]
+        Nax = np.where(ax[:, None] == 0, self.Na, self.Nb)
+        cax = np.where(ax == 0, c[0], c[1])
+        L = (idx * self.d + cax)[:, None] * n + h * Nax
+        x = self.samples[self.keep_s]
+        dist = (L[:, 0] * x[:, 0] + L[:, 1] * x[:, 1] + L[:, 2]) / np.linalg.norm(L[:, :2], axis=1)
+        return np.concatenate((r_p, dist * self.f))
+
+    def reject(self, n, h, c, floor_px=0.5, k=4.0):
+        """Drop measurements beyond ``max(k sigma, floor_px)``; returns how many were dropped."""
+        r = self.residuals(n, h, c)
+        n_p = int(self.keep_p.sum())
+        rp = np.linalg.norm(r[:2 * n_p].reshape(-1, 2), axis=1)
+        rs = np.abs(r[2 * n_p:])
+        allr = np.concatenate((rp / np.sqrt(2.0), rs))
+        sigma = 1.4826 * float(np.median(allr)) if len(allr) else 0.0
+        thr = max(k * sigma, floor_px)
+        ip, is_ = np.flatnonzero(self.keep_p), np.flatnonzero(self.keep_s)
+        bad_p, bad_s = rp > thr * np.sqrt(2.0), rs > thr
+        if n_p - bad_p.sum() < 4:
+            return 0
+        self.keep_p[ip[bad_p]] = False
+        self.keep_s[is_[bad_s]] = False
+        return int(bad_p.sum() + bad_s.sum())
+
+
+def _solve(fun, x0):
+    res = least_squares(fun, x0, method='lm', xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=400)
+    if not np.all(np.isfinite(res.x)):
+        raise IlcValueError('the grid-model fit diverged')
+    return res
+
+
+def _covariance(res, n_par):
+    m = len(res.fun)
+    if m <= n_par:
+        return np.full((n_par, n_par), np.nan), float('nan')
+    s2 = 2.0 * res.cost / (m - n_par)
+    try:
+        cov = s2 * np.linalg.inv(res.jac.T @ res.jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((n_par, n_par), np.nan)
+    return cov, float(np.sqrt(s2))
+
+
+def refine_face(data, n0, h0, c0):
+    """Fit the grid model (R1) to one face's measurements.
+
+    Parameters
+    ----------
+    data : FaceData
+        The face's measurements.
+    n0 : array_like, shape (3,)
+        Initial unit normal (towards the camera).
+    h0 : float
+        Initial distance (m), > 0.
+    c0 : array_like, shape (2,)
+        Initial offsets ``c_a``, ``c_b`` (m).
+
+    Returns
+    -------
+    dict
+        ``normal`` (3,), ``distance`` (m), ``offsets`` (2,) (m), ``rms_px``, ``covariance``
+        (3, 3) of (two tilt angles (rad), h (m)), ``sigma_normal`` (rad, the larger tilt
+        standard deviation), ``sigma_distance`` (m), ``n_used`` (measurements kept),
+        ``n_rejected``.
+
+    Raises
+    ------
+    IlcValueError
+        Bad initial values or a diverging fit.
+    """
+    n0 = np.asarray(n0, dtype=float).reshape(3)
+    if not (np.all(np.isfinite(n0)) and np.isfinite(h0) and h0 > 0):
+        raise IlcValueError(f'bad initial face: normal {n0.tolist()}, distance {h0}')
+    n0 = n0 / np.linalg.norm(n0)
+    e1, e2 = _tangent_basis(n0)
+
+    def unpack(x):
+        return pin.exp3(x[0] * e1 + x[1] * e2) @ n0, x[2], x[3:5]
+
+    def fun(x):
+        n, h, c = unpack(x)
+        return data.weighted(n, h, c)
+    x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
+    res = _solve(fun, x)
+    n_rej = data.reject(*unpack(res.x))
+    data.set_weights(*unpack(res.x))
+    res = _solve(fun, res.x)
+    n, h, c = unpack(res.x)
+    cov, _ = _covariance(res, 5)
+    rms = float(np.sqrt(np.mean(data.residuals(n, h, c) ** 2)))
+    cov3 = cov[:3, :3]
+    ev = np.linalg.eigvalsh(cov3[:2, :2]) if np.all(np.isfinite(cov3)) else [np.nan] * 2
+    if h <= 0:
+        raise IlcValueError(f'the grid-model fit put the face behind the camera (h = {h:.4g} m)')
+    return {'normal': n, 'distance': float(h), 'offsets': c.copy(), 'rms_px': rms,
+            'covariance': cov3, 'sigma_normal': float(np.sqrt(max(ev[-1], 0.0))),
+            'sigma_distance': float(np.sqrt(max(cov3[2, 2], 0.0))),
+            'n_used': int(data.keep_p.sum() + data.keep_s.sum()), 'n_rejected': n_rej}
+
+
+def _kabsch(A, B):
+    """Rotation R minimising ``sum |a_i - R b_i|^2`` for rows of A, B (N, 3)."""
+    U, _, Vt = np.linalg.svd(A.T @ B)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def _dedupe(asg, err, dists):
+    """Keep, per model face, only measured faces coplanar with its best-fitting one."""
+    asg = asg.copy()
+    for m in np.unique(asg[asg >= 0]):
+        fs = np.flatnonzero(asg == m)
+        if len(fs) < 2 or dists is None:
+            continue
+        best = fs[np.argmin(err[fs])]
+        for f in fs:
+            if abs(dists[f] - dists[best]) > COPLANAR_REL * dists[best] + COPLANAR_ABS:
+                asg[f] = -1
+    return asg
+
+
+COPLANAR_REL, COPLANAR_ABS = 0.02, 0.005    # pieces of one face: distances within 2 % + 5 mm
+
+
+def match_model(normals, model_normals, tolerance, distances=None):
+    """Correspondence of measured face normals to a polyhedron's model normals.
+
+    Parameters
+    ----------
+    normals : array_like, shape (F, 3)
+        Measured unit normals (camera frame).
+    model_normals : array_like, shape (M, 3)
+        The polyhedron's outward unit normals in its own frame.
+    tolerance : float
+        Largest angle (rad) between a measured normal and its rotated model normal.
+    distances : array_like, shape (F,), optional
+        Measured plane distances (m). Several measured faces may match one model face only
+        when they are coplanar (pieces of a face split by the segmentation): distances
+        within 2 % + 5 mm of the best-fitting one's; a parallel plane elsewhere (the
+        background behind a face) is left out.
+
+    Returns
+    -------
+    R : numpy.ndarray, shape (3, 3)
+        The rotation ``c_R_o`` (up to the polyhedron's symmetries).
+    assignment : numpy.ndarray, shape (F,), int
+        Model face per measured face, -1 where none fits.
+
+    Raises
+    ------
+    IlcValueError
+        Fewer than two non-parallel measured faces match.
+    """
+    Nm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    Mo = np.asarray(model_normals, dtype=float).reshape(-1, 3)
+    dists = None if distances is None else np.asarray(distances, dtype=float).reshape(-1)
+    best = None
+    F = len(Nm)
+    for f, g in permutations(range(F), 2):
+        if f > g:
+            continue
+        ang = np.arccos(np.clip(Nm[f] @ Nm[g], -1, 1))
+        if ang < 3 * tolerance:
+            continue
+        for i, j in permutations(range(len(Mo)), 2):
+            if abs(np.arccos(np.clip(Mo[i] @ Mo[j], -1, 1)) - ang) > tolerance:
+                continue
+            R = _kabsch(Nm[[f, g]], Mo[[i, j]])
+            cosm = Nm @ (Mo @ R.T).T                 # (F, M)
+            asg = np.argmax(cosm, axis=1)
+            err = np.arccos(np.clip(cosm[np.arange(F), asg], -1, 1))
+            asg = np.where(err < tolerance, asg, -1)
+            asg = _dedupe(asg, err, dists)
+            ok = asg >= 0
+            key = (len(set(asg[ok].tolist())), int(ok.sum()), -float(np.sum(err[ok] ** 2)))
+            if best is None or key > best[0]:
+                best = (key, asg)
+    if best is None or best[0][0] < 2:
+        raise IlcValueError('the object constraint needs at least two measured faces that match '
+                            'non-parallel faces of the polyhedron')
+    asg = best[1]
+    ok = asg >= 0
+    return _kabsch(Nm[ok], Mo[asg[ok]]), asg
+
+
+RELEASE_CHI2 = 25.0     # a face whose cost grows by more (own noise units) leaves the object
+
+
+def refine_object(datas, inits, model_normals, tolerance):
+    """Fit faces of one polyhedron jointly with one shared rotation (module docstring).
+
+    Parameters
+    ----------
+    datas : sequence of FaceData
+        The faces' measurements.
+    inits : sequence of dict
+        Per face, a single-face result of :func:`refine_face` (initial values).
+    model_normals : array_like, shape (M, 3)
+        Outward unit normals of the polyhedron in its own frame.
+    tolerance : float
+        See :func:`match_model` (rad).
+
+    Returns
+    -------
+    dict
+        ``R`` (3, 3), ``assignment`` (F,) (model face per face, -1: not part of the
+        object), and ``faces``: a list of per-face dicts as :func:`refine_face` returns
+        (the unmatched faces' are their inits), plus ``object_face``.
+    """
+    normals = np.array([r['normal'] for r in inits])
+    R0, asg = match_model(normals, model_normals, tolerance,
+                          [r['distance'] for r in inits])
+    Mo = np.asarray(model_normals, dtype=float)
+    while True:
+        idx = np.flatnonzero(asg >= 0)
+        if len(set(asg[idx].tolist())) < 2:
+            raise IlcValueError('the object constraint kept faces of fewer than two '
+                                'non-parallel polyhedron faces')
+
+        def unpack(x, R0=R0):
+            return pin.exp3(x[:3]) @ R0, x[3:].reshape(-1, 3)
+
+        def fun(x, idx=idx, unpack=unpack):
+            R, per = unpack(x)
+            return np.concatenate([datas[f].weighted(R @ Mo[asg[f]], h, np.array([ca, cb]))
+                                   for (h, ca, cb), f in zip(per, idx)])
+        x0 = np.concatenate([np.zeros(3)] + [[inits[f]['distance'], *inits[f]['offsets']]
+                                             for f in idx])
+        res = _solve(fun, x0)
+        R, per = unpack(res.x)
+        # A face that the shared rotation fits much worse than its own fit is not part of
+        # the object (a background plane whose normal happens to match): release the worst
+        # and refit. The test is the increase of the face's weighted cost (chi-square in its
+        # own noise units), which is about 2 (its two normal angles) for a true face.
+        worse = []
+        for (h, ca, cb), f in zip(per, idx):
+            own = datas[f].weighted(inits[f]['normal'], inits[f]['distance'],
+                                    inits[f]['offsets'])
+            joint = datas[f].weighted(R @ Mo[asg[f]], h, np.array([ca, cb]))
+            worse.append(float(joint @ joint - own @ own))
+        j = int(np.argmax(worse))
+        if worse[j] <= RELEASE_CHI2:
+            break
+        asg = asg.copy()
+        asg[idx[j]] = -1
+        if len(set(asg[asg >= 0].tolist())) < 2:
+            raise IlcValueError('the object constraint kept faces of fewer than two '
+                                'non-parallel polyhedron faces')
+    cov, _ = _covariance(res, len(x0))
+    rms = float(np.sqrt(np.mean(np.concatenate(
+        [datas[f].residuals(R @ Mo[asg[f]], h, np.array([ca, cb]))
+         for (h, ca, cb), f in zip(per, idx)]) ** 2)))
+    faces = []
+    for f in range(len(inits)):
+        if asg[f] < 0:
+            faces.append(dict(inits[f], object_face=-1))
+            continue
+        j = int(np.flatnonzero(idx == f)[0])
+        h, ca, cb = per[j]
+        sd = float(np.sqrt(max(cov[3 + 3 * j, 3 + 3 * j], 0.0))) if np.all(np.isfinite(cov)) \
+            else float('nan')
+        sn = float(np.sqrt(max(np.max(np.linalg.eigvalsh(cov[:3, :3])), 0.0))) \
+            if np.all(np.isfinite(cov)) else float('nan')
+        r_f = datas[f].residuals(R @ Mo[asg[f]], h, np.array([ca, cb]))
+        faces.append({'normal': R @ Mo[asg[f]], 'distance': float(h),
+                      'offsets': np.array([ca, cb]),
+                      'rms_px': float(np.sqrt(np.mean(r_f ** 2))), 'covariance': None,
+                      'sigma_normal': sn, 'sigma_distance': sd,
+                      'n_used': inits[f]['n_used'], 'n_rejected': inits[f]['n_rejected'],
+                      'object_face': int(asg[f])})
+    return {'R': R, 'assignment': asg, 'faces': faces, 'rms_px': rms}

@@ -1,0 +1,149 @@
+"""End to end: planes measured from rendered and independently drawn images (tseng1991)."""
+
+import numpy as np
+import pytest
+from tseng1991_testlib import draw_plane, square
+
+from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+from ilc_ros.core.models.camera import PinholeCamera
+from ilc_ros.systems.jiang2002.core.batch import teacher_pose
+from ilc_ros.systems.tseng1991.core.accuracy import face_errors
+from ilc_ros.systems.tseng1991.core.grid import GridNotFound
+from ilc_ros.systems.tseng1991.core.pipeline import measure, measure_report, ROUTES
+from ilc_ros.systems.tseng1991.core.projector import GridProjector, ProjectorCalibration
+from ilc_ros.systems.tseng1991.core.render import render
+from ilc_ros.systems.tseng1991.core.scene import vs_cube
+
+CAM = PinholeCamera.from_lens()
+PROJ = GridProjector.from_settings()
+CAL = PROJ.calibration()
+
+
+def _angle(a, b):
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
+@pytest.fixture(scope='module')
+def cube():
+    """Render the visual servoing's cube at the demonstration's start; measure all routes."""
+    R, p = teacher_pose(0.0)
+    res = render([vs_cube().posed(R, p)], CAM, PROJ)
+    rep = measure_report(res.image, CAM, CAL, shape=vs_cube(), routes=ROUTES)
+    return res, rep
+
+
+def _truth(res, est):
+    px = np.round(est.pixels).astype(int)
+    ids = res.face_id[px[:, 1], px[:, 0]]
+    vals, cnt = np.unique(ids, return_counts=True)
+    return res.faces[int(vals[np.argmax(cnt)])]
+
+
+def test_cube_faces_by_each_route(cube):
+    """Both well-lit cube faces: refine and object within 0.2 deg and 0.3 % of the truth."""
+    res, rep = cube
+    for route, tol_deg, tol_pct in (('direct', 0.3, 0.5), ('refine', 0.2, 0.3),
+                                    ('object', 0.2, 0.3)):
+        on_cube = [f for f in rep.faces[route] if _truth(res, f).object_index == 0]
+        assert len(on_cube) >= 2, route
+        for f in on_cube:
+            e = face_errors(f, _truth(res, f))
+            assert e['normal_deg'] < tol_deg, (route, e)
+            assert e['distance_pct'] < tol_pct, (route, e)
+
+
+def test_vanishing_point_route_is_the_ill_conditioned_one(cube):
+    """On the cube faces the vanishing-point normals are several times worse than direct."""
+    res, rep = cube
+    err = {}
+    for route in ('vp', 'direct'):
+        err[route] = np.mean([face_errors(f, _truth(res, f))['normal_deg']
+                              for f in rep.faces[route] if _truth(res, f).object_index == 0])
+    assert err['vp'] > 3 * err['direct'], err
+    cond = [f.conditioning for f in rep.faces['vp'] if _truth(res, f).object_index == 0]
+    assert max(cond) < 0.05       # the lines of a family are nearly concurrent everywhere
+
+
+def test_object_route_shares_one_rotation(cube):
+    """With the box constraint the two cube normals are orthogonal to 1e-9."""
+    res, rep = cube
+    on = [f for f in rep.faces['object'] if f.object_face >= 0]
+    assert len(on) >= 2
+    assert abs(on[0].normal @ on[1].normal) < 1e-9
+    assert all(f.route == 'object' for f in on)
+    bg = [f for f in rep.faces['object'] if _truth(res, f).object_index < 0]
+    assert all(f.route == 'refine' and f.object_face == -1 for f in bg)
+
+
+def test_independent_image_plane_recovered():
+    """A plane drawn by the simple renderer: refine within 0.1 deg and 0.2 % of the truth."""
+    n = np.array([0.25, -0.3, -1.0])
+    n /= np.linalg.norm(n)
+    img, _, (n_true, h_true) = draw_plane(CAM, square(n, (0.01, 0.0, 1.05), 0.15),
+                                          PROJ.sheet_normals, PROJ.sheet_offsets, PROJ.pitch)
+    faces = measure(img, CAM, CAL)
+    assert len(faces) == 1
+    f = faces[0]
+    assert _angle(f.normal, n_true) < 0.1
+    assert abs(f.distance - h_true) / h_true < 0.002
+    R, c = f.frame()
+    np.testing.assert_allclose(R[:, 2], f.normal)
+    assert abs(f.normal @ c + f.distance) < 1e-9      # the centroid lies on the plane
+    assert f.normal @ c < 0 or f.normal[2] < 0          # towards the camera
+
+
+def test_noisy_independent_image():
+    """With noise (sigma 4 grey levels) and 1 px blur: within 0.3 deg and 0.5 %."""
+    n = np.array([-0.2, 0.35, -1.0])
+    n /= np.linalg.norm(n)
+    rng = np.random.default_rng(2)
+    img, _, (n_true, h_true) = draw_plane(CAM, square(n, (0.0, 0.0, 0.95), 0.15),
+                                          PROJ.sheet_normals, PROJ.sheet_offsets, PROJ.pitch,
+                                          blur=1.0, noise=4.0, rng=rng)
+    f = measure(img, CAM, CAL)[0]
+    assert _angle(f.normal, n_true) < 0.3
+    assert abs(f.distance - h_true) / h_true < 0.005
+
+
+def test_wrong_calibration_is_detected_not_hidden():
+    """Swapping x_r and y_r is harmless (same sheet set); a 10-degree error biases the plane."""
+    n = np.array([0.1, -0.2, -1.0])
+    n /= np.linalg.norm(n)
+    img, _, (n_true, h_true) = draw_plane(CAM, square(n, (0.0, 0.0, 1.0), 0.15),
+                                          PROJ.sheet_normals, PROJ.sheet_offsets, PROJ.pitch)
+    swapped = ProjectorCalibration(CAL.y_axis, -CAL.x_axis, CAL.pitch)
+    assert _angle(measure(img, CAM, swapped)[0].normal, n_true) < 0.1
+    import pinocchio as pin
+    Rw = pin.exp3(np.radians(10.0) * np.array([0.0, 1.0, 0.0]))
+    off = ProjectorCalibration(Rw @ CAL.x_axis, Rw @ CAL.y_axis, CAL.pitch)
+    try:
+        bad = measure(img, CAM, off)[0]
+    except IlcValueError:
+        return                                 # rejected: fine
+    assert _angle(bad.normal, n_true) > 1.0 or abs(bad.distance - h_true) / h_true > 0.01
+
+
+def test_no_face_and_bad_inputs_raise():
+    """No grid, a non-mono8 image, a bad calibration: errors that say so."""
+    with pytest.raises(GridNotFound):
+        measure(np.full((480, 640), 60, np.uint8), CAM, CAL)
+    with pytest.raises(IlcDimensionError, match='mono8'):
+        measure(np.zeros((480, 640, 3), np.uint8), CAM, CAL)
+    with pytest.raises(IlcValueError, match='ProjectorCalibration'):
+        measure(np.zeros((480, 640), np.uint8), CAM, {'x': 1})
+    with pytest.raises(IlcValueError, match='orthogonal'):
+        ProjectorCalibration([1.0, 0.0, 0.0], [0.1, 1.0, 0.0], 0.008)
+    with pytest.raises(IlcValueError, match='x_axis must be finite'):
+        ProjectorCalibration([np.nan, 0.0, 0.0], [0.0, 1.0, 0.0], 0.008)
+    with pytest.raises(IlcValueError, match='pitch'):
+        ProjectorCalibration([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], 0.0)
+
+
+def test_too_few_grid_points_give_no_face():
+    """A face too small for min_points is reported as rejected, with no plane."""
+    n = np.array([0.0, 0.0, -1.0])
+    img, truth, _ = draw_plane(CAM, square(n, (0.0, 0.0, 1.0), 0.03), PROJ.sheet_normals,
+                               PROJ.sheet_offsets, PROJ.pitch)
+    assert 4 <= len(truth) <= 25
+    with pytest.raises(GridNotFound):
+        measure(img, CAM, CAL, {'min_points': 40})
