@@ -80,6 +80,22 @@ jiang2002_controller:
     depth_update: previous        # Depths used in trial i: learned up to trial i-1 (previous) or
                                   # including the current sample (current). One of ['previous',
                                   # 'current'].
+    depth_pairing: aligned        # Where the depth step from s_D(k) and the twist T'(k-1) goes: to
+                                  # P-hat(k-1), the estimate that twist was computed with
+                                  # (aligned), or to P-hat(k) (legacy). One of ['aligned',
+                                  # 'legacy'].
+    learning_shift: 0             # Variant: store W from s_D(k + shift) after the trial (the one-
+                                  # sample lead; 0: the paper's (13) stored as is).
+    feedforward: none             # Variant: u_l(t, 0) = dp_d/dt of the taught trajectory
+                                  # (reference) instead of 0 (none, the paper's (6)). One of
+                                  # ['none', 'reference'].
+    delta_smooth: 0.0             # Variant: boundary layer of sgn(g_j) in the robust term of
+                                  # Theorem 2, in image units (0: sgn, the paper's).
+    det_rel_min: 0.001            # Stop commanding when |det J-hat| falls below this times |det J|
+                                  # with the prior depths at the same points (0: off).
+    random_prior: false           # Initial estimates drawn uniformly inside the box (seeded by
+                                  # prior_seed) instead of the prior (28).
+    prior_seed: 0                 # Seed of random_prior.
     memory_path: ''               # Memory file (.npz); empty: keep the memory in RAM only.
     memory_mode: auto             # auto: resume from memory_path if it exists, else start fresh;
                                   # resume: the file must exist; new: the file must not exist. One

@@ -50,20 +50,53 @@ def load_visual_bag(path, allow_truncated=False):
                            int(plant.get('image_height', 480)))}
 
 
+def fig4b_rms(trial, kd, dt):
+    """Rms over the trial of s(t) - s(0) exp(-K_d t) of point 1 (px), from the bag's samples."""
+    s = trial['s'][:, :2]
+    if np.isnan(s).any():
+        return float('nan')
+    t = np.arange(len(s)) * dt
+    return float(np.sqrt(np.mean((s - s[0][None] * np.exp(-kd * t)[:, None]) ** 2)))
+
+
 def visual_claims(data):
-    """Measure the paper's Fig. 4 claims: a geometric fall over the first trials, the floor."""
+    """Measure the paper's Fig. 4 claims and the error floor, from the bag alone.
+
+    The rms image error for t >= 1 s per trial is recomputed from the recorded features and the
+    reference (not taken from the controller's report); Fig. 4b is trial 5's deviation of point
+    1 from s(0) exp(-K_d t); the relapse is the worst ratio of a trial to the one before among
+    the first 10; |det J-hat| comes from the controller's figures.
+    """
     learned = [t for t in data['trials'] if t['metrics'] is not None]
     if not learned:
         return {}
-    err = np.array([t['metrics']['rms_px_after'] for t in learned])
+    dt = learned[0]['dt_ns'] / NS
+    k0 = int(round(1.0 / dt))
+    err = []
+    for t in learned:
+        s = t['s'][k0:]
+        err.append(float(np.sqrt(np.mean(s ** 2))) if not np.isnan(s).any() else float('nan'))
+    err = np.array(err)
     out = {'iterations': [t['iteration'] for t in learned], 'rms_px_after': err.tolist()}
     if len(err) >= 5:
         ratios = err[1:5] / err[:4]
         out['fall_ratios_1_5'] = ratios.tolist()
         out['claim_geometric_fall'] = bool(np.all(ratios < 1.0))
-    out['best'] = float(err.min())
+        five = next((t for t in learned if t['iteration'] == 5), None)
+        if five is not None:
+            out['fig4b_rms_px'] = fig4b_rms(five, data.get('Kd', 10.0), dt)
+    first10 = err[:10]
+    if len(first10) >= 2:
+        out['worst_relapse_1_10'] = float(np.max(first10[1:] / first10[:-1]))
+    if len(err) >= 10:
+        out['error_trial_10'] = float(err[9])
+    if len(err) >= 15:
+        best = float(np.min(err[4:15]))
+        out['hold_ratio'] = float(np.max(err[-5:]) / best)
+    out['best'] = float(np.nanmin(err))
     out['last'] = float(err[-1])
     out['stopped_trials'] = sum(t['metrics'] is None for t in data['trials'])
+    out['stops'] = [(t['index'], t['status']) for t in data['trials'] if t['metrics'] is None]
     dets = [t['metrics'].get('min_det') for t in learned]
     dets = [d for d in dets if isinstance(d, (int, float))]
     out['min_det'] = float(min(dets)) if dets else float('nan')
@@ -79,9 +112,22 @@ def format_visual_claims(c):
         r = ', '.join(f'{x:.2f}' for x in c['fall_ratios_1_5'])
         lines.append(f'Fig. 4: error after 1 s falls by [{r}] per trial over trials 1-5 -> '
                      f'geometric fall {"holds" if c["claim_geometric_fall"] else "does NOT hold"}')
+    if 'fig4b_rms_px' in c:
+        lines.append(f'Fig. 4b: trial 5, point 1 follows s(0) exp(-K_d t) to '
+                     f'{c["fig4b_rms_px"]:.3g} px rms over the trial (target <= 1 px)')
+    if 'worst_relapse_1_10' in c:
+        lines.append(f'worst trial-to-trial ratio over the first 10 trials: '
+                     f'{c["worst_relapse_1_10"]:.3g} (target <= 1.5)')
+    if 'error_trial_10' in c:
+        lines.append(f'error floor: {c["error_trial_10"]:.3g} px at trial 10 (target <= 0.01)')
+    if 'hold_ratio' in c:
+        lines.append(f'hold: the last 5 trials are within {c["hold_ratio"]:.3g}x of the best of '
+                     'trials 5-15 (target <= 3)')
     lines.append(f'rms image error after 1 s: best {c["best"]:.4g} px, last {c["last"]:.4g} px '
-                 f'(trial {c["iterations"][-1]}); {c["stopped_trials"]} trials stopped or '
-                 f'aborted; smallest |det J-hat| {c["min_det"]:.3g}')
+                 f'(trial {c["iterations"][-1]}); smallest |det J-hat| {c["min_det"]:.3g}')
+    stops = c.get('stops') or []
+    lines.append(f'{len(stops)} trials stopped or aborted' + (
+        ': ' + '; '.join(f'trial {i}: {why}' for i, why in stops[:5]) if stops else ''))
     return '\n'.join(lines)
 
 

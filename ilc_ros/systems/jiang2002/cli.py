@@ -12,8 +12,11 @@ def add_arguments(parser):
                         help='prior box Delta (m); 0.05 by default, 0.2 for Fig. 5')
     parser.add_argument('--seed', type=int, help='seed of the initial errors')
     parser.add_argument('--robust', action='store_true',
-                        help="the remedy beside the paper's law: Q-filter 5 Hz on u_l and "
-                        'depth leak 0.3')
+                        help="the variant beside the paper's law: u_l(t, 0) = dp_d/dt, the "
+                        'update with a one-sample lead, a smooth robust term')
+    parser.add_argument('--random-prior', action='store_true',
+                        help='initial estimates drawn uniformly inside the box (seeded by '
+                        '--seed); with --box 0.2 this is Fig. 5')
 
 
 def overrides(args):
@@ -26,7 +29,9 @@ def overrides(args):
     if args.box is not None:
         ctrl['box'] = args.box
     if args.robust:
-        ctrl.update(q_cutoff=5.0, depth_leak=0.3)
+        ctrl.update(feedforward='reference', learning_shift=1, delta_smooth=1e-5)
+    if args.random_prior:
+        ctrl.update(random_prior=True, prior_seed=args.seed if args.seed is not None else 0)
     return {'plant': plant, 'controller': ctrl}
 
 

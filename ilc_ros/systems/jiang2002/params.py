@@ -91,6 +91,26 @@ CONTROLLER_PARAMS = (
     ParamSpec('depth_update', 'previous',
               'Depths used in trial i: learned up to trial i-1 (previous) or including the '
               'current sample (current).', choices=('previous', 'current'), read_only=True),
+    ParamSpec('depth_pairing', 'aligned',
+              "Where the depth step from s_D(k) and the twist T'(k-1) goes: to P-hat(k-1), the "
+              'estimate that twist was computed with (aligned), or to P-hat(k) (legacy).',
+              choices=('aligned', 'legacy'), read_only=True),
+    ParamSpec('learning_shift', 0, 'Variant: store W from s_D(k + shift) after the trial (the '
+              "one-sample lead; 0: the paper's (13) stored as is).", low=0, high=10,
+              read_only=True),
+    ParamSpec('feedforward', 'none', 'Variant: u_l(t, 0) = dp_d/dt of the taught trajectory '
+              "(reference) instead of 0 (none, the paper's (6)).",
+              choices=('none', 'reference'), read_only=True),
+    ParamSpec('delta_smooth', 0.0, 'Variant: boundary layer of sgn(g_j) in the robust term of '
+              "Theorem 2, in image units (0: sgn, the paper's).", low=0.0, high=1.0,
+              read_only=True),
+    ParamSpec('det_rel_min', 1e-3, 'Stop commanding when |det J-hat| falls below this times '
+              '|det J| with the prior depths at the same points (0: off).', low=0.0,
+              high=0.999, read_only=True),
+    ParamSpec('random_prior', False, 'Initial estimates drawn uniformly inside the box '
+              '(seeded by prior_seed) instead of the prior (28).', read_only=True),
+    ParamSpec('prior_seed', 0, 'Seed of random_prior.', low=0, high=2 ** 31 - 1,
+              read_only=True),
     *controller_params(),
 )
 

@@ -4,6 +4,7 @@ import math
 
 from geometry_msgs.msg import PolygonStamped, TwistStamped
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 
 from ilc_ros.ros import conversions as conv
@@ -28,8 +29,8 @@ def test_visual_lockstep_equals_batch_and_resumes(ros, tmp_path):
                                            parameter_overrides=params(memory_path=mem)))
     assert ros.spin_until(lambda: ctrl.stats['learned'] == 4, timeout=60)
     batch = [image_error_metrics(r, 0.02)['rms_px_after']
-             for r in run_visual_batch(VisualExperiment(n_iterations=4))]
-    np.testing.assert_allclose(ctrl.memory.history['rms_px_after'], batch, rtol=1e-4)
+             for r in run_visual_batch(VisualExperiment(n_iterations=4, float32_features=True))]
+    np.testing.assert_allclose(ctrl.memory.history['rms_px_after'], batch, rtol=1e-6)
     assert plant.n_aborted == 0
     saved = load_visual_memory(mem)
     assert saved.iteration == 5 and saved.n_completed == 4
@@ -173,3 +174,26 @@ def test_visual_realtime_mode_runs_and_learns(ros):
     assert ros.spin_until(lambda: plant.done, timeout=30)
     ros.spin_until(lambda: ctrl.stats['learned'] + ctrl.stats['discarded'] >= 2, timeout=5)
     assert plant.n_complete == 2 and ctrl.stats['learned'] == 2
+
+
+@pytest.mark.slow
+def test_visual_variant_over_ros_matches_the_batch_for_60_trials(ros):
+    """Issue 9: the recommended variant (--robust) over DDS, 60 trials, float32 features.
+
+    Equal to the batch run with float32 features (1e-6), and within 5 % per trial of the
+    batch run with exact features.
+    """
+    variant = {'feedforward': 'reference', 'learning_shift': 1, 'delta_smooth': 1e-5}
+    n = 60
+    ros.add(Jiang2002PlantNode(context=ros.context, parameter_overrides=params(n_trials=n)))
+    ctrl = ros.add(Jiang2002ControllerNode(context=ros.context,
+                                           parameter_overrides=params(**variant)))
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == n, timeout=300)
+    got = np.asarray(ctrl.memory.history['rms_px_after'])
+    from ilc_ros.systems.jiang2002.core.law import VisualIlcConfig
+    for f32, rtol in ((True, 1e-6), (False, 0.05)):
+        batch = [image_error_metrics(r, 0.02)['rms_px_after'] for r in run_visual_batch(
+            VisualExperiment(config=VisualIlcConfig(**variant), n_iterations=n,
+                             float32_features=f32))]
+        np.testing.assert_allclose(got, batch, rtol=rtol)
+    assert got[9:].max() <= 0.01

@@ -93,6 +93,7 @@ class VisualExperiment:
     max_speed: tuple = (2.0, 6.0)     # limits on |V| (m/s) and |omega| (rad/s)
     substeps: int = 10                # integration steps per servo period
     float32_features: bool = False    # round the pixels to float32, as the ROS messages do
+    random_prior: bool = False        # initial estimates drawn uniformly inside the box (Fig. 5)
 
     @classmethod
     def from_settings(cls, settings, n_iterations=None):
@@ -111,13 +112,28 @@ class VisualExperiment:
                    substeps=plant['substeps'])
 
 
+def random_initial_points(config, seed):
+    """Return initial estimates (3x3, m) drawn uniformly inside the prior box, seeded.
+
+    Drawn from a stream of its own (not the one of the initial errors of the trials); the same
+    draw as the controller's ``random_prior`` with ``prior_seed = seed``.
+    """
+    rng = np.random.default_rng([int(seed), 0x9E3779B9])
+    prior = np.asarray(config.prior, dtype=float)
+    return prior + rng.uniform(-config.box, config.box, prior.shape)
+
+
 def run_visual_batch(exp, progress=None, demo=None):
     """Run the trials; returns a list of :class:`VisualTrialRecord` (with per-trial extras)."""
     cam = exp.camera
     demo = record_demonstration(cam, exp.points_t, exp.t_f, exp.config.dt) if demo is None \
         else np.asarray(demo, dtype=float)
     p_d = cam.normalize(demo.reshape(-1, 2)).reshape(-1, 6)
-    ctrl = VisualLearningController(p_d, exp.config)
+    config = exp.config
+    if exp.random_prior:
+        config = dataclasses.replace(config, initial_points=tuple(
+            map(tuple, random_initial_points(config, exp.seed).tolist())))
+    ctrl = VisualLearningController(p_d, config)
     R_start, p_start = teacher_pose(0.0, exp.t_f)
     if exp.carrier == 'puma560':
         from ilc_ros.systems.jiang2002.core.carrier import RobotToolCarrier
@@ -132,8 +148,10 @@ def run_visual_batch(exp, progress=None, demo=None):
         ctrl.begin_trial()
         reason = ''
         completed = True
+        z_true = np.full((ctrl.n_samples, 3), np.nan)
         for k in range(ctrl.n_samples):
             pts = plant.feature_points()
+            z_true[k] = pts[:, 2]
             px = cam.project(pts)
             if exp.float32_features:          # what camera/features (PolygonStamped) carries
                 px = px.astype(np.float32).astype(float)
@@ -151,6 +169,7 @@ def run_visual_batch(exp, progress=None, demo=None):
                 plant.step(twist, exp.config.dt)
         rec = ctrl.end_trial(completed, reason)
         rec.extra['offset'] = offset
+        rec.extra['Z_true'] = z_true
         records.append(rec)
         if progress is not None:
             progress(trial, rec)

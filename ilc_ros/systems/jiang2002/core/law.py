@@ -20,8 +20,23 @@ Decisions (the paper leaves them open; each is a parameter):
   written; ``eps0`` and ``|delta|_max`` in those units, Z_o in metres;
 * "F = diag[10]" is the learning gain multiplying W in (13) (``gain``); the literal unit gain is
   ``gain = 1``;
-* ``g_j`` needs the twist being applied, which the control of the same sample computes: the
-  twist applied over the previous sample of the same trial is used (zero at k = 0).
+* ``g_j`` needs the twist being applied, which the control of the same sample computes. The
+  twist T'(k-1) held over [t_k-1, t_k) shows first in s_D(k), so g_j pairs s_D(k) with T'(k-1)
+  and the points of J-hat(k-1), and the step goes to P-hat(k-1), the estimate T'(k-1) was
+  computed with (``depth_pairing = 'aligned'``; ``'legacy'``: the step went to P-hat(k)).
+
+Options beside the paper's law (issue 9; defaults keep the paper's law):
+* ``feedforward = 'reference'``: u_l(t, 0) = dp_d/dt (forward difference of the taught
+  trajectory) instead of 0. Inside the deadzone s_D = 0 and nothing is learned, so with
+  u_l(t, 0) = 0 the error lags dp_d/dt / K_d there; when the deadzone closes that lag is
+  learned as depth error and drives the estimates to the box edges.
+* ``learning_shift = 1``: the stored W of (13) is built from s_D(k + 1), the first error the
+  input held over [t_k, t_k+1) produces (the one-sample lead; see :func:`iteration_contraction`
+  and :func:`time_axis_positive_real`).
+* ``delta_smooth`` > 0: a boundary layer on sgn(g_j) in the robust term, which otherwise
+  switches on rounding noise once g_j -> 0.
+* ``det_rel_min``: the singularity monitor relative to |det J| with the prior depths at the
+  measured points; ``initial_points``: P-hat(t, 0) other than the prior (Fig. 5).
 """
 
 from dataclasses import dataclass, field
@@ -56,7 +71,54 @@ def kernel_check(kernel, a, learning_error='current'):
 # The VisualIlcConfig fields that are controller parameters under the same name.
 CONFIG_KEYS = ('coordinates', 'Kd', 'gain', 'kernel', 'a', 'learning_error', 'deadzone', 'eps0',
                'T_quadratic', 'delta_max', 'G', 'box', 'learn_depth', 'det_min', 'q_cutoff',
-               'depth_leak', 'depth_update')
+               'depth_leak', 'depth_update', 'depth_pairing', 'learning_shift', 'feedforward',
+               'delta_smooth', 'det_rel_min')
+
+
+def _loop_gain(cfg, m):
+    """Feedback gain of one trial on the error once the deadzone has closed, and 1 - dt m c."""
+    c = (cfg.gain * (1 - cfg.a) if cfg.kernel == 'lowpass' else cfg.gain) + cfg.Kd
+    return c, 1.0 - cfg.dt * m * c
+
+
+def iteration_contraction(cfg, shift=0, m=1.0, omega=None):
+    """Per-trial spectral radius of the learned term, per frequency along the trial.
+
+    Sampled-data model once the deadzone has closed (s_D = s), with ``J J-hat^-1 = m I``
+    frozen (m may be complex: an eigenvalue of J J-hat^-1) and the exponential deadzone:
+    ``s(k+1) = s(k) + dt (r(k) - m (v(k) + c s(k)))``, where v is the stored part of u_l
+    applied in the trial and ``c = F (1 - a) + K_d`` the current-trial gain of (13) plus (19).
+    The stored part is updated by (13) from ``s_D(k + shift)``; ``shift = 0`` is the paper's
+    (13) stored as is, ``shift = 1`` is ``learning_shift = 1``. Returns rho(omega) (< 1: that
+    frequency converges monotonically from trial to trial, > 1: it grows).
+    """
+    omega = np.linspace(0.0, np.pi, 512) if omega is None else np.asarray(omega, float)
+    z = np.exp(1j * omega)
+    c, b = _loop_gain(cfg, m)
+    h = z ** shift * m * cfg.dt / (z - b)          # stored input -> s(k + shift)
+    F = cfg.gain
+    a = cfg.a if cfg.kernel == 'lowpass' else 0.0
+    out = np.empty(omega.shape)
+    for i, hi in enumerate(h):
+        A = np.array([[1 - F * (1 - a) * hi, F * a * (1 - (1 - a) * F * hi)],
+                      [-(1 - a) * hi, a * (1 - (1 - a) * F * hi)]])
+        out[i] = np.max(np.abs(np.linalg.eigvals(A)))
+    return out
+
+
+def time_axis_positive_real(cfg, shift=0):
+    """Whether ``H(z) = z^shift dt / (z - 1 + dt c)`` (stored input -> error) is positive real.
+
+    The discrete counterpart of the passivity ``s_D^T ds/dt`` that the paper's continuous proof
+    uses pointwise in t: with the one-sample lead (shift 1) the map from the stored input held
+    over [t_k, t_k+1) to the error at t_k+1 is positive real; at the same sample it is not.
+    Returns ``(ok, reason)`` of :func:`positive_real`.
+    """
+    _, b = _loop_gain(cfg, 1.0)
+    num = [cfg.dt, 0.0] if shift == 1 else [cfg.dt]
+    if shift not in (0, 1):
+        raise IlcConfigError(f'shift must be 0 or 1; got {shift}')
+    return positive_real(num, [1.0, -b])
 
 
 @dataclass(frozen=True)
@@ -85,6 +147,11 @@ class VisualIlcConfig:
     q_cutoff: float = 0.0                 # remedy: zero-phase low-pass of u_l, Hz (0: off)
     depth_leak: float = 0.0               # remedy: pull P-hat back to the prior, per trial
     depth_update: str = 'previous'        # trial i uses P-hat(t, i-1) ('current': P-hat(t, i))
+    delta_smooth: float = 0.0             # boundary layer of sgn(g_j) in the robust term (0: sgn)
+    feedforward: str = 'none'             # 'reference': u_l(t, 0) = dp_d/dt (forward difference)
+    initial_points: tuple = ()            # P-hat(t, 0) (3x3, m); () = the prior (28)
+    det_rel_min: float = 1e-3             # stop when |det J-hat| <= this x |det J(prior depths)|
+    depth_pairing: str = 'aligned'        # step of s_D(k), T'(k-1) to P-hat(k-1); legacy: P-hat(k)
 
     @classmethod
     def from_params(cls, values, dt=0.02, focal=(1600.0, 1600.0)):
@@ -97,6 +164,11 @@ class VisualIlcConfig:
         kw['focal'] = tuple(float(f) for f in focal)
         kw['learning'] = values['learning_enabled']
         kw['prior'] = tuple(tuple(r) for r in np.reshape(values['prior'], (3, 3)).tolist())
+        if values.get('random_prior'):
+            box = np.asarray(kw['prior'], dtype=float)
+            rng = np.random.default_rng([int(values['prior_seed']), 0x9E3779B9])
+            kw['initial_points'] = tuple(map(tuple, (box + rng.uniform(
+                -values['box'], values['box'], box.shape)).tolist()))
         return cls(dt=dt, **kw).validate()
 
     def validate(self):
@@ -128,6 +200,26 @@ class VisualIlcConfig:
         if self.depth_update not in ('current', 'previous'):
             raise IlcConfigError(f'depth_update must be current or previous; got '
                                  f'{self.depth_update!r}')
+        if not self.delta_smooth >= 0:
+            raise IlcConfigError(f'delta_smooth must be >= 0; got {self.delta_smooth}')
+        if not 0.0 <= self.det_rel_min < 1.0:
+            raise IlcConfigError(f'det_rel_min must be in [0, 1); got {self.det_rel_min}')
+        if len(self.initial_points):
+            ip = np.asarray(self.initial_points, dtype=float)
+            if ip.shape != (3, 3) or not np.all(np.isfinite(ip)):
+                raise IlcConfigError(f'initial_points must be 3x3 finite values; got '
+                                     f'{self.initial_points}')
+            if np.any(np.abs(ip - np.asarray(self.prior, dtype=float)) > self.box + 1e-12):
+                raise IlcConfigError('initial_points must lie inside the prior box')
+        if self.feedforward not in ('none', 'reference'):
+            raise IlcConfigError(f'feedforward must be none or reference; got '
+                                 f'{self.feedforward!r}')
+        if self.depth_pairing not in ('aligned', 'legacy'):
+            raise IlcConfigError(f'depth_pairing must be aligned or legacy; got '
+                                 f'{self.depth_pairing!r}')
+        if self.depth_pairing == 'aligned' and self.depth_update != 'previous':
+            raise IlcConfigError('depth_update current needs depth_pairing legacy (the aligned '
+                                 'step lands on the previous sample, already commanded)')
         if not 0.0 <= self.depth_leak < 1.0:
             raise IlcConfigError(f'depth_leak must be in [0, 1); got {self.depth_leak}')
         if not self.q_cutoff >= 0 or self.q_cutoff >= 0.5 / self.dt:
@@ -176,7 +268,9 @@ class VisualLearningController:
         self.s_prev = np.zeros((n, 6))       # s_D(t, i-1) (for the 'previous' option)
         box = np.asarray(config.prior, dtype=float)
         self.prior = box
-        self.P_hat = np.repeat(box[None], n, axis=0)    # (n, 3, 3) estimates per sample
+        self.P_init = (np.asarray(config.initial_points, dtype=float)
+                       if len(config.initial_points) else box)
+        self.P_hat = np.repeat(self.P_init[None], n, axis=0)    # (n, 3, 3) estimates per sample
         self.iteration = 1
         self._k = None
         self.missing_samples = 0
@@ -189,6 +283,11 @@ class VisualLearningController:
             T = config.T_quadratic
             self.eps = np.where(t <= T, config.eps0 * (t - T) ** 2 / T ** 2, 0.0)
         self.t = t
+        ff = np.zeros((n, 6))
+        if config.feedforward == 'reference' and n > 1:
+            ff[:-1] = np.diff(self.p_d, axis=0) / config.dt
+            ff[-1] = ff[-2]
+        self.u_ff = self._f6 * ff
 
     # ------------------------------------------------------------------ trial state
     @property
@@ -211,14 +310,48 @@ class VisualLearningController:
         self._k = None
 
     def reset(self):
-        """Forget what was learned (u_l = 0, W = 0, estimates = prior, iteration 1)."""
+        """Forget what was learned (u_l = 0, W = 0, initial estimates, iteration 1)."""
         n = self.n_samples
         self.u_l = np.zeros((n, 6))
         self.W = np.zeros((n, 6))
         self.s_prev = np.zeros((n, 6))
-        self.P_hat = np.repeat(self.prior[None], n, axis=0)
+        self.P_hat = np.repeat(self.P_init[None], n, axis=0)
         self.iteration = 1
         self._k = None
+
+    def _pairing(self, s_d, xy, Vp):
+        """``g_j = s_Dj . (V'_x - x_j V'_z, V'_y - y_j V'_z)`` of Theorem 2, (3,)."""
+        f6 = self._f6
+        v = np.empty(6)
+        for j in range(3):
+            v[2 * j] = f6[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
+            v[2 * j + 1] = f6[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2])
+        self._v_norm = np.sqrt((v * v).reshape(3, 2).sum(axis=1))
+        return (s_d * v).reshape(3, 2).sum(axis=1)
+
+    def _robust_sign(self, g, v_norm):
+        """``sgn(g_j)`` of the robust term of Theorem 2, or its boundary layer (delta_smooth).
+
+        With ``delta_smooth`` = e > 0: ``sat(g_j / (e |v_j|))``, i.e. the full robust term
+        once the error along v_j exceeds e, linear below (no switching on rounding noise).
+        """
+        e = self.cfg.delta_smooth
+        if e <= 0:
+            return np.sign(g)
+        return np.clip(g / np.maximum(e * v_norm, 1e-300), -1.0, 1.0)
+
+    def _bounded_step(self, P_hat, g, Rz, Z_o):
+        """One step of the bounded scheme (27) on the estimates ``P_hat`` (3, 3); returns it."""
+        cfg = self.cfg
+        P_hat = P_hat.copy()
+        for j in range(3):
+            d = g[j] * Rz / Z_o ** 2
+            cand = P_hat[j] + cfg.G * d
+            hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
+            cand = np.where((cand > hi) & (d > 0), hi, cand)
+            cand = np.where((cand < lo) & (d < 0), lo, cand)
+            P_hat[j] = cand
+        return P_hat
 
     # ------------------------------------------------------------------ per sample
     def begin_trial(self):
@@ -229,8 +362,11 @@ class VisualLearningController:
         self._buf = {'s': np.zeros((n, 6)), 's_delta': np.zeros((n, 6)),
                      'twist': np.zeros((n, 6)), 'det_J': np.zeros(n),
                      'depth_est': np.zeros((n, 3)), 'u_l': self.u_l.copy(),
-                     'W': self.W.copy(), 'P_hat': self.P_hat.copy()}
+                     'W': self.W.copy(), 'P_hat': self.P_hat.copy(), 'g': np.zeros((n, 3)),
+                     'twist_prime': np.zeros((n, 6)), 'xy': np.zeros((n, 6)),
+                     'Z_o': np.zeros(n), 'u_f': np.zeros((n, 6)), 'det_rel': np.full(n, np.nan)}
         self._last_twist_prime = np.zeros(6)
+        self._last = None        # (k, xy, Rz, Z_o, twist_prime) of the previous sample
 
     def deadzone(self, s, k):
         """``s_D`` of eq. (2) at sample k."""
@@ -282,24 +418,29 @@ class VisualLearningController:
             raise SingularJacobian(f'tool origin depth Z_o = {Z_o} m is not positive at t = '
                                    f'{self.t[k]:.2f} s (sample {k})')
         Vp = self._last_twist_prime
-        g = np.array([s_d[2 * j] * f6[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
-                      + s_d[2 * j + 1] * f6[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2])
-                      for j in range(3)])
+        g = self._pairing(s_d, xy, Vp)
+        sgn_g = self._robust_sign(g, self._v_norm)
         P_hat = self.P_hat[k].copy()
         P_use = P_hat
+        aligned = cfg.depth_pairing == 'aligned'
         if cfg.learn_depth and cfg.learning:
-            for j in range(3):
-                d = g[j] * Rz / Z_o ** 2
-                cand = P_hat[j] + cfg.G * d
-                hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
-                cand = np.where((cand > hi) & (d > 0), hi, cand)
-                cand = np.where((cand < lo) & (d < 0), lo, cand)
-                P_hat[j] = cand
+            if aligned:
+                # The twist T'(k-1), computed at sample k-1 with the estimate P-hat(k-1), shows
+                # first in the error s_D(k): g_j pairs s_D(k) with T'(k-1) and the points x(k-1)
+                # of J-hat(k-1), and the step goes to P-hat(k-1), the estimate that produced it.
+                if self._last is not None and self._last[0] == k - 1:
+                    _, xy1, Rz1, Zo1, Vp1 = self._last
+                    g1 = self._pairing(s_d, xy1, Vp1)
+                    b['P_hat'][k - 1] = self._bounded_step(self.P_hat[k - 1], g1, Rz1, Zo1)
+                    b['g'][k - 1] = g1
+            else:
+                # legacy: the same error and twist, with x(k), stepping P-hat(k) (one late)
+                P_hat = self._bounded_step(P_hat, g, Rz, Z_o)
             if cfg.depth_update == 'current':
                 P_use = P_hat
             else:
                 P_use = self.P_hat[k]      # this trial uses what earlier trials learned
-        inv_Z = 1.0 / Z_o - (P_use @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
+        inv_Z = 1.0 / Z_o - (P_use @ Rz) / Z_o ** 2 - cfg.delta_max * sgn_g
         Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
         if Z_true is not None:
             inv_Z = 1.0 / Z_hat
@@ -312,15 +453,31 @@ class VisualLearningController:
         if not np.isfinite(det) or det <= cfg.det_min:
             raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_min:.3g} at t = '
                                    f'{self.t[k]:.2f} s (sample {k})')
+        if cfg.det_rel_min > 0:
+            # The scale of the problem: |det J| with the prior's depths at the same points.
+            inv_Z0 = 1.0 / Z_o - (self.prior @ Rz) / Z_o ** 2
+            det0 = (abs(np.linalg.det(f6[:, None] * image_jacobian(xy, 1.0 / inv_Z0)))
+                    if np.all(inv_Z0 > 0) else np.inf)
+            b['det_rel'][k] = det / det0
+            if det <= cfg.det_rel_min * det0:
+                raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_rel_min:.3g} x '
+                                       f'{det0:.3g} (|det J| at the prior) at t = '
+                                       f'{self.t[k]:.2f} s (sample {k})')
         try:
-            twist_prime = np.linalg.solve(J, u_l + u_f)
+            twist_prime = np.linalg.solve(J, self.u_ff[k] + u_l + u_f)
         except np.linalg.LinAlgError:
             raise SingularJacobian(f'J-hat is singular at t = {self.t[k]:.2f} s (sample {k})') \
                 from None
         twist = theta_inverse(p_origin) @ twist_prime
-        b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
+        b['u_l'][k], b['W'][k] = u_l, W_k
+        if not aligned:
+            b['P_hat'][k] = P_hat
+            b['g'][k] = g
         b['twist'][k] = twist
+        b['twist_prime'][k], b['xy'][k] = twist_prime, xy.reshape(6)
+        b['Z_o'][k], b['u_f'][k] = Z_o, u_f
         self._last_twist_prime = twist_prime
+        self._last = (k, xy.copy(), Rz.copy(), Z_o, twist_prime.copy())
         self.missing_samples += k - self._k
         self._k = k + 1
         return twist
@@ -332,7 +489,9 @@ class VisualLearningController:
         b = self._buf
         rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
                                 b['depth_est'], completed=True)
-        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'],
+        rec.extra.update(u_l=b['u_l'], W=b['W'], P_hat=b['P_hat'], g=b['g'],
+                         twist_prime=b['twist_prime'], xy=b['xy'], Z_o=b['Z_o'], u_f=b['u_f'],
+                         det_rel=b['det_rel'], u_ff=self.u_ff,
                          coordinates=self.cfg.coordinates)
         self._k = None
         return rec
@@ -368,6 +527,6 @@ class VisualLearningController:
         b = self._buf
         rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
                                 b['depth_est'], completed=False, stop_reason=reason)
-        rec.extra['coordinates'] = self.cfg.coordinates
+        rec.extra.update(coordinates=self.cfg.coordinates, det_rel=b['det_rel'])
         self._k = None
         return rec

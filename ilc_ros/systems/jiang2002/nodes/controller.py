@@ -10,9 +10,9 @@ Subscribes (names relative to the node's namespace)
 Publishes
     servo_node/delta_twist_cmds (geometry_msgs/TwistStamped in the camera frame, stamped with
         the sample it answers; MoveIt Servo's convention); ilc/metrics, ilc/metrics_values.
-When |det J-hat| falls below det_min (or an estimated depth is not positive) the controller
-reports the time and value, answers the rest of the trial with the zero twist, and does not
-learn from it; the memory of earlier trials stays intact.
+When |det J-hat| falls below det_min or det_rel_min x |det J(prior depths)| (or an estimated
+depth is not positive) the controller reports the time and value, answers the rest of the trial
+with the zero twist, and does not learn from it; the memory of earlier trials stays intact.
 ROS parameters
     :data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS` (config/jiang2002.yaml).
 """
@@ -131,8 +131,10 @@ class Jiang2002ControllerNode(TrialControllerNode):
         save_visual_memory(memory, path)
 
     def new_memory(self, reference):
-        """Return an empty visual memory."""
-        return VisualMemory.empty(reference, np.reshape(self.params['prior'], (3, 3)))
+        """Return an empty visual memory (estimates: the initial points, else the prior)."""
+        cfg = config_of(self.params.values, dt=reference.dt)
+        return VisualMemory.empty(reference, np.asarray(cfg.initial_points, float)
+                                  if len(cfg.initial_points) else np.asarray(cfg.prior, float))
 
     def make_controller(self, reference, memory):
         """Build the controller on the normalized taught trajectory, resuming the memory."""

@@ -1,0 +1,201 @@
+"""Issue 9: the first-second transient, the error floor and its hold (Jiang-Unbehauen).
+
+Seeded in-process batch runs (about 15 s in all). See the README, "Issue 9".
+"""
+
+import numpy as np
+import pytest
+
+from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.systems.jiang2002.core.batch import (image_error_metrics, random_initial_points,
+                                                  run_visual_batch, VisualExperiment)
+from ilc_ros.systems.jiang2002.core.law import (iteration_contraction, kernel_check,
+                                                SingularJacobian, time_axis_positive_real,
+                                                VisualIlcConfig, VisualLearningController)
+
+F_PX, KD, DT = 1600.0, 10.0, 0.02
+VARIANT = {'feedforward': 'reference', 'learning_shift': 1, 'delta_smooth': 1e-5}
+
+
+def errors(recs):
+    """Return the rms image error for t >= 1 s (px), per trial."""
+    return np.array([image_error_metrics(r, DT)['rms_px_after'] for r in recs])
+
+
+def min_dets(recs):
+    return np.array([image_error_metrics(r, DT)['min_det'] for r in recs])
+
+
+def fig4b_rms(rec, coords=slice(0, 2)):
+    """Return the rms over the trial of s(t) - s(0) exp(-K_d t) (px), point 1 by default."""
+    s = rec.s * F_PX
+    t = np.arange(len(s)) * DT
+    return float(np.sqrt(np.mean((s - s[0][None] * np.exp(-KD * t)[:, None])[:, coords] ** 2)))
+
+
+def test_legacy_pairing_reproduces_the_code_before_the_fix():
+    """depth_pairing='legacy' (step stored one sample late) gives the old numbers exactly."""
+    e = errors(run_visual_batch(VisualExperiment(
+        config=VisualIlcConfig(depth_pairing='legacy', det_rel_min=0.0), n_iterations=5)))
+    np.testing.assert_allclose(e, [4.5962, 2.3423, 0.7459, 0.3066, 0.1256], rtol=2e-4)
+
+
+def test_depth_step_goes_to_the_estimate_that_produced_the_twist():
+    """The step from s_D(k) and T'(k-1) lands on P-hat(k-1) (aligned), P-hat(k) (legacy)."""
+    n = 6
+    p_d = np.tile([0.02, 0.01, 0.05, 0.0, 0.0, 0.06], (n, 1)) + np.linspace(0, 0.03, n)[:, None]
+    xy = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]])
+    R, p = np.eye(3), np.array([0.0, 0.0, 1.0])
+    changed = {}
+    for pairing in ('aligned', 'legacy'):
+        ctrl = VisualLearningController(p_d, VisualIlcConfig(eps0=1e-6, depth_pairing=pairing,
+                                                             det_rel_min=0.0, det_min=0.0))
+        ctrl.begin_trial()
+        for k in range(n):
+            ctrl.command(k, xy, R, p)
+        rec = ctrl.end_trial()
+        step = np.abs(rec.extra['P_hat'] - ctrl.prior[None]).sum(axis=(1, 2))
+        changed[pairing] = np.nonzero(step > 0)[0].tolist()
+    # T'(0) is the first nonzero twist; it shows in s_D(1): aligned steps P-hat(0..n-2),
+    # legacy steps P-hat(1..n-1) (k = 0 has no previous twist).
+    assert changed['aligned'] == list(range(n - 1))
+    assert changed['legacy'] == list(range(1, n))
+
+
+def test_feedforward_is_the_forward_difference_of_the_taught_trajectory():
+    """u_l(t, 0) = (p_d(k+1) - p_d(k)) / dt: the twist held over [t_k, t_k+1) reaches p_d(k+1)."""
+    p_d = np.cumsum(np.arange(30).reshape(5, 6) * 1e-3, axis=0)
+    ctrl = VisualLearningController(p_d, VisualIlcConfig(feedforward='reference'))
+    np.testing.assert_allclose(ctrl.u_ff[:-1], np.diff(p_d, axis=0) / 0.02)
+    np.testing.assert_allclose(ctrl.u_ff[-1], ctrl.u_ff[-2])
+    assert not np.any(VisualLearningController(p_d, VisualIlcConfig()).u_ff)
+
+
+def test_fig4b_follows_the_exponential_with_feedforward():
+    """Trial 5: s(t) follows s(0) exp(-K_d t) within 1 px rms; the paper's u_l(t, 0) = 0 cannot.
+
+    With u_l(t, 0) = 0 the error inside the deadzone is never learned (s_D = 0 there): the lag
+    dp_d/dt / K_d of ~15 px stays at 0.05-0.3 s (and the depth learning then swings).
+    """
+    for seed in (0, 1):
+        var = run_visual_batch(VisualExperiment(config=VisualIlcConfig(**VARIANT),
+                                                n_iterations=5, seed=seed))
+        assert fig4b_rms(var[4]) < 1.0 and fig4b_rms(var[4], slice(0, 6)) < 1.0
+        assert all(r.completed for r in var)
+    paper = run_visual_batch(VisualExperiment(n_iterations=5, seed=0))
+    assert fig4b_rms(paper[4]) > 2.0
+
+
+def test_floor_by_trial_10_and_no_relapse():
+    """Paper's settings + u_l(t, 0) = dp_d/dt: <= 0.01 px by trial 10, no relapse.
+
+    No trial worse than 1.5x the one before, det J-hat within 0.5x of the first trial's; the
+    paper's u_l(t, 0) = 0 misses it.
+    """
+    for kw in ({'feedforward': 'reference'}, VARIANT):
+        recs = run_visual_batch(VisualExperiment(config=VisualIlcConfig(**kw), n_iterations=10))
+        e, d = errors(recs), min_dets(recs)
+        assert all(r.completed for r in recs)
+        assert e[9] <= 0.01, e
+        assert np.all(e[1:] <= 1.5 * e[:-1]), e
+        assert d.min() >= 0.5 * d[0], d
+    paper = run_visual_batch(VisualExperiment(n_iterations=10))
+    ep, dp = errors(paper), min_dets(paper)
+    assert ep[9] > 0.02 and dp.min() < 0.1 * dp[0]
+
+
+def test_variant_holds_the_floor_for_60_trials_and_the_paper_law_drifts():
+    """The variant: <= 0.01 px from trial 10 to 60, last 5 within 3x of the best of 5-15."""
+    e = errors(run_visual_batch(VisualExperiment(config=VisualIlcConfig(**VARIANT),
+                                                 n_iterations=60, seed=2)))
+    assert e[9:].max() <= 0.01, e
+    assert e[55:].max() <= 3 * e[4:15].min(), e
+    ff = errors(run_visual_batch(VisualExperiment(
+        config=VisualIlcConfig(feedforward='reference'), n_iterations=40, seed=2)))
+    assert ff[39] > 5 * ff[9]          # the same-sample memory of (13) drifts
+
+
+def test_float32_features_change_the_variant_by_less_than_5_percent():
+    """Rounding the measured pixels to float32 (PolygonStamped): < 5 % per trial, 60 trials."""
+    runs = [errors(run_visual_batch(VisualExperiment(config=VisualIlcConfig(**VARIANT),
+                                                     n_iterations=60, seed=1,
+                                                     float32_features=f32)))
+            for f32 in (False, True)]
+    rel = np.abs(runs[1] - runs[0]) / runs[0]
+    assert rel.max() < 0.05, rel.max()
+
+
+def test_one_sample_lead_is_positive_real_along_the_trial():
+    """Discrete form: with the one-sample lead the update is positive real along the trial.
+
+    The map stored input -> error is positive real and every frequency contracts; the
+    same-sample storage grows above ~6 Hz. Along the iteration axis the previous-trial kernel
+    is not positive real (the paper's Lemma does not cover it).
+    """
+    cfg = VisualIlcConfig()
+    assert time_axis_positive_real(cfg, 1)[0]
+    assert not time_axis_positive_real(cfg, 0)[0]
+    w = np.linspace(0.0, np.pi, 400)
+    lead, same = iteration_contraction(cfg, 1, omega=w), iteration_contraction(cfg, 0, omega=w)
+    assert lead.max() < 0.9 and same.max() > 1.1
+    assert 5.0 < w[np.argmax(same > 1.0)] / (2 * np.pi * cfg.dt) < 7.0
+    assert not kernel_check('lowpass', cfg.a, 'previous')[0]
+
+
+def test_robust_term_boundary_layer():
+    """delta_smooth = 0: sgn(g) (the paper); > 0: linear below e |v|, saturated above."""
+    ctrl = VisualLearningController(np.zeros((3, 6)), VisualIlcConfig(delta_smooth=1e-5))
+    g, v = np.array([-1e-3, 2e-7, 0.0]), np.array([0.1, 0.1, 0.1])
+    np.testing.assert_allclose(ctrl._robust_sign(g, v), [-1.0, 0.2, 0.0])
+    paper = VisualLearningController(np.zeros((3, 6)), VisualIlcConfig())
+    np.testing.assert_allclose(paper._robust_sign(g, v), [-1.0, 1.0, 0.0])
+    with pytest.raises(IlcConfigError):
+        VisualIlcConfig(delta_smooth=-1.0).validate()
+
+
+def test_random_prior_and_relative_singularity_threshold():
+    """Initial estimates drawn inside the box (seeded); det_rel_min stops relative to the prior."""
+    cfg = VisualIlcConfig(box=0.2)
+    a, b = random_initial_points(cfg, 3), random_initial_points(cfg, 3)
+    np.testing.assert_array_equal(a, b)
+    assert np.all(np.abs(a - np.asarray(cfg.prior)) <= 0.2)
+    assert not np.allclose(a, random_initial_points(cfg, 4))
+    with pytest.raises(IlcConfigError, match='inside the prior box'):
+        VisualIlcConfig(initial_points=tuple(map(tuple, (a + 1.0).tolist()))).validate()
+    recs = run_visual_batch(VisualExperiment(config=cfg, n_iterations=1, seed=3,
+                                             random_prior=True))
+    assert np.allclose(recs[0].extra['P_hat'][-1], a)      # the last sample is never stepped
+    xy = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]]
+    moved = np.asarray(VisualIlcConfig().prior) + [[0, 0, 0.05], [0, 0, -0.05], [0, 0, 0.05]]
+
+    def second_sample(det_rel_min):
+        ctrl = VisualLearningController(np.zeros((2, 6)), VisualIlcConfig(
+            det_rel_min=det_rel_min, det_min=0.0))
+        ctrl.P_hat[1] = moved
+        ctrl.begin_trial()
+        ctrl.command(0, xy, np.eye(3), [0.0, 0.0, 1.0])
+        assert ctrl._buf['det_rel'][0] == pytest.approx(1.0)     # the prior itself: ratio 1
+        ctrl.command(1, xy, np.eye(3), [0.0, 0.0, 1.0])
+        return ctrl._buf['det_rel'][1]
+    ratio = second_sample(1e-9)
+    assert 0.0 < ratio < 0.999
+    second_sample(0.99 * ratio)
+    with pytest.raises(SingularJacobian, match='at the prior'):
+        second_sample(1.01 * ratio)
+
+
+def test_a_stopped_trial_is_not_learned_from():
+    """A trial stopped by the monitor leaves u_l, W and the estimates as they were."""
+    p_d = np.tile([0.02, 0.01, 0.05, 0.0, 0.0, 0.06], (4, 1))
+    ctrl = VisualLearningController(p_d, VisualIlcConfig(eps0=1e-6, det_min=0.0))
+    xy = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]])
+    before = (ctrl.u_l.copy(), ctrl.W.copy(), ctrl.P_hat.copy())
+    ctrl.begin_trial()
+    ctrl.command(0, xy, np.eye(3), [0.0, 0.0, 1.0])
+    ctrl.command(1, xy, np.eye(3), [0.0, 0.0, 1.0])
+    with pytest.raises(SingularJacobian):
+        ctrl.command(2, [[0.1, 0.1]] * 3, np.eye(3), [0.0, 0.0, 1.0])
+    rec = ctrl.end_trial(completed=False, reason='stopped')
+    assert not rec.completed and ctrl.iteration == 1
+    for a, b in zip(before, (ctrl.u_l, ctrl.W, ctrl.P_hat)):
+        np.testing.assert_array_equal(a, b)
