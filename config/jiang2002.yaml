@@ -93,6 +93,13 @@ jiang2002_controller:
                                   # Theorem 2, in image units (0: sgn, the paper's).
     det_rel_min: 0.001            # Stop commanding when |det J-hat| falls below this times |det J|
                                   # with the prior depths at the same points (0: off).
+    jacobian: estimated           # Depths in J-hat: estimated (the paper: learned or prior) or
+                                  # true (a baseline: the true points true_points carried by the
+                                  # measured tool pose, which a real controller does not know). One
+                                  # of ['estimated', 'true'].
+    true_points: [0.12, 0.07, 0.01, 0.075, 0.02, 0.13, 0.03, 0.11, 0.08]  # True P1, P2, P3 in the tool
+                                                                          # frame (m), used only by
+                                                                          # jacobian = true.
     random_prior: false           # Initial estimates drawn uniformly inside the box (seeded by
                                   # prior_seed) instead of the prior (28).
     prior_seed: 0                 # Seed of random_prior.

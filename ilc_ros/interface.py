@@ -9,8 +9,9 @@ rclpy's time source listens there):
     The plant's verdicts: a status named ``<plant node>/trial`` at every trial end (level OK:
     complete; ERROR: aborted, with the reason) and ``<plant node>/run`` when the run ends.
 ``ilc/metrics`` (diagnostic_msgs/DiagnosticArray)
-    The controller's ``<controller node>/iteration`` figures after every learned trial, and
-    system-specific reports (``<controller node>/convergence``).
+    The controller's ``<controller node>/iteration`` figures after every learned trial,
+    ``<controller node>/stop`` when it stopped commanding a trial (the reason, the sample, the
+    time), and system-specific reports (``<controller node>/convergence``).
 ``ilc/metrics_values`` (std_msgs/Float64MultiArray)
     The same per-iteration figures as plain numbers, for plotting tools (Foxglove, PlotJuggler):
     ``layout.dim[i].label`` names ``data[i]`` (see :func:`flatten`).
@@ -34,6 +35,7 @@ TRIAL = 'trial'              # plant: one trial ended
 RUN = 'run'                  # plant: the run ended (all trials, or stopped)
 ITERATION = 'iteration'      # controller: figures of one learned iteration
 CONVERGENCE = 'convergence'  # controller: a convergence-condition report
+STOP = 'stop'                # controller: it stopped commanding a trial (not learned from)
 
 
 def status_name(node_name, kind):

@@ -47,6 +47,8 @@ class Trial:
         The verdict's values (JSON decoded).
     figures : dict or None
         The controller's iteration figures, if it learned from the trial.
+    stop : dict or None
+        The controller's stop report, if it stopped commanding the trial.
     """
 
     index: int
@@ -58,6 +60,7 @@ class Trial:
     status: str = 'unknown'
     status_values: dict = field(default_factory=dict)
     figures: dict = None
+    stop: dict = None
 
     @property
     def n_samples(self):
@@ -202,7 +205,7 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
     if ref_topic not in reader.topics:
         raise BagError(f'{path} is not an ilc_ros run: it has no {ref_topic} topic '
                        f'(topics: {sorted(reader.topics)})')
-    statuses, figures, refs = {}, {}, {}
+    statuses, figures, refs, stops = {}, {}, {}, {}
     wanted = [t for t in (ref_topic, bag.topic(interface.TRIAL_STATUS),
                           bag.topic(interface.METRICS)) if t in reader.topics]
     for topic, _, _, msg in reader.messages(wanted):
@@ -228,6 +231,8 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
                 statuses.setdefault(start, (status.message, values))
             elif kind == interface.ITERATION and isinstance(start, int):
                 figures.setdefault(start, values)
+            elif kind == interface.STOP and isinstance(start, int):
+                stops.setdefault(start, dict(values, message=status.message))
             elif kind == interface.RUN:
                 bag.run = dict(values, message=status.message)
     stamps = None if sample_topic is None else _sample_stamps(reader, bag.topic(sample_topic))
@@ -250,4 +255,5 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
         if tr.start_ns in statuses:
             tr.status, tr.status_values = statuses[tr.start_ns]
         tr.figures = figures.get(tr.start_ns)
+        tr.stop = stops.get(tr.start_ns)
     return bag

@@ -365,3 +365,119 @@ def parse_image(msg):
         raise IlcDimensionError(f'image: {arr.size} bytes for {msg.height} rows of {msg.step}')
     img = arr.reshape(msg.height, msg.step)[:, :msg.width * 3].reshape(msg.height, msg.width, 3)
     return stamp_ns(msg.header.stamp), img[:, :, ::-1] if msg.encoding == 'rgb8' else img
+
+
+# ----------------------------------------------------------------------------- mono8, poses, markers
+
+def mono8_image_msg(ns, frame_id, image):
+    """sensor_msgs/Image (mono8) of an (H, W) uint8 array."""
+    from sensor_msgs.msg import Image
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    if img.ndim != 2:
+        raise IlcDimensionError(f'mono8 image must be 2-D (H, W); got shape {img.shape}')
+    msg = Image()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = img.shape
+    msg.encoding = 'mono8'
+    msg.step = int(img.shape[1])
+    msg.data = img.tobytes()
+    return msg
+
+
+def parse_mono8_image(msg):
+    """Return ``(stamp_ns, (H, W) uint8 array)`` of a mono8 Image (rows may be padded).
+
+    Raises IlcValueError for another encoding and IlcDimensionError when the data does not
+    hold ``height`` rows of ``step >= width`` bytes.
+    """
+    if msg.encoding != 'mono8':
+        raise IlcValueError(f'image: encoding {msg.encoding!r} not supported (mono8 only)')
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h <= 0 or w <= 0:
+        raise IlcDimensionError(f'image: empty ({w}x{h})')
+    data = msg.data
+    size = len(data)
+    if size != h * step or step < w:
+        raise IlcDimensionError(f'image: {size} bytes for {h} rows of {step} (width {w})')
+    if not isinstance(data, (bytes, bytearray, memoryview, array.array)):
+        data = bytes(data)
+    arr = np.frombuffer(data, dtype=np.uint8)
+    return stamp_ns(msg.header.stamp), arr.reshape(h, step)[:, :w]
+
+
+def pose_array_msg(ns, frame_id, rotations, positions):
+    """geometry_msgs/PoseArray of rotation matrices (n, 3, 3) and positions (n, 3) (m)."""
+    from geometry_msgs.msg import Pose, PoseArray
+    import pinocchio as pin
+    msg = PoseArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
+    msg.header.frame_id = frame_id
+    for R, p in zip(rotations, positions):
+        q = pin.Quaternion(np.asarray(R, dtype=float))
+        q.normalize()
+        pose = Pose()
+        o = pose.orientation
+        o.w, o.x, o.y, o.z = float(q.w), float(q.x), float(q.y), float(q.z)
+        pos = pose.position
+        pos.x, pos.y, pos.z = (float(v) for v in p)
+        msg.poses.append(pose)
+    return msg
+
+
+def parse_pose_array(msg, what='pose array'):
+    """Return ``(stamp_ns, R (n, 3, 3), p (n, 3))``; checks every pose is finite and unit."""
+    import pinocchio as pin
+    R = np.zeros((len(msg.poses), 3, 3))
+    p = np.zeros((len(msg.poses), 3))
+    for i, pose in enumerate(msg.poses):
+        o, pos = pose.orientation, pose.position
+        q = np.array([o.x, o.y, o.z, o.w], dtype=float)
+        p[i] = (pos.x, pos.y, pos.z)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p[i]))):
+            raise IlcValueError(f'{what}: NaN or Inf in pose {i}')
+        n = np.linalg.norm(q)
+        if abs(n - 1.0) > 1e-3:
+            raise IlcValueError(f'{what}: quaternion {i} has norm {n:.4g}, not 1')
+        R[i] = pin.Quaternion(q / n).toRotationMatrix()
+    return stamp_ns(msg.header.stamp), R, p
+
+
+def marker_array_msg(ns, frame_id, namespace, markers, lifetime_ns=0):
+    """visualization_msgs/MarkerArray: a DELETEALL, then one marker per entry of ``markers``.
+
+    Each entry is a dict: ``kind`` (``points``, ``arrow`` or ``text``), ``points`` ((n, 3) m;
+    an arrow's start and end), ``color`` (r, g, b, a in 0..1), ``scale`` (3 values, m, as the
+    Marker type defines them) and, for text, ``text`` (placed at the first point). Ids count
+    from 0 in the order given; the DELETEALL first clears the markers of the previous message.
+    """
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+    kinds = {'points': Marker.POINTS, 'arrow': Marker.ARROW, 'text': Marker.TEXT_VIEW_FACING}
+    out = MarkerArray()
+    clear = Marker()
+    clear.header.stamp.sec, clear.header.stamp.nanosec = divmod(int(ns), NS)
+    clear.header.frame_id = frame_id
+    clear.ns = namespace
+    clear.action = Marker.DELETEALL
+    out.markers.append(clear)
+    for i, m in enumerate(markers):
+        mk = Marker()
+        mk.header = clear.header
+        mk.ns = namespace
+        mk.id = i
+        mk.type = kinds[m['kind']]
+        mk.action = Marker.ADD
+        mk.pose.orientation.w = 1.0
+        mk.scale.x, mk.scale.y, mk.scale.z = (float(v) for v in m.get('scale', (0.01,) * 3))
+        mk.color.r, mk.color.g, mk.color.b, mk.color.a = (float(v) for v in m['color'])
+        pts = np.asarray(m.get('points', np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+        if m['kind'] == 'text':
+            mk.text = str(m.get('text', ''))
+            mk.pose.position.x, mk.pose.position.y, mk.pose.position.z = (float(v)
+                                                                           for v in pts[0])
+        else:
+            mk.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
+        mk.lifetime = to_duration(lifetime_ns)
+        out.markers.append(mk)
+    return out

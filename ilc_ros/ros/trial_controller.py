@@ -525,6 +525,10 @@ class TrialControllerNode(Node):
             self.get_logger().error(f'iteration {self.ctrl.iteration}: {exc}; commanding '
                                     'stopped for the rest of this trial')
             self.publish_command(stamp, self.stop_command())
+            self.publish_report(stamp, interface.STOP, str(exc), {
+                'start_ns': self.trial['start_ns'], 'iteration': self.ctrl.iteration,
+                'sample': k, 't': (stamp - self.trial['start_ns']) / 1e9,
+                'reason': str(exc), **getattr(exc, 'values', {})}, level=ERROR)
             self._discard(str(exc))
             self._stopped = True
             self.last_stop = str(exc)

@@ -54,6 +54,6 @@ SYSTEM = SystemSpec(
     batch=f'{_P}.core.batch:run',
     analysis=f'{_P}.analysis',
     cli=f'{_P}.cli',
-    extra_tools={'ilc_teach': f'{_P}.teach:main'},
+    extra_tools={'ilc_teach': f'{_P}.teach:main', 'ilc_visual_study': f'{_P}.study:main'},
     ros_batch_rtol=1e-6,     # the batch run rounds pixels to float32 like camera/features
 )

@@ -36,7 +36,8 @@ def load_visual_bag(path, allow_truncated=False):
     for tr in bag.trials:
         trials.append({'index': tr.index, 'start_ns': tr.start_ns, 'dt_ns': tr.dt_ns,
                        'p_d': tr.positions, 'p': np.full_like(tr.positions, np.nan),
-                       'status': tr.status, 'metrics': tr.figures, 'iteration': tr.iteration})
+                       'status': tr.status, 'metrics': tr.figures, 'iteration': tr.iteration,
+                       'stop': tr.stop})
     by_index = {t['index']: t for t in trials}
     for tr, k, px in bag.samples('camera/features', _features):
         by_index[tr.index]['p'][k] = px
@@ -96,9 +97,14 @@ def visual_claims(data):
     out['best'] = float(np.nanmin(err))
     out['last'] = float(err[-1])
     out['stopped_trials'] = sum(t['metrics'] is None for t in data['trials'])
-    out['stops'] = [(t['index'], t['status']) for t in data['trials'] if t['metrics'] is None]
+    out['stops'] = [(t['index'], (t['stop'] or {}).get('reason') or t['status'])
+                    for t in data['trials'] if t['metrics'] is None]
+    monitor = [t for t in data['trials'] if t.get('stop') and 'det' in t['stop'].get('reason', '')]
+    out['monitor_stops'] = [(t['index'], float(t['stop'].get('t', float('nan'))),
+                             float(t['stop'].get('det', float('nan')))) for t in monitor]
     dets = [t['metrics'].get('min_det') for t in learned]
-    dets = [d for d in dets if isinstance(d, (int, float))]
+    dets += [d for _, _, d in out['monitor_stops']]
+    dets = [d for d in dets if isinstance(d, (int, float)) and np.isfinite(d)]
     out['min_det'] = float(min(dets)) if dets else float('nan')
     return out
 
@@ -128,6 +134,10 @@ def format_visual_claims(c):
     stops = c.get('stops') or []
     lines.append(f'{len(stops)} trials stopped or aborted' + (
         ': ' + '; '.join(f'trial {i}: {why}' for i, why in stops[:5]) if stops else ''))
+    hits = c.get('monitor_stops') or []
+    if hits:
+        lines.append(f'singularity monitor: {len(hits)} trials stopped, the first at trial '
+                     f'{hits[0][0]} (t = {hits[0][1]:.2f} s); none of them was learned from')
     return '\n'.join(lines)
 
 

@@ -107,6 +107,13 @@ CONTROLLER_PARAMS = (
     ParamSpec('det_rel_min', 1e-3, 'Stop commanding when |det J-hat| falls below this times '
               '|det J| with the prior depths at the same points (0: off).', low=0.0,
               high=0.999, read_only=True),
+    ParamSpec('jacobian', 'estimated',
+              'Depths in J-hat: estimated (the paper: learned or prior) or true (a baseline: the '
+              'true points true_points carried by the measured tool pose, which a real '
+              'controller does not know).', choices=('estimated', 'true'), read_only=True),
+    ParamSpec('true_points', list(_TRUE_POINTS),
+              'True P1, P2, P3 in the tool frame (m), used only by jacobian = true.', length=9,
+              read_only=True),
     ParamSpec('random_prior', False, 'Initial estimates drawn uniformly inside the box '
               '(seeded by prior_seed) instead of the prior (28).', read_only=True),
     ParamSpec('prior_seed', 0, 'Seed of random_prior.', low=0, high=2 ** 31 - 1,

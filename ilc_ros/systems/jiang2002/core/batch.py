@@ -109,7 +109,8 @@ class VisualExperiment:
                    n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
                    initial_error=plant['initial_error'], seed=plant['seed'],
                    carrier=plant['carrier'], max_speed=tuple(plant['max_speed']),
-                   substeps=plant['substeps'])
+                   substeps=plant['substeps'], ideal_jacobian=ctrl['jacobian'] == 'true',
+                   random_prior=False)
 
 
 def random_initial_points(config, seed):

@@ -244,7 +244,11 @@ class VisualTrialRecord:
 
 
 class SingularJacobian(IlcValueError):
-    """|det J-hat| fell below the threshold."""
+    """|det J-hat| fell below the threshold (``values``: the numbers, e.g. ``det``)."""
+
+    def __init__(self, message, **values):
+        super().__init__(message)
+        self.values = values
 
 
 class VisualLearningController:
@@ -452,7 +456,7 @@ class VisualLearningController:
                                    f't = {self.t[k]:.2f} s (sample {k})')
         if not np.isfinite(det) or det <= cfg.det_min:
             raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_min:.3g} at t = '
-                                   f'{self.t[k]:.2f} s (sample {k})')
+                                   f'{self.t[k]:.2f} s (sample {k})', det=float(det))
         if cfg.det_rel_min > 0:
             # The scale of the problem: |det J| with the prior's depths at the same points.
             inv_Z0 = 1.0 / Z_o - (self.prior @ Rz) / Z_o ** 2
@@ -462,7 +466,8 @@ class VisualLearningController:
             if det <= cfg.det_rel_min * det0:
                 raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_rel_min:.3g} x '
                                        f'{det0:.3g} (|det J| at the prior) at t = '
-                                       f'{self.t[k]:.2f} s (sample {k})')
+                                       f'{self.t[k]:.2f} s (sample {k})', det=float(det),
+                                       det_prior=float(det0))
         try:
             twist_prime = np.linalg.solve(J, self.u_ff[k] + u_l + u_f)
         except np.linalg.LinAlgError:

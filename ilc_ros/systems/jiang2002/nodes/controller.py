@@ -152,10 +152,15 @@ class Jiang2002ControllerNode(TrialControllerNode):
         """Return the twist of eq. (26) for sample k."""
         px, R, p = sample
         xy = self.camera.normalize(px)
+        z_true = None
+        if self.params['jacobian'] == 'true':       # baseline: the ideal J of the batch run
+            z_true = (np.reshape(self.params['true_points'], (3, 3)) @ R.T + p)[:, 2]
         try:
-            return self.ctrl.command(k, xy, R, p, allow_gap=True)
+            return self.ctrl.command(k, xy, R, p, Z_true=z_true, allow_gap=True)
         except SingularJacobian as exc:
-            raise StopTrial(str(exc)) from None
+            stop = StopTrial(str(exc))
+            stop.values = exc.values        # the numbers go into the stop report
+            raise stop from None
 
     def stop_command(self):
         """Return the zero twist."""
