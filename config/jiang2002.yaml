@@ -63,9 +63,11 @@ jiang2002_controller:
                                   # One of ['current', 'previous'].
     deadzone: exponential         # Deadzone width: exponential (19-21) or quadratic (16-17). One
                                   # of ['exponential', 'quadratic'].
-    eps0: 0.12                    # Initial deadzone width (normalized image units).
+    eps0: 0.12                    # Initial deadzone width (normalized image units; pixels with
+                                  # coordinates pixel).
     T_quadratic: 1.0              # Run-up time T of the quadratic deadzone (s).
-    delta_max: 0.001              # |delta|_max of Theorem 2.
+    delta_max: 0.001              # |delta|_max of Theorem 2 (normalized image units; pixels with
+                                  # coordinates pixel).
     G: 50.0                       # Depth-learning gain G_jm.
     prior: [0.1, 0.1, 0.0, 0.1, 0.0, 0.1, 0.0, 0.1, 0.1]  # Prior (28) of P1, P2, P3 in the tool
                                                           # frame (m).

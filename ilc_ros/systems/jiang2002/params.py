@@ -67,11 +67,12 @@ CONTROLLER_PARAMS = (
               choices=('current', 'previous'), read_only=True),
     ParamSpec('deadzone', 'exponential', 'Deadzone width: exponential (19-21) or quadratic '
               '(16-17).', choices=('exponential', 'quadratic'), read_only=True),
-    ParamSpec('eps0', 0.12, 'Initial deadzone width (normalized image units).', low=0.0,
-              open_low=True, high=10.0, read_only=True),
+    ParamSpec('eps0', 0.12, 'Initial deadzone width (normalized image units; pixels with '
+              'coordinates pixel).', low=0.0, open_low=True, high=10000.0, read_only=True),
     ParamSpec('T_quadratic', 1.0, 'Run-up time T of the quadratic deadzone (s).', low=0.0,
               open_low=True, high=100.0, read_only=True),
-    ParamSpec('delta_max', 0.001, '|delta|_max of Theorem 2.', low=0.0, high=1.0, read_only=True),
+    ParamSpec('delta_max', 0.001, '|delta|_max of Theorem 2 (normalized image units; pixels with '
+              'coordinates pixel).', low=0.0, high=1000.0, read_only=True),
     ParamSpec('G', 50.0, 'Depth-learning gain G_jm.', low=0.0, open_low=True, high=1e6,
               read_only=True),
     ParamSpec('prior', list(_PRIOR), 'Prior (28) of P1, P2, P3 in the tool frame (m).',

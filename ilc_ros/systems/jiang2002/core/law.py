@@ -172,38 +172,28 @@ class VisualIlcConfig:
         return cls(dt=dt, **kw).validate()
 
     def validate(self):
-        """Raise :class:`IlcConfigError` naming the first invalid setting."""
-        if not self.dt > 0:
-            raise IlcConfigError(f'dt must be > 0; got {self.dt}')
-        for name in ('Kd', 'gain', 'G', 'eps0', 'T_quadratic', 'box'):
-            if not getattr(self, name) > 0:
-                raise IlcConfigError(f'{name} must be > 0; got {getattr(self, name)}')
-        if self.coordinates not in ('normalized', 'pixel'):
-            raise IlcConfigError(f'coordinates must be normalized or pixel; got '
-                                 f'{self.coordinates!r}')
+        """Raise :class:`IlcConfigError` naming the first invalid setting.
+
+        Each setting's range is the parameter table's (one place for every range:
+        :data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS`, and the plant's ``dt``);
+        here only what ties settings together is checked on top.
+        """
+        from ilc_ros.core.params import check_value
+        from ilc_ros.systems.jiang2002.params import CONTROLLER_PARAMS, PLANT_PARAMS
+        table = {s.name: s for s in CONTROLLER_PARAMS}
+        checks = [(table[k], getattr(self, k)) for k in CONFIG_KEYS]
+        checks += [(table['learning_enabled'], self.learning),
+                   (table['prior'], list(np.asarray(self.prior, dtype=float).reshape(-1))),
+                   (next(s for s in PLANT_PARAMS if s.name == 'dt'), self.dt)]
+        for spec, value in checks:
+            reason = check_value(spec, value)
+            if reason:
+                raise IlcConfigError(reason)
         if self.coordinates == 'pixel' and not (self.focal[0] > 0 and self.focal[1] > 0):
             raise IlcConfigError(f'focal lengths must be > 0 px; got {self.focal}')
-        if self.deadzone not in ('exponential', 'quadratic'):
-            raise IlcConfigError(f'deadzone must be exponential or quadratic; got '
-                                 f'{self.deadzone!r}')
-        if self.learning_error not in ('current', 'previous'):
-            raise IlcConfigError(f'learning_error must be current or previous; got '
-                                 f'{self.learning_error!r}')
         ok, why = kernel_check(self.kernel, self.a, self.learning_error)
         if not ok:
             raise IlcConfigError(f'kernel: {why}')
-        if not self.delta_max >= 0 or not self.det_min >= 0:
-            raise IlcConfigError('delta_max and det_min must be >= 0')
-        if int(self.learning_shift) != self.learning_shift or self.learning_shift < 0:
-            raise IlcConfigError(f'learning_shift must be an integer >= 0; got '
-                                 f'{self.learning_shift}')
-        if self.depth_update not in ('current', 'previous'):
-            raise IlcConfigError(f'depth_update must be current or previous; got '
-                                 f'{self.depth_update!r}')
-        if not self.delta_smooth >= 0:
-            raise IlcConfigError(f'delta_smooth must be >= 0; got {self.delta_smooth}')
-        if not 0.0 <= self.det_rel_min < 1.0:
-            raise IlcConfigError(f'det_rel_min must be in [0, 1); got {self.det_rel_min}')
         if len(self.initial_points):
             ip = np.asarray(self.initial_points, dtype=float)
             if ip.shape != (3, 3) or not np.all(np.isfinite(ip)):
@@ -211,20 +201,12 @@ class VisualIlcConfig:
                                      f'{self.initial_points}')
             if np.any(np.abs(ip - np.asarray(self.prior, dtype=float)) > self.box + 1e-12):
                 raise IlcConfigError('initial_points must lie inside the prior box')
-        if self.feedforward not in ('none', 'reference'):
-            raise IlcConfigError(f'feedforward must be none or reference; got '
-                                 f'{self.feedforward!r}')
-        if self.depth_pairing not in ('aligned', 'legacy'):
-            raise IlcConfigError(f'depth_pairing must be aligned or legacy; got '
-                                 f'{self.depth_pairing!r}')
         if self.depth_pairing == 'aligned' and self.depth_update != 'previous':
             raise IlcConfigError('depth_update current needs depth_pairing legacy (the aligned '
                                  'step lands on the previous sample, already commanded)')
-        if not 0.0 <= self.depth_leak < 1.0:
-            raise IlcConfigError(f'depth_leak must be in [0, 1); got {self.depth_leak}')
-        if not self.q_cutoff >= 0 or self.q_cutoff >= 0.5 / self.dt:
-            raise IlcConfigError(f'q_cutoff must be in [0, {0.5 / self.dt}) Hz (0 = off); got '
-                                 f'{self.q_cutoff}')
+        if self.q_cutoff >= 0.5 / self.dt:
+            raise IlcConfigError(f'q_cutoff must be below the Nyquist frequency '
+                                 f'{0.5 / self.dt} Hz (0 = off); got {self.q_cutoff}')
         return self
 
 

@@ -13,22 +13,33 @@ T_e(0) = 0). Near the end of the trial, where ``k + shift > N``, the last error 
 K, L and beta are diagonal (per-joint vectors).
 """
 
+import dataclasses
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
+from ilc_ros.core.params import check_value
+
+
+def _table():
+    from ilc_ros.systems.kuc1991.params import CONTROLLER_PARAMS
+    return {s.name: s for s in CONTROLLER_PARAMS}
 
 
 def _vector(name, value, n):
-    arr = np.array(value, dtype=float).reshape(-1)
+    """A gain vector of ``n`` joints, checked by its parameter-table row (the one range)."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise IlcConfigError(f'{name} must be numbers; got {value!r}') from None
     if arr.size == 1 and n > 1:
         arr = np.full(n, float(arr[0]))
-    if arr.shape != (n,):
-        raise IlcConfigError(f'{name} must have {n} values (one per joint); got {arr.size}')
-    if not np.all(np.isfinite(arr)):
-        raise IlcConfigError(f'{name} must be finite; got {arr.tolist()}')
+    spec = dataclasses.replace(_table()[name], length=n)
+    reason = check_value(spec, arr.tolist())
+    if reason:
+        raise IlcConfigError(reason)
     return arr
 
 
@@ -59,16 +70,11 @@ class KucGains:
         K = _vector('K', K, n)
         L = _vector('L', L, n)
         beta = _vector('beta', beta, n)
-        if np.any(K <= 0):
-            raise IlcConfigError(f'K must be positive definite (every K_jj > 0); got {K.tolist()}')
-        if np.any(L <= 0):
-            raise IlcConfigError(f'L must be positive definite (every L_jj > 0); got {L.tolist()}')
-        if np.any(beta <= 0) or np.any(beta >= 2):
-            raise IlcConfigError(f'beta must lie in (0, 2) for the learning to converge; '
-                                 f'got {beta.tolist()}')
-        if isinstance(shift, bool) or not isinstance(shift, (int, float, np.integer)) \
-                or not math.isfinite(shift) or int(shift) != shift or shift < 0:
-            raise IlcConfigError(f'shift must be an integer >= 0 (samples); got {shift!r}')
+        if isinstance(shift, float) and math.isfinite(shift) and int(shift) == shift:
+            shift = int(shift)              # 1.0 is the integer meant
+        reason = check_value(_table()['shift'], shift)
+        if reason:
+            raise IlcConfigError(reason)
         for arr in (K, L, beta):
             arr.setflags(write=False)
         return cls(K=K, L=L, beta=beta, shift=int(shift))
