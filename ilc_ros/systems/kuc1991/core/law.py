@@ -29,7 +29,7 @@ def _table():
 
 
 def _vector(name, value, n):
-    """A gain vector of ``n`` joints, checked by its parameter-table row (the one range)."""
+    """Return a gain vector of ``n`` joints, checked by its parameter-table row (one range)."""
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
