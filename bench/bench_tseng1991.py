@@ -2,7 +2,7 @@
 
     nice -n 10 python bench/bench_tseng1991.py [--poses 20] [--seed 0]
         [--shapes vs_cube truncated_pyramid] [--calibration-trials 10] [--prior-seeds 5]
-        [--timing-rounds 5]
+        [--timing-rounds 5] [--ros-poses 10]
 
 Prints, per shape, the median and 95th percentile of the normal error (deg), the plane
 distance error (% of the true distance) and the depth error at each face's grid centroid (mm),
@@ -12,7 +12,10 @@ per route (vp, direct, refine, object) and condition (clean, image noise, grid-p
 errors (plane parallel to the plate against a known generic plane, 0.5 px grid noise), the
 measured feature-point prior against the true points and the hand-set prior (28), and the
 pipeline's time per 640x480 image (best of ``--timing-rounds``, with and without the lit
-background plane).
+background plane); then the ROS scenario in-process (``--ros-poses`` poses, two frames each:
+clean and 4 grey levels of noise): the scene and laser_grid nodes in lockstep against the same
+poses measured by the batch run (:func:`ilc_ros.systems.tseng1991.core.batch.run`), wall time
+per pose and the node's time per image, with every route and with the refine route only.
 """
 
 import argparse
@@ -51,6 +54,41 @@ def timing(rounds):
     return out
 
 
+def ros_timing(n_poses):
+    """Lockstep over DDS (in-process nodes) against the batch run: seconds and ms per image."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+        __file__))), 'test'))
+    from conftest import RosGraph
+    from rclpy.parameter import Parameter
+
+    from ilc_ros.systems.tseng1991 import SYSTEM
+    from ilc_ros.systems.tseng1991.core.batch import run
+    from ilc_ros.systems.tseng1991.nodes.laser_grid import Tseng1991LaserGridNode
+    from ilc_ros.systems.tseng1991.nodes.scene import Tseng1991SceneNode
+    out = {}
+    for all_routes in (True, False):
+        settings = SYSTEM.settings({'plant': {'n_trials': n_poses},
+                                    'controller': {'all_routes': all_routes}})
+        t0 = time.perf_counter()
+        batch = run(settings)
+        t_batch = time.perf_counter() - t0
+        ros = RosGraph()
+        try:
+            scene = ros.add(Tseng1991SceneNode(context=ros.context, parameter_overrides=[
+                Parameter('n_trials', value=n_poses), Parameter('exit_when_done', value=True)]))
+            grid = ros.add(Tseng1991LaserGridNode(context=ros.context, parameter_overrides=[
+                Parameter('all_routes', value=all_routes)]))
+            t0 = time.perf_counter()
+            ros.spin_until(lambda: scene.done, timeout=600)
+            t_ros = time.perf_counter() - t0
+            out[all_routes] = {'batch_s': t_batch, 'ros_s': t_ros, 'poses': len(batch),
+                               'complete': scene.n_complete, 'times': list(grid.times_ms),
+                               'cpu': list(grid.cpu_ms)}
+        finally:
+            ros.close()
+    return out
+
+
 def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
@@ -60,10 +98,11 @@ def main():
     parser.add_argument('--calibration-trials', type=int, default=10)
     parser.add_argument('--prior-seeds', type=int, default=5)
     parser.add_argument('--timing-rounds', type=int, default=5)
+    parser.add_argument('--ros-poses', type=int, default=10)
     args = parser.parse_args()
     from ilc_ros.systems.tseng1991.core import accuracy
     print(f'load average at start: {os.getloadavg()[0]:.2f} (2 cores)')
-    for shape in args.shapes:
+    for shape in args.shapes if args.poses > 0 else ():
         t0 = time.perf_counter()
         batch = accuracy.run_batch(n_poses=args.poses, seed=args.seed, shape=shape)
         summary = accuracy.summarize(batch)
@@ -100,6 +139,15 @@ def main():
             print(f'{what:<31}: {t["points"]:5d} grid points, grid {t["grid"] * 1e3:6.1f} ms, '
                   f'estimate {t["estimate"] * 1e3:6.1f} ms, total {t["total"] * 1e3:6.1f} ms '
                   f'(render {t["render"] * 1e3:.0f} ms)')
+    if args.ros_poses > 0:
+        print(f'\n== ROS scenario in-process, {args.ros_poses} poses x 2 frames (lockstep) ==')
+        for all_routes, r in ros_timing(args.ros_poses).items():
+            t, c = np.asarray(r['times']), np.asarray(r['cpu'])
+            what = 'every route' if all_routes else 'refine only'
+            print(f'{what:<12}: lockstep {r["ros_s"]:5.1f} s ({r["complete"]} poses complete), '
+                  f'batch {r["batch_s"]:5.1f} s ({r["poses"]} poses); node per image: wall '
+                  f'median {np.median(t):.0f} ms, p95 {np.percentile(t, 95):.0f} ms, CPU median '
+                  f'{np.median(c):.0f} ms, p95 {np.percentile(c, 95):.0f} ms over {t.size}')
     print(f'load average at end: {os.getloadavg()[0]:.2f}')
 
 

@@ -123,7 +123,9 @@ def test_short_experiment_in_process_and_over_dds(name, tmp_path, domain_id):
     from ilc_ros.cli.experiment import run_experiment
     system = get(name)
     os.environ['PYTHONPATH'] = str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', '')
-    overrides = {'plant': {'n_trials': 2}, 'controller': {'memory_path': str(tmp_path / 'm.npz')}}
+    overrides = {'plant': {'n_trials': 2}, 'controller': {}}
+    if any(s.name == 'memory_path' for s in system.node('controller').table):
+        overrides['controller']['memory_path'] = str(tmp_path / 'm.npz')
     batch = load(system.batch)(system.settings(overrides), iterations=2)
     assert [r['iteration'] for r in batch] == [1, 2]
     bag, status = run_experiment(system, str(ROOT / 'config' / system.config_file),

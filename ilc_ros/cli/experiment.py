@@ -272,7 +272,8 @@ def _main(argv):
     bag = args.bag or default_bag_path(system.name)
     if os.path.exists(bag) and (not os.path.isdir(bag) or os.listdir(bag)):
         raise UsageError(f'bag folder {bag} exists and is not empty')
-    overrides.setdefault('controller', {})['memory_path'] = os.path.join(bag, 'memory.npz')
+    if any(s.name == 'memory_path' for s in system.node('controller').table):
+        overrides.setdefault('controller', {})['memory_path'] = os.path.join(bag, 'memory.npz')
     settings = check_settings(system, file_params, overrides)
     n = settings[system.node('plant').executable]['n_trials']
     domain = choose_domain_id(args.domain_id)

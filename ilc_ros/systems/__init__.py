@@ -11,6 +11,8 @@ from ilc_ros.systems.base import load
 REGISTRY = {
     'kuc1991': 'ilc_ros.systems.kuc1991:SYSTEM',
     'jiang2002': 'ilc_ros.systems.jiang2002:SYSTEM',
+    'spacearm': 'ilc_ros.systems.spacearm:SYSTEM',
+    'tseng1991': 'ilc_ros.systems.tseng1991:SYSTEM',
 }
 
 #: The system ``ilc_experiment`` runs when none is named (the README's quickstart).

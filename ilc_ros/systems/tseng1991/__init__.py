@@ -1,1 +1,59 @@
-"""Tseng-Chen laser-grid vision system."""
+"""Tseng and Chen (1991): the laser-grid vision system, face orientation and depth per face.
+
+A collimated beam through a plate of equally spaced lines projects two orthogonal families of
+light sheets on a polyhedron; one camera image gives every lit face's plane (orientation from
+the grid lines, depth from the pitch). Over ROS the scene renders one random pose of the object
+per trial and the ``laser_grid`` node measures each image (it learns nothing: it has the
+controller role only so that the shared experiment starts it and waits for its answers).
+"""
+
+from ilc_ros.systems.base import NodeSpec, SystemSpec, TopicSpec
+
+_P = 'ilc_ros.systems.tseng1991'
+
+SYSTEM = SystemSpec(
+    name='tseng1991',
+    title='Tseng, Chen (1991): laser-grid vision system, plane of every lit face',
+    nodes=(
+        NodeSpec('plant', 'tseng1991_scene', f'{_P}.nodes.scene:main',
+                 f'{_P}.params:PLANT_PARAMS',
+                 description='renders one random pose of the object per trial under the grid '
+                 'projector (mono8 frames, camera info, ground truth)'),
+        NodeSpec('controller', 'tseng1991_laser_grid', f'{_P}.nodes.laser_grid:main',
+                 f'{_P}.params:CONTROLLER_PARAMS',
+                 description='not a controller: measures the plane of every lit face in each '
+                 'laser/image_raw frame (laser/faces, laser/markers)'),
+    ),
+    topics=(
+        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
+                  'sim time of every frame'),
+        TopicSpec('laser/camera_info', 'sensor_msgs/msg/CameraInfo', 'latched', 'plant',
+                  'the camera intrinsics (pinhole, no distortion)'),
+        TopicSpec('laser/image_raw', 'sensor_msgs/msg/Image', 'images', 'plant',
+                  'projector-lit mono8 frames, one per sample (t_f / dt + 1 per pose)'),
+        TopicSpec('laser/ground_truth', 'geometry_msgs/msg/PoseArray', 'stream', 'plant',
+                  'the eligible true faces of the frame: centroid of their lit grid points (m), '
+                  'z axis = outward normal'),
+        TopicSpec('laser/faces', 'geometry_msgs/msg/PoseArray', 'stream', 'controller',
+                  'the faces found in the frame (its header): centroid of the grid points on '
+                  'the estimated plane (m), z axis = normal towards the camera; empty: none'),
+        TopicSpec('laser/markers', 'visualization_msgs/msg/MarkerArray', 'stream',
+                  'controller', 'grid points on each estimated plane and its normal, for RViz'),
+        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
+                  "each pose's frame schedule: noise_sigma (grey levels) per frame"),
+        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'plant', 'tseng1991_scene/trial (with the pose and the ground truth) and '
+                  'tseng1991_scene/run'),
+        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'controller', 'tseng1991_laser_grid/image per frame (ERROR: no face, bad '
+                  'image) and tseng1991_laser_grid/iteration per pose (every route)'),
+        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
+                  'controller', 'the per-pose figures as plottable numbers'),
+    ),
+    sample_topic='laser/image_raw',
+    command_topic='laser/faces',
+    batch=f'{_P}.core.batch:run',
+    analysis=f'{_P}.analysis',
+    cli=f'{_P}.cli',
+    ros_batch_rtol=1e-9,     # the same image bytes, intrinsics and axes: float64 rounding only
+)

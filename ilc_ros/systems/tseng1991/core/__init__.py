@@ -21,6 +21,11 @@ Entry points::
     report = measure_report(image, camera, calibration, settings=None, shape=None, routes=None)
     batch = run_batch(settings=None, n_poses=20, seed=0, shape='vs_cube')
     prior = feature_point_prior(faces, marker_pixels, camera, (c_R_t, c_p_t))
+    image = render_laser_image(camera, (c_R_t, c_p_t), noise_sigma=0.0)
+    prior = measure_prior(image, marker_pixels, camera, (c_R_t, c_p_t))   # .as_params()
+
+The ROS scenario (one random pose per trial, its frames, the per-pose figures, geometric
+matching against the ground truth) is :mod:`.scenario`; its in-process run :mod:`.batch`.
 """
 
 from ilc_ros.systems.tseng1991.core.accuracy import run_batch, summarize
@@ -28,11 +33,13 @@ from ilc_ros.systems.tseng1991.core.calibration import calibrate_known_plane, ca
 from ilc_ros.systems.tseng1991.core.grid import extract_grid, GridNotFound
 from ilc_ros.systems.tseng1991.core.pipeline import (FaceEstimate, measure, measure_report,
                                                      MeasureReport, ROUTES)
-from ilc_ros.systems.tseng1991.core.prior import feature_point_prior, PointPrior
+from ilc_ros.systems.tseng1991.core.prior import (feature_point_prior, measure_prior, PointPrior,
+                                                  render_laser_image)
 from ilc_ros.systems.tseng1991.core.projector import GridProjector, ProjectorCalibration
 from ilc_ros.systems.tseng1991.core.settings import default_settings, merge_settings, SETTINGS
 
 __all__ = ['calibrate_known_plane', 'calibrate_parallel', 'default_settings', 'extract_grid',
            'FaceEstimate', 'feature_point_prior', 'GridNotFound', 'GridProjector',
-           'measure', 'measure_report', 'MeasureReport', 'merge_settings', 'PointPrior',
-           'ProjectorCalibration', 'ROUTES', 'run_batch', 'SETTINGS', 'summarize']
+           'measure', 'measure_prior', 'measure_report', 'MeasureReport', 'merge_settings',
+           'PointPrior', 'ProjectorCalibration', 'render_laser_image', 'ROUTES', 'run_batch',
+           'SETTINGS', 'summarize']

@@ -101,7 +101,38 @@ def face_errors(est, truth):
             'depth_mm': abs(c[2] - z_true) * 1e3}
 
 
-def _draw_pose(rng, shape, camera, projector, s, tries=60):
+def draw_pose(rng, shape, camera, projector, s, tries=60):
+    """Draw random poses until one shows an eligible face; render it.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the poses (:func:`.scene.random_pose`).
+    shape : Polyhedron
+        The object.
+    camera : PinholeCamera
+        The camera (every vertex must project inside the image, 2 px margin).
+    projector : GridProjector
+        The projector.
+    s : dict
+        Settings (:mod:`.settings`: ranges, renderer, eligibility).
+    tries : int
+        Draws before giving up.
+
+    Returns
+    -------
+    objects : list of PosedObject
+        The one posed object.
+    result : RenderResult
+        Its noise-free render.
+    eligible : dict
+        ``{face id: lit, visible grid points}`` (:func:`eligible_faces`), not empty.
+
+    Raises
+    ------
+    IlcValueError
+        No pose with an eligible face in ``tries`` draws.
+    """
     for _ in range(tries):
         R, p = random_pose(rng, shape, s['distance_range'], s['lateral_range'])
         obj = shape.posed(R, p)
@@ -158,7 +189,7 @@ def run_batch(settings=None, n_poses=20, seed=0, shape='vs_cube', conditions=Non
     rng = np.random.default_rng(seed)
     rows, extra, times = [], [], []
     for pose in range(int(n_poses)):
-        objects, clean, elig = _draw_pose(rng, poly, camera, projector, s)
+        objects, clean, elig = draw_pose(rng, poly, camera, projector, s)
         clean_grid = None
         for cname, (overrides, grid_sigma) in conditions.items():
             if overrides:

@@ -62,6 +62,10 @@ class PointPrior:
         return {'prior': tuple(tuple(float(v) for v in row) for row in self.points_t),
                 'box': float(self.delta)}
 
+    def as_params(self):
+        """Return ``{'prior': [9 values], 'box': delta}``: jiang2002 controller parameters."""
+        return {'prior': [float(v) for v in self.points_t.reshape(-1)], 'box': float(self.delta)}
+
 
 def _entry(x, normals, dists):
     """Entry parameter ``t`` and face index of the ray ``t x`` into the convex set of faces."""
@@ -190,3 +194,105 @@ def paper_prior():
     from ilc_ros.systems.jiang2002.core.law import VisualIlcConfig
     cfg = VisualIlcConfig()
     return np.array(cfg.prior, dtype=float), float(cfg.box)
+
+
+def render_laser_image(camera, tool_pose, points_t=None, settings=None, noise_sigma=0.0,
+                       rng=None):
+    """Render the laser-grid image of the visual servoing's cube held at ``tool_pose``.
+
+    The simulated laser shot a demonstration starts with: the cube whose corners hold the
+    feature points (:func:`.scene.vs_cube`), at the tool pose, under the default projector of
+    :mod:`.settings` (or ``settings``), with the background plane.
+
+    Parameters
+    ----------
+    camera : PinholeCamera
+        The static camera (e.g. the visual servoing's ``PinholeCamera.from_lens()``).
+    tool_pose : (array_like (3, 3), array_like (3,))
+        ``(c_R_t, c_p_t)`` (m), e.g. ``teacher_pose(0.0)``.
+    points_t : array_like, shape (3, 3), optional
+        The cube's true feature points in the tool frame (default: the visual servoing's).
+    settings : dict, optional
+        :mod:`.settings` (projector, renderer); ``noise_sigma`` is taken from the argument.
+    noise_sigma : float
+        Gaussian image noise (grey levels).
+    rng : numpy.random.Generator or int, optional
+        Needed when ``noise_sigma > 0``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W), uint8
+        The mono8 image.
+    """
+    from ilc_ros.systems.jiang2002.core.batch import TRUE_POINTS
+    from ilc_ros.systems.tseng1991.core.projector import GridProjector
+    from ilc_ros.systems.tseng1991.core.render import render
+    from ilc_ros.systems.tseng1991.core.scene import vs_cube
+    from ilc_ros.systems.tseng1991.core.settings import merge_settings
+    s = merge_settings(dict(settings or {}, noise_sigma=float(noise_sigma)))
+    R = as_rotation(tool_pose[0], 'tool rotation')
+    cube = vs_cube(TRUE_POINTS if points_t is None else points_t)
+    return render([cube.posed(R, np.asarray(tool_pose[1], dtype=float))], camera,
+                  GridProjector.from_settings(s), s, rng=rng).image
+
+
+def measure_prior(laser_image, marker_pixels, camera, tool_pose, calibration=None,
+                  settings=None, max_distance=0.3, **prior_options):
+    """Measure the cube in a laser-grid image and return the feature points' prior and box.
+
+    The faces are measured by the ``object`` route with a box model (the cube's faces share
+    one rotation); only the faces the box model accepted and whose centroid lies within
+    ``max_distance`` of the tool origin are used (the background plane, which the grid also
+    lights, is neither), then :func:`feature_point_prior`.
+
+    Parameters
+    ----------
+    laser_image : numpy.ndarray, shape (H, W), uint8
+        The projector-lit mono8 image at the demonstration's start (e.g.
+        :func:`render_laser_image`).
+    marker_pixels : array_like, shape (3, 2)
+        P1, P2, P3 in the same camera at the same instant (px): the demonstration's first
+        ``camera/features`` sample.
+    camera : PinholeCamera
+        The camera of both.
+    tool_pose : (array_like (3, 3), array_like (3,))
+        ``(c_R_t, c_p_t)``: the tool's pose in the camera frame (m) at that instant.
+    calibration : ProjectorCalibration, optional
+        The projector's calibrated axes and pitch (default: the default projector's exact
+        ones, as the laser_grid node's default parameters).
+    settings : dict, optional
+        :mod:`.settings` of the pipeline (``route`` is set to ``object``).
+    max_distance : float
+        Largest distance (m) of a face centroid from the tool origin.
+    **prior_options
+        ``pixel_sigma``, ``tool_sigma``, ``n_sigma``, ``min_delta`` of
+        :func:`feature_point_prior`.
+
+    Returns
+    -------
+    PointPrior
+        ``.as_params()`` gives ``{'prior': [9 values, m], 'box': Delta (m)}`` for the jiang2002
+        controller; ``.as_config()`` the same for ``VisualIlcConfig``.
+
+    Raises
+    ------
+    GridNotFound
+        No face in the image.
+    IlcValueError
+        No face of the cube near the tool, or a marker ray meets none of them.
+    """
+    from ilc_ros.systems.tseng1991.core.pipeline import measure
+    from ilc_ros.systems.tseng1991.core.projector import GridProjector
+    from ilc_ros.systems.tseng1991.core.scene import box
+    from ilc_ros.systems.tseng1991.core.settings import merge_settings
+    s = merge_settings(dict(settings or {}, route='object'))
+    if calibration is None:
+        calibration = GridProjector.from_settings(s).calibration()
+    p_t = np.asarray(tool_pose[1], dtype=float).reshape(-1)
+    faces = measure(laser_image, camera, calibration, s, shape=box((1.0, 1.0, 1.0)))
+    cube = [f for f in faces if f.object_face >= 0
+            and np.linalg.norm(f.centroid - p_t) <= max_distance]
+    if not cube:
+        raise IlcValueError(f'no face of the cube within {max_distance} m of the tool origin '
+                            f'among the {len(faces)} faces measured')
+    return feature_point_prior(cube, marker_pixels, camera, tool_pose, **prior_options)
