@@ -6,6 +6,14 @@ the order a lockstep ROS run calls them: reset, ``begin_trial``, then per sample
 ``finish_trial``. The payload is in the plant; the model-based controllers start from the
 nominal parameters (:meth:`~.model.SpaceArmParams.nominal`) and never see the true ones (only
 the diagnostics do: V and the parameter errors).
+
+Two entry points:
+
+* :func:`run` (the registry's batch run): from the parameter tables' settings, through the very
+  code the nodes run (:mod:`.session`); returns the figures the controller node publishes.
+  A lockstep ROS run equals it to rounding (``test/test_registry.py``).
+* :func:`run_batch`: the study form on a :class:`SpaceArmExperiment` (plant-side figures such
+  as the momentum drift; used by ``bench/bench_spacearm.py`` and the core tests).
 """
 
 from dataclasses import dataclass, field
@@ -14,11 +22,12 @@ import time
 
 import numpy as np
 
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.systems.kuc1991.core import memory as kuc_memory
 from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.kuc1991.core.metrics import record_metrics as kuc_record_metrics
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
+from ilc_ros.systems.spacearm.core import session as sess
 from ilc_ros.systems.spacearm.core.controllers import (
     AdaptiveGains, default_ilc_gains, LyapunovMonitor, SpaceArmAdaptiveController,
     SpaceArmIlcController)
@@ -275,3 +284,70 @@ def _open_memory(exp, path):
     model = SpaceArmControlModel(params, exp.formulation)
     return adaptive_memory.AdaptiveMemory.empty(
         reference, model, parameters_of(params.nominal(), model.layout), exp.controller)
+
+
+def run(settings, iterations=None, progress=None):
+    """Run the system in-process with ``settings`` exactly as the nodes run them.
+
+    ``settings`` is ``{executable: {param: value}}``
+    (:meth:`ilc_ros.systems.base.SystemSpec.settings`). The plant is built by
+    :func:`~.session.make_plant`, the controller by :class:`~.session.ControllerSession`,
+    sample by sample in the lockstep order of the nodes (the effort a sample reports is the
+    torque applied over the sample before). A trial whose law raises (a runaway adaptation) is
+    stopped as the node stops it: zero torque for the rest of the trial, not learned from, no
+    figures. The memory starts empty and stays in RAM (``memory_path`` is the node's file; the
+    batch run neither reads nor writes it, so it can run beside a ROS run of the same settings).
+
+    Returns
+    -------
+    list of dict
+        The iteration figures the controller node publishes, one per learned trial, with
+        ``iteration``.
+    """
+    from ilc_ros.systems.spacearm.core.settings import (CONTROLLER_PARAMS, PLANT_PARAMS,
+                                                        validate)
+
+    plant_v, ctrl_v = settings['spacearm_plant'], settings['spacearm_controller']
+    reasons = validate(plant_v, PLANT_PARAMS) + validate(ctrl_v, CONTROLLER_PARAMS)
+    if plant_v['n_links'] != ctrl_v['n_links']:
+        reasons.append(f'n_links differs: plant {plant_v["n_links"]}, controller '
+                       f'{ctrl_v["n_links"]}')
+    if reasons:
+        raise IlcConfigError('; '.join(reasons))
+    plant, reference = sess.make_plant(plant_v)
+    truth = sess.true_system(plant_v) if ctrl_v['monitor'] else None
+    session = sess.ControllerSession(ctrl_v, truth=truth)
+    memory = session.new_memory(reference)
+    ctrl = session.make_controller(reference, memory)
+    n_trials = iterations if iterations is not None else (plant_v['n_trials'] or 1)
+    last = reference.n_samples - 1
+    zero = np.zeros(plant.n_links + 3)
+    results = []
+    for trial in range(1, int(n_trials) + 1):
+        plant.reset(reference.q[0, 3:], reference.dq[0, 3:])
+        ctrl.begin_trial()
+        stopped = False
+        for k in range(last + 1):
+            q_meas, dq_meas = plant.measurement()
+            reported = plant.effort.copy()
+            vb = plant.v[:3].copy() if session.measured_base else None
+            effort = zero
+            if not stopped:
+                try:
+                    effort = session.command(k, q_meas, dq_meas, reported, base_velocity=vb)
+                except IlcValueError:
+                    stopped = True
+                    ctrl.abort_trial()
+                    effort = zero
+            if k < last:
+                plant.step(effort)
+        if stopped:
+            continue
+        record = ctrl.close_trial()
+        figures = session.learn(record, memory, update=bool(ctrl_v['learning_enabled']),
+                                keep_last=int(ctrl_v['memory_keep_trials']))
+        figures['iteration'] = record.iteration
+        results.append(figures)
+        if progress is not None:
+            progress(trial, figures)
+    return results

@@ -12,11 +12,12 @@ Per-joint lists accept one value (used for every joint) or one per joint.
 
 import inspect
 
-from ilc_ros.core.params import check_value, ParamSpec, trial_params
+from ilc_ros.core.params import check_value, controller_params, ParamSpec, trial_params
 from ilc_ros.systems.kuc1991.core.law import KucGains
+from ilc_ros.systems.spacearm.core import session
 from ilc_ros.systems.spacearm.core.batch import CONTROLLERS, SpaceArmExperiment
 from ilc_ros.systems.spacearm.core.controllers import (
-    AdaptiveGains, ARM_KD_FIRST, ATTITUDE_KD, default_arm_kd, ESTIMATE_LIMIT, GAMMA, LAMBDA,
+    ARM_KD_FIRST, ATTITUDE_KD, default_arm_kd, ESTIMATE_LIMIT, GAMMA, LAMBDA,
     PUMA_K, PUMA_L)
 from ilc_ros.systems.spacearm.core.model import MAX_LINKS, SpaceArmParams
 from ilc_ros.systems.spacearm.core.reduced import FORMULATIONS, GROUPS
@@ -55,7 +56,7 @@ PLANT_PARAMS = (
               low=1, high=10000),
     ParamSpec('payload_mass', float(_EXP.payload_mass),
               'Payload (kg) held at the arm tip; the controllers do not know it.', low=0.0,
-              high=1000.0),
+              high=1000.0, read_only=True),
     ParamSpec('reach', float(_DEFAULT['reach']), 'Arm reach (m), split equally over the links.',
               read_only=True, low=0.0, open_low=True, high=100.0),
     ParamSpec('arm_mass', float(_DEFAULT['arm_mass']), 'Arm mass (kg), split equally.',
@@ -108,18 +109,22 @@ CONTROLLER_PARAMS = (
     ParamSpec('learning_enabled', bool(_EXP.learning),
               'Carry what a trial learned (estimates or H) into the next.'),
     ParamSpec('monitor', bool(_EXP.monitor),
-              'Report the Lyapunov function V per sample (simulation diagnostic: needs the true '
-              'parameters).'),
-    ParamSpec('memory_path', '', 'Memory file (.npz); empty: keep the memory in RAM only.'),
-    ParamSpec('memory_mode', 'auto',
-              'auto: resume from memory_path if it exists; resume: it must exist; new: it must '
-              'not exist.', choices=('auto', 'resume', 'new'), read_only=True),
+              'Report the Lyapunov function V per sample, the parameter error and the model '
+              'torque error (simulation diagnostics: they need the true parameters, which the '
+              'node reads from the spacearm_plant parameters; never used by the law).',
+              read_only=True),
+    ParamSpec('reach', float(_DEFAULT['reach']),
+              "Arm reach (m) of the controller's model: the geometry is known, so the plant's.",
+              read_only=True, low=0.0, open_low=True, high=100.0),
+    ParamSpec('arm_mass', float(_DEFAULT['arm_mass']),
+              "Arm mass (kg) the controller's prior derives from: 10 % lighter, no payload, "
+              'base inertia 10 % high, base centre of mass at the frame origin '
+              '(SpaceArmParams.nominal).', read_only=True, low=0.0, open_low=True, high=10000.0),
     ParamSpec('memory_keep_trials', 0,
               'Keep per-trial arrays of only the last N trials in the memory (0: all).',
               low=0, high=1000000),
-    ParamSpec('pending_timeout', 5.0,
-              "Seconds (wall) a sample waits for its trial's reference or status.",
-              low=0.0, open_low=True, high=3600.0),
+    *controller_params('Memory file (.npz): the parameter estimates (adaptive, computed_torque) '
+                       'or H (ilc); empty: keep the memory in RAM only.'),
 )
 
 
@@ -162,15 +167,10 @@ def experiment_from_values(plant_values=None, controller_values=None, n_iteratio
     c = defaults(CONTROLLER_PARAMS)
     c.update(controller_values or {})
     n = int(p['n_links'])
-    adaptive = AdaptiveGains.create(Lambda=c['Lambda'], KD=[c['KD_attitude']] * 3 + (
-        list(c['KD_arm']) * n if len(c['KD_arm']) == 1 else list(c['KD_arm'])),
-        gamma=c['gamma'], adapt=c['controller'] == 'adaptive',
-        estimate_limit=c['estimate_limit'], n_links=n)
-    ilc = KucGains.create(K=c['K'], L=c['L'], beta=c['beta'], shift=c['shift'], n=n + 3)
-    params = SpaceArmParams.default(
-        n, reach=p['reach'], arm_mass=p['arm_mass'], payload_mass=p['payload_mass'],
-        arm_torque_limit=p['arm_torque_limit'], wheel_torque_limit=p['wheel_torque_limit'],
-        wheel_speed_limit=p['wheel_speed_limit'])
+    c['n_links'] = n
+    adaptive = session.adaptive_gains(c)
+    ilc = session.ilc_gains(c)
+    params = session.true_system(p)
     return SpaceArmExperiment(
         controller=c['controller'], formulation=c['formulation'], n_links=n,
         trajectory=p['trajectory'], t_f=float(p['t_f']), dt=float(p['dt']),
