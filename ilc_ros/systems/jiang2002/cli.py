@@ -8,6 +8,9 @@ def add_arguments(parser):
     parser.add_argument('--demonstration', metavar='BAG',
                         help='the taught trajectory: a bag recorded by ilc_teach (default: the '
                         "built-in teacher's demonstration)")
+    parser.add_argument('--prior', choices=('paper', 'laser'), default='paper',
+                        help="the feature points' prior: paper (28), or laser: measured by the "
+                        'laser grid and stored in the demonstration bag (ilc_teach --laser-prior)')
     parser.add_argument('--box', type=float, metavar='DELTA',
                         help='prior box Delta (m); 0.05 by default, 0.2 for Fig. 5')
     parser.add_argument('--seed', type=int, help='seed of the initial errors')
@@ -26,6 +29,8 @@ def overrides(args):
         plant['demonstration_bag'] = os.path.abspath(args.demonstration)
     if args.seed is not None:
         plant['seed'] = args.seed
+    if args.prior == 'laser':
+        ctrl.update(laser_prior(args.demonstration))
     if args.box is not None:
         ctrl['box'] = args.box
     if args.robust:
@@ -33,6 +38,23 @@ def overrides(args):
     if args.random_prior:
         ctrl.update(random_prior=True, prior_seed=args.seed if args.seed is not None else 0)
     return {'plant': plant, 'controller': ctrl}
+
+
+def laser_prior(bag):
+    """Return the ``prior`` and ``box`` that ``ilc_teach --laser-prior`` stored in a bag."""
+    import json
+    from ilc_ros.bag import open_bag
+    from ilc_ros.cli.common import UsageError
+    if not bag:
+        raise UsageError('--prior laser needs --demonstration BAG (from ilc_teach --laser-prior)')
+    text = open_bag(bag).custom_data.get('teach.laser_prior')
+    if not text:
+        raise UsageError(f'{bag} holds no laser prior; record it with ilc_teach --laser-prior')
+    try:
+        values = json.loads(text)
+        return {'prior': [float(v) for v in values['prior']], 'box': float(values['box'])}
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f'{bag}: unreadable laser prior ({exc})') from None
 
 
 def progress_text(values):

@@ -2,14 +2,19 @@
 
     python -m ilc_ros.systems.jiang2002.study baselines [--seeds 5] [--trials 60] [--out DIR]
     python -m ilc_ros.systems.jiang2002.study fig5 [--seeds 20] [--trials 20] [--out DIR]
+    python -m ilc_ros.systems.jiang2002.study prior [--seeds 5] [--trials 20] [--out DIR]
 
 ``baselines``: the paper's law, the drift-free variant (``--robust``), true depths (ideal J), no
 learning and the quadratic deadzone, each over ``--seeds`` seeds of the initial errors: mean
 and range of the rms image error for t >= 1 s at trials 1, 5, 10, 20, 60. ``fig5``: the less
 prior knowledge case (box 0.2, initial estimates drawn inside it), the paper's law and the
 variant: per seed, the trials the singularity monitor stopped, when, the smallest |det J-hat|.
-Every run is an ``ilc_experiment jiang2002`` run (its own bag under ``--out``); every number
-printed is recomputed from the bags by the system's analysis.
+``prior``: per seed a demonstration recorded with ``ilc_teach --laser-prior`` (image noise 3
+grey levels, seeded), then the paper's law with the paper's prior (28), with the laser prior,
+and the less-prior-knowledge case (box 0.2, estimates drawn inside it): the laser prior's error
+against the true points, trial 1, the floor, the monitor's stops. Every run is an
+``ilc_experiment jiang2002`` run (its own bag under ``--out``); every number printed is
+recomputed from the bags by the system's analysis.
 """
 
 import argparse
@@ -47,10 +52,13 @@ def run_case(out, tag, plant, ctrl, domain, config):
 
 
 def _stats(values):
+    """Mean [min-max] of the finite values; says how many when some runs have none."""
+    values = list(values)
     v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
     if not len(v):
         return '-'
-    return f'{v.mean():.3g} [{v.min():.2g}-{v.max():.2g}]'
+    text = f'{v.mean():.3g} [{v.min():.2g}-{v.max():.2g}]'
+    return text if len(v) == len(values) else f'{text} ({len(v)} of {len(values)} runs)'
 
 
 def baselines(args, domain, config):
@@ -108,6 +116,49 @@ def fig5(args, domain, config):
               f'{"not" if safe else "SOMETIMES"} learned from\n')
 
 
+def prior_table(args, domain, config):
+    """Print the laser-prior table."""
+    import json
+    from ilc_ros.bag import open_bag
+    from ilc_ros.systems.jiang2002.cli import laser_prior
+    from ilc_ros.systems.jiang2002.teach import record
+    cases = (('paper prior (28), box 0.05', lambda bag: {}),
+             ('laser prior', laser_prior),
+             ('box 0.2, estimates drawn inside it', None))
+    rows = {name: [] for name, _ in cases}
+    prior_err = []
+    for seed in range(args.seeds):
+        demo = os.path.join(args.out, f'teach_seed{seed}')
+        if not os.path.exists(os.path.join(demo, 'metadata.yaml')):
+            record(demo, noise=3.0, seed=seed, laser=True)
+        prior_err.append(json.loads(open_bag(demo).custom_data['teach.laser_prior']))
+        plant = {'n_trials': args.trials, 'seed': seed, 'max_consecutive_aborts': 0,
+                 'demonstration_bag': os.path.abspath(demo)}
+        for case, (name, ctrl_of) in enumerate(cases):
+            ctrl = ctrl_of(demo) if ctrl_of else {'box': 0.2, 'random_prior': True,
+                                                  'prior_seed': seed}
+            tag = f'prior_case{case}_seed{seed}'
+            _, claims = run_case(args.out, tag, plant, ctrl, domain, config)
+            rows[name].append(claims)
+            print(f'  seed {seed}, {name}: trial 1 {claims["rms_px_after"][0]:.3g} px, '
+                  f'last {claims["last"]:.3g} px, monitor stops {len(claims["monitor_stops"])}',
+                  flush=True)
+    err = np.array([p['error_mm'] for p in prior_err])
+    print(f'\nlaser prior over {args.seeds} seeds: error against the true points (mm) per point '
+          f'mean {np.round(err.mean(0), 3).tolist()}, max {err.max():.3f}; box '
+          f'{1000 * np.mean([p["box"] for p in prior_err]):.1f} mm')
+    print(f'| prior | trial 1 (px) | trial {min(10, args.trials)} (px) | trial {args.trials} (px) '
+          '| runs with monitor stops |')
+    print('|---|---|---|---|---|')
+    at = min(10, args.trials)
+    for name, claims in rows.items():
+        first = [c['rms_px_after'][0] for c in claims]
+        mid = [dict(zip(c['iterations'], c['rms_px_after'])).get(at, np.nan) for c in claims]
+        hits = sum(bool(c['monitor_stops']) for c in claims)
+        print(f'| {name} | {_stats(first)} | {_stats(mid)} | '
+              f'{_stats([c["last"] for c in claims])} | {hits} of {len(claims)} |')
+
+
 def main(argv=None):
     """Console entry point."""
     from ilc_ros.cli.common import choose_domain_id, find_params_file, main_wrapper
@@ -115,17 +166,17 @@ def main(argv=None):
     def run(argv):
         parser = argparse.ArgumentParser(prog='ilc_visual_study',
                                          description=__doc__.splitlines()[0])
-        parser.add_argument('table', choices=('baselines', 'fig5'))
+        parser.add_argument('table', choices=('baselines', 'fig5', 'prior'))
         parser.add_argument('--seeds', type=int, default=None)
         parser.add_argument('--trials', type=int, default=None)
         parser.add_argument('--out', default=os.path.join('bags', 'jiang2002_study'))
         parser.add_argument('--domain-id', type=int)
         args = parser.parse_args(argv)
-        args.seeds = args.seeds or (5 if args.table == 'baselines' else 20)
+        args.seeds = args.seeds or (20 if args.table == 'fig5' else 5)
         args.trials = args.trials or (60 if args.table == 'baselines' else 20)
         os.makedirs(args.out, exist_ok=True)
         config = find_params_file('jiang2002.yaml')
-        (baselines if args.table == 'baselines' else fig5)(
+        {'baselines': baselines, 'fig5': fig5, 'prior': prior_table}[args.table](
             args, choose_domain_id(args.domain_id), config)
         return 0
     return main_wrapper('ilc_visual_study', run, argv)
