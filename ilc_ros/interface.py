@@ -17,7 +17,9 @@ rclpy's time source listens there):
     ``layout.dim[i].label`` names ``data[i]`` (see :func:`flatten`).
 
 Every ``KeyValue.value`` of these statuses is JSON (numbers, strings, lists): read it with
-:func:`decode_value` (or any JSON parser). Keys are documented in the README per system.
+:func:`decode_value` (or any JSON parser). Keys are documented in the README per system. The
+``hardware_id`` of every status is the system's name; the nodes, the recorder and the analysis
+ignore statuses of other systems.
 """
 
 import json

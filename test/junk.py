@@ -8,7 +8,8 @@ real plant or controller could have sent:
   grid, on the grid but with NaN, with unknown joint names, with the wrong lengths;
 * commands stamped for samples that do not exist (off the grid, far future), finite or NaN;
 * references that are malformed (one point) or of another trajectory (other joint values);
-* trial statuses of trials that do not exist, or with values that are not JSON.
+* trial statuses of trials that do not exist, or with values that are not JSON, and the run
+  status of another system.
 
 Run it as a process: ``python test/junk.py --rate 500`` (on the experiment's ROS_DOMAIN_ID).
 """
@@ -94,7 +95,11 @@ def make_node(context=None, rate=500.0, seed=0, namespace=''):
                                  values=[KeyValue(key='start_ns', value=str(10**5 * NS + i))]),
                 DiagnosticStatus(level=DiagnosticStatus.ERROR, name='x/trial',
                                  message='aborted: junk',
-                                 values=[KeyValue(key='start_ns', value='[not json')])]
+                                 values=[KeyValue(key='start_ns', value='[not json')]),
+                # Another system's run ending on the same domain.
+                DiagnosticStatus(level=DiagnosticStatus.OK, name='jiang2002_plant/run',
+                                 message='done', hardware_id='jiang2002',
+                                 values=[KeyValue(key='complete', value='1')])]
             pub_status.publish(arr)
         node.junk_count += 1
 

@@ -224,6 +224,8 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
             refs.setdefault(start, (dt, list(msg.joint_names), positions, velocities))
             continue
         for status in msg.status:
+            if system and status.hardware_id != system:
+                continue        # another system's report (a stray publisher): not this run's
             kind = interface.status_kind(status.name)
             values = {kv.key: interface.decode_value(kv.value) for kv in status.values}
             start = values.get('start_ns')

@@ -118,7 +118,8 @@ class TrialRecorderNode(Node):
         from rclpy.serialization import deserialize_message
         msg = deserialize_message(data, DiagnosticArray)
         for status in msg.status:
-            if interface.status_kind(status.name) == interface.ITERATION:
+            if status.hardware_id == self.system.name and \
+                    interface.status_kind(status.name) == interface.ITERATION:
                 self.n_iterations += 1
                 if self.on_metrics is not None:
                     self.on_metrics(conv.parse_values(status))
@@ -128,6 +129,8 @@ class TrialRecorderNode(Node):
         from rclpy.serialization import deserialize_message
         msg = deserialize_message(data, DiagnosticArray)
         for status in msg.status:
+            if status.hardware_id != self.system.name:
+                continue            # another system's (or a stray) verdict: recorded, not used
             kind = interface.status_kind(status.name)
             if kind == interface.RUN:
                 self.run_status = dict(conv.parse_values(status), message=status.message)

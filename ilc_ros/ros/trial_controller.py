@@ -321,8 +321,8 @@ class TrialControllerNode(Node):
                 continue
             values = conv.parse_values(status)
             start = values.get('start_ns')
-            if not isinstance(start, int) or isinstance(start, bool) \
-                    or not self._known_start(start):
+            if status.hardware_id != self.SYSTEM.name or not isinstance(start, int) \
+                    or isinstance(start, bool) or not self._known_start(start):
                 self.stats['ignored_statuses'] += 1
                 self.get_logger().warning(
                     f'ignored trial status {status.name!r} for start {start!r}: no such trial '

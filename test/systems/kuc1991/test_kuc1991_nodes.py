@@ -363,7 +363,7 @@ def test_reset_while_awaiting_status_is_not_undone(ros, tmp_path):
     fut = cli.call_async(Trigger.Request())
     assert ros.spin_until(fut.done, timeout=5) and fut.result().success
     probe.pub_status.publish(conv.diagnostic_msg(start, [
-        (0, 'kuc1991_plant/trial', 'complete', 'test', {'start_ns': start})]))
+        (0, 'kuc1991_plant/trial', 'complete', 'kuc1991', {'start_ns': start})]))
     ros.spin_for(0.3)
     assert ctrl.stats['learned'] == 0
     assert ctrl.ctrl.iteration == 1 and not ctrl.ctrl.H.any()
