@@ -158,12 +158,13 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
                 node_command(node, params_file, per_exe.get(node.executable, {}), namespace),
                 env=env, stdout=logs[node.executable], stderr=subprocess.STDOUT)
             if node.role == 'controller':
-                # The recorder must have matched the controller's publishers before the first
-                # sample, or the first commands (volatile) never reach the bag.
+                # The recorder must have matched the controller's publishers (DDS-level, not
+                # only seen them in the graph) before the first sample, or the first commands
+                # (volatile) and figures never reach the bag.
                 t_wait = time.monotonic() + 60.0
                 while time.monotonic() < t_wait and procs[node.executable].poll() is None and (
-                        recorder.count_publishers(command_topic) < 1
-                        or recorder.count_publishers('ilc/metrics') < 1):
+                        recorder.matched(command_topic) < 1
+                        or recorder.matched('ilc/metrics') < 1):
                     executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)

@@ -69,14 +69,15 @@ class TrialRecorderNode(Node):
         self.on_status = None            # optional hook(status) for every trial status
         self.n_iterations = 0            # iteration reports recorded
         self.resolved = {}               # declared name -> resolved topic name
+        self.subscriptions_by_topic = {}  # declared name -> its raw subscription
         for spec in self.system.topics:
             name = self.resolve_topic_name(spec.name)
             self.resolved[spec.name] = name
             if not spec.optional:
                 self._add(spec, name)
-            self.create_subscription(message_class(spec.msgtype), spec.name,
-                                     self._callback(spec, name), qos.subscriber(spec.qos),
-                                     raw=True)
+            self.subscriptions_by_topic[spec.name] = self.create_subscription(
+                message_class(spec.msgtype), spec.name, self._callback(spec, name),
+                qos.subscriber(spec.qos), raw=True)
         self._nodes = {n.executable: n for n in self.system.nodes}
         self._settings_pending = {n.executable for n in self.system.nodes if n.in_experiment}
         self._settings_clients = {
@@ -172,6 +173,10 @@ class TrialRecorderNode(Node):
         settings = {name: parameter_value_to_python(v) for name, v in zip(names, values)}
         self.writer.set_custom_data(f'{exe}.parameters', json.dumps(settings))
         self._settings_pending.discard(exe)
+
+    def matched(self, name):
+        """Number of publishers DDS has matched to the recording of declared topic ``name``."""
+        return self.subscriptions_by_topic[name].get_publisher_count()
 
     @property
     def settings_recorded(self):

@@ -158,6 +158,18 @@ class TrialPlantNode(Node):
         self.dt_ns = conv.seconds_to_ns(p['dt'])
 
     # ---------------------------------------------------------------- trial flow
+    def _matched(self):
+        """Whether DDS has matched every reader the graph knows of the reference, status, state.
+
+        The graph (count_subscribers) can know a reader before DDS has matched it; a per-trial
+        message published in between would reach it only as the latest of a depth-1 history.
+        """
+        state = self.resolve_topic_name(self.STATE_TOPIC)
+        pubs = [self.pub_ref, self.pub_status] + [p for p in self.publishers
+                                                   if p.topic_name == state]
+        return all(p.get_subscription_count() >= self.count_subscribers(p.topic_name)
+                   for p in pubs)
+
     def _ready_to_start(self):
         want = self._config['min_subscribers']
         have = self.count_subscribers(self.STATE_TOPIC)
@@ -165,7 +177,8 @@ class TrialPlantNode(Node):
         # short grace lets the other nodes match each other before the first sample.
         if have >= want and (want == 0 or (
                 self.count_publishers(self.COMMAND_TOPIC) > 0
-                and self.count_subscribers(self.COMMAND_TOPIC) >= want)):
+                and self.count_subscribers(self.COMMAND_TOPIC) >= want
+                and self._matched())):
             now = time.monotonic()
             if self._ready_since is None:
                 self._ready_since = now

@@ -4,7 +4,8 @@
     python -m ilc_ros.systems.jiang2002.study fig5 [--seeds 20] [--trials 20] [--out DIR]
     python -m ilc_ros.systems.jiang2002.study prior [--seeds 5] [--trials 20] [--out DIR]
 
-``baselines``: the paper's law, the drift-free variant (``--robust``), true depths (ideal J), no
+``baselines``: the paper's law, the paper's law started from the taught velocity
+(``feedforward: reference``), the drift-free variant (``--robust``), true depths (ideal J), no
 learning and the quadratic deadzone, each over ``--seeds`` seeds of the initial errors: mean
 and range of the rms image error for t >= 1 s at trials 1, 5, 10, 20, 60. ``fig5``: the less
 prior knowledge case (box 0.2, initial estimates drawn inside it), the paper's law and the
@@ -25,6 +26,7 @@ import numpy as np
 VARIANT = {'feedforward': 'reference', 'learning_shift': 1, 'delta_smooth': 1e-5}
 CASES = {
     'paper': {},
+    'paper + feedforward': {'feedforward': 'reference'},
     'variant': VARIANT,
     'true depths': {'jacobian': 'true'},
     'no learning': {'learning_enabled': False},
