@@ -175,7 +175,7 @@ class TrialRecorderNode(Node):
         self._settings_pending.discard(exe)
 
     def matched(self, name):
-        """Number of publishers DDS has matched to the recording of declared topic ``name``."""
+        """Return how many publishers DDS has matched to the recording of topic ``name``."""
         return self.subscriptions_by_topic[name].get_publisher_count()
 
     @property

@@ -165,8 +165,8 @@ class TrialPlantNode(Node):
         message published in between would reach it only as the latest of a depth-1 history.
         """
         state = self.resolve_topic_name(self.STATE_TOPIC)
-        pubs = [self.pub_ref, self.pub_status] + [p for p in self.publishers
-                                                   if p.topic_name == state]
+        pubs = [self.pub_ref, self.pub_status]
+        pubs += [p for p in self.publishers if p.topic_name == state]
         return all(p.get_subscription_count() >= self.count_subscribers(p.topic_name)
                    for p in pubs)
 
