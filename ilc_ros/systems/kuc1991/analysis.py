@@ -3,7 +3,9 @@
 Everything is recomputed from the bag alone: the reference (ilc/reference), the measured
 samples (joint_states), the commands (joint_commands), the plant's verdict on each trial
 (ilc/trial_status) and the gains each trial ran with (ilc/metrics). The feedback torque is
-``T_e = K e + L de`` with the trial's gains, the feedforward ``H = T - T_e``.
+``T_e = K e + L de`` with the trial's gains, the feedforward ``H = T - T_e`` (whatever the
+learning law). The law and its parameters come from the recorded controller settings
+(``law``: kuc, norm_optimal or pd_q; bags recorded before the laws existed are kuc).
 ``ilc_analyze BAG`` runs it (it reads the system from the bag's metadata).
 """
 
@@ -62,6 +64,21 @@ class BagAnalysis:
     custom_data: dict
     joint_names: list
     truncated: bool = False
+
+    def law(self):
+        """Return the learning law and its parameters, from the recorded controller settings."""
+        import json
+        try:
+            values = json.loads(self.custom_data.get(
+                f'{SYSTEM.node("controller").executable}.parameters', '{}'))
+        except ValueError:
+            values = {}
+        law = values.get('law', 'kuc') if isinstance(values, dict) else 'kuc'
+        keys = {'kuc': ('beta', 'shift'),
+                'norm_optimal': ('model_error', 'noilc_q_e', 'noilc_q_de', 'noilc_r'),
+                'pd_q': ('pdq_kp', 'pdq_kd', 'shift', 'pdq_cutoff', 'pdq_order',
+                         'model_error')}.get(law, ())
+        return {'law': law, **{k: values[k] for k in keys if k in values}}
 
     def completed(self):
         """Trials the controller learned from (complete, with an iteration number)."""
@@ -214,10 +231,12 @@ def paper_claims(analysis, payload_trial=None, settle=10):
       ``settle`` iterations (rule used here: every rms error below 10% of its jump); also the
       first iteration at which every rms error is again below 1% of iteration 1.
     """
-    out = {}
+    out = {'law': analysis.law()}
     if not analysis.completed():
-        return out
+        return {}
     it, e = analysis.series('rms_e')
+    _, peak = analysis.series('peak_torque')
+    _, sat = analysis.series('saturated_samples')
     _, de = analysis.series('rms_de')
     _, h2 = analysis.series('sum_H2')
     _, te2 = analysis.series('sum_Te2')
@@ -239,6 +258,11 @@ def paper_claims(analysis, payload_trial=None, settle=10):
     before = it < payload_trial if payload_trial else np.ones(len(it), bool)
     hits = it[below & before]
     out['first_iteration_below_1pct'] = int(hits[0]) if len(hits) else None
+    out['peak_torque_before'] = peak[before].max(axis=0) if before.any() else None
+    out['saturated_before'] = sat[before].sum(axis=0) if before.any() else None
+    if (~before).any():
+        out['peak_torque_after'] = peak[~before].max(axis=0)
+        out['saturated_after'] = sat[~before].sum(axis=0)
     if payload_trial and payload_trial in by_it and payload_trial - 1 in by_it:
         k0, k1 = by_it[payload_trial - 1], by_it[payload_trial]
         out['payload_trial'] = payload_trial
@@ -350,6 +374,10 @@ def format_claims(c):
     """Format the paper's claims, measured."""
     pct = lambda a: '[' + ', '.join(f'{100 * x:.2f}%' for x in a) + ']'  # noqa: E731
     lines = []
+    law = c.get('law')
+    if law:
+        rest = ', '.join(f'{k} {v}' for k, v in law.items() if k != 'law')
+        lines.append(f'learning law: {law["law"]}' + (f' ({rest})' if rest else ''))
     if 'ratio_e_30' in c:
         lines.append(f'after 30 iterations: rms e = {pct(c["ratio_e_30"])}, rms de = '
                      f'{pct(c["ratio_de_30"])} of iteration 1 -> paper claim (< 1%) '
@@ -371,6 +399,15 @@ def format_claims(c):
         back = c.get('first_iteration_below_1pct_with_payload')
         line += ('; every rms error < 1% of iteration 1 again at iteration '
                  + (str(back) if back else 'never (in this run)'))
+        lines.append(line)
+    torque = lambda a: '[' + ', '.join(f'{x:.1f}' for x in a) + ']'  # noqa: E731
+    count = lambda a: '[' + ', '.join(f'{int(x)}' for x in a) + ']'  # noqa: E731
+    if c.get('peak_torque_before') is not None:
+        line = (f'peak |T| (N m) {torque(c["peak_torque_before"])}, samples over the torque limit '
+                f'{count(c["saturated_before"])} (all trials before the payload)')
+        if c.get('peak_torque_after') is not None:
+            line += (f'; with the payload {torque(c["peak_torque_after"])}, '
+                     f'{count(c["saturated_after"])}')
         lines.append(line)
     return '\n'.join(lines)
 

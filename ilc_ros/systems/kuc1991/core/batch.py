@@ -11,6 +11,7 @@ from ilc_ros.core.models.manipulator import (ManipulatorPlant, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
 from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
+from ilc_ros.systems.kuc1991.core.laws import law_figures, LawSettings
 from ilc_ros.systems.kuc1991.core.metrics import record_metrics
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
 
@@ -29,6 +30,7 @@ class KucExperiment:
     disturbance: object = None       # callable T_a(t) or None
     n_iterations: int = 80
     learning: bool = True
+    law: LawSettings = LawSettings()   # the paper's law by default
 
     def reference(self):
         """Return the sampled desired trajectory."""
@@ -53,7 +55,7 @@ class KucExperiment:
                    payload=PayloadSchedule(plant['payload_mass'], plant['payload_first_trial']),
                    disturbance=None if dist.is_zero else dist,
                    n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
-                   learning=ctrl['learning_enabled'])
+                   learning=ctrl['learning_enabled'], law=LawSettings.from_params(ctrl, n))
 
 
 def make_plant(exp, trial=1):
@@ -81,7 +83,8 @@ def run_batch(exp, progress=None):
     ``progress(iteration, metrics)`` is called after every trial when given.
     """
     ref = exp.reference()
-    controller = KucLearningController(ref, exp.gains)
+    law = exp.law.build(ref, exp.gains)
+    controller = KucLearningController(ref, exp.gains, law=law)
     plant = make_plant(exp, 1)
     results = []
     for trial in range(1, exp.n_iterations + 1):
@@ -89,6 +92,8 @@ def run_batch(exp, progress=None):
         record = run_trial(plant, controller, learn=exp.learning)
         metrics = record_metrics(record, PUMA560_KUC.torque_limits)
         metrics['iteration'] = record.iteration
+        if exp.learning:
+            metrics.update(law_figures(law))
         results.append(metrics)
         if progress is not None:
             progress(trial, metrics)

@@ -136,9 +136,12 @@ class KucLearningController:
         Learned feedforward to start from (default 0, as H^1 = 0 in the paper).
     iteration : int
         Number of the next trial (1-based).
+    law : FeedforwardLaw, optional
+        Another update law (:mod:`ilc_ros.core.ilc.laws`: ``law.update(H, record)``) in place
+        of the paper's; None (default) is :func:`kuc_update`.
     """
 
-    def __init__(self, reference, gains, H=None, iteration=1):
+    def __init__(self, reference, gains, H=None, iteration=1, law=None):
         self.reference = reference
         shape = (reference.n_samples, reference.n_joints)
         if H is None:
@@ -151,6 +154,7 @@ class KucLearningController:
         self.H = H
         self.iteration = int(iteration)
         self.gains = gains
+        self.law = law
         self._pending_gains = None
         self._shape1 = (reference.n_joints,)
         self._q = np.zeros(shape)       # measured positions of the running trial (rad)
@@ -258,10 +262,16 @@ class KucLearningController:
     def learn(self, record, update=True):
         """Apply the update law for a closed trial (``update=False``: count it, keep H).
 
-        The update uses the beta and shift the trial ran with (``record.gains``), even if new
-        gains were set since.
+        The paper's update uses the beta and shift the trial ran with (``record.gains``), even
+        if new gains were set since; another law (:attr:`law`) gets the record as it is.
         """
-        if update:
+        if update and self.law is not None:
+            H = np.asarray(self.law.update(record.H, record), dtype=float)
+            if H.shape != record.H.shape or not np.all(np.isfinite(H)):
+                raise IlcValueError(f'the {self.law.name} law returned a feedforward of shape '
+                                    f'{H.shape} or with NaN/Inf; H is kept')
+            self.H = H
+        elif update:
             g = record.gains or self.gains
             self.H = kuc_update(record.H, record.Te, g.beta, g.shift)
         self.iteration = record.iteration + 1
