@@ -89,7 +89,8 @@ def timed_trials(context, executor, nodes, config, trials, env):
     executor.add_node(node)
     procs = [subprocess.Popen([sys.executable, '-m', module_of(n), '--ros-args',
                                '--params-file', config] + extra, env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL,
+                              stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a'))
              for n, extra in nodes]
     try:
         end = time.monotonic() + 60 + 30 * trials

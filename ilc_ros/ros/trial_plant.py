@@ -313,10 +313,15 @@ class TrialPlantNode(Node):
         self.k = None
         self._run_finished = True
         if self._config['exit_when_done']:
-            # Let the subscribers (a recorder) acknowledge the last verdict before exiting.
-            from rclpy.duration import Duration
-            self.pub_status.wait_for_all_acked(Duration(seconds=2.0))
-            self.done = True
+            # Linger a moment (spinning) and let the subscribers (a recorder) acknowledge the
+            # last verdict before exiting.
+            self._exit_timer = steady_timer(self, 0.5, self._exit_after_ack)
+
+    def _exit_after_ack(self):
+        from rclpy.duration import Duration
+        self._exit_timer.cancel()
+        self.pub_status.wait_for_all_acked(Duration(seconds=2.0))
+        self.done = True
 
     # ---------------------------------------------------------------- callbacks
     def _watchdog(self):
