@@ -176,3 +176,15 @@ def test_pip_extras_match_requirements_txt():
     for req in runtime + tests:
         name = req.split('[')[0].split('<')[0].lower().replace('_', '-')
         assert name in {n.replace('_', '-') for n in locked}, f'{req} is not pinned'
+
+
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_launch_file_launches_the_system(name):
+    """launch/<system>.launch.py describes that system through the shared launch helper."""
+    import ast
+    tree = ast.parse((ROOT / 'launch' / f'{name}.launch.py').read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and getattr(n.func, 'id', '') == 'system_launch_description']
+    assert [ast.literal_eval(c.args[0]) for c in calls] == [name]
+    import ilc_ros.ros.launching as launching    # importable without launch installed
+    assert callable(launching.system_launch_description)

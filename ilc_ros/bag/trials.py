@@ -175,6 +175,27 @@ def _sample_stamps(reader, topic):
     return np.sort(np.asarray(stamps, dtype=np.int64))
 
 
+def joint_state_parser(names, fields):
+    """Return a parser for :meth:`BagTrials.samples` of sensor_msgs/JointState messages.
+
+    A message is accepted when it names exactly ``names`` (in any order, each once) and every
+    field of ``fields`` has one finite value per name; the values come back in ``names``' order.
+    """
+    def parse(msg):
+        msg_names = list(msg.name)
+        if sorted(msg_names) != sorted(names) or len(set(msg_names)) != len(names):
+            return None
+        idx = [msg_names.index(n) for n in names]
+        out = []
+        for f in fields:
+            values = list(getattr(msg, f))
+            if len(values) != len(names) or not finite(values):
+                return None
+            out.append(np.asarray(values, dtype=float)[idx])
+        return stamp_ns(msg.header.stamp), out
+    return parse
+
+
 def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=None):
     """Read the trials of a bag (BagError when it is unusable or holds no trial).
 

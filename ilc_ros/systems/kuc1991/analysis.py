@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import finite, load_trials, stamp_ns
+from ilc_ros.bag.trials import joint_state_parser, load_trials
 from ilc_ros.core.errors import BagError
 from ilc_ros.core.models.puma560 import PUMA560_KUC
 from ilc_ros.systems.kuc1991 import SYSTEM
@@ -91,23 +91,6 @@ class BagAnalysis:
                 np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
 
 
-def _joint_sample(names, fields):
-    """Return a parser for :meth:`BagTrials.samples`: JointStates with ``names``, finite."""
-    def parse(msg):
-        msg_names = list(msg.name)
-        if set(msg_names) != set(names) or len(msg_names) != len(names):
-            return None
-        idx = [msg_names.index(n) for n in names]
-        out = []
-        for f in fields:
-            values = list(getattr(msg, f))
-            if len(values) != len(names) or not finite(values):
-                return None
-            out.append(np.asarray(values, dtype=float)[idx])
-        return stamp_ns(msg.header.stamp), out
-    return parse
-
-
 def load_bag(path, allow_truncated=False):
     """Read a bag and rebuild every trial; raises :class:`BagError` on unusable input.
 
@@ -135,12 +118,12 @@ def load_bag(path, allow_truncated=False):
             payload_mass=_number(tr.status_values.get('payload_mass'))))
     by_index = {t.index: t for t in trials}
     for tr, k, (q, dq) in bag.samples(SYSTEM.sample_topic,
-                                      _joint_sample(names, ('position', 'velocity'))):
+                                      joint_state_parser(names, ('position', 'velocity'))):
         by_index[tr.index].q[k] = q
         by_index[tr.index].dq[k] = dq
-    for tr, k, (eff,) in bag.samples(SYSTEM.sample_topic, _joint_sample(names, ('effort',))):
+    for tr, k, (eff,) in bag.samples(SYSTEM.sample_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].applied[k] = eff
-    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, _joint_sample(names, ('effort',))):
+    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].T[k] = eff
     last_gains = _gains_of(bag.settings(SYSTEM.node('controller').executable))
     for raw, tr in zip(bag.trials, trials):

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import finite, load_trials, stamp_ns
+from ilc_ros.bag.trials import finite, joint_state_parser, load_trials, stamp_ns
 from ilc_ros.core.errors import BagError, IlcError
 from ilc_ros.core.trajectory import Reference
 from ilc_ros.systems.spacearm import SYSTEM
@@ -105,22 +105,6 @@ class SpaceArmBag:
                 np.array([np.asarray(getattr(t, source)[name], dtype=float) for t in done]))
 
 
-def _joint_parser(names, fields):
-    def parse(msg):
-        msg_names = list(msg.name)
-        if sorted(msg_names) != sorted(names) or len(set(msg_names)) != len(names):
-            return None
-        idx = [msg_names.index(n) for n in names]
-        out = []
-        for f in fields:
-            values = list(getattr(msg, f))
-            if len(values) != len(names) or not finite(values):
-                return None
-            out.append(np.asarray(values, dtype=float)[idx])
-        return stamp_ns(msg.header.stamp), out
-    return parse
-
-
 def _imu(msg):
     o, w = msg.orientation, msg.angular_velocity
     quat, rate = [o.x, o.y, o.z, o.w], [w.x, w.y, w.z]
@@ -165,12 +149,12 @@ def load_bag(path, allow_truncated=False):
             reported=tr.figures, stop=tr.stop))
     by_index = {t.index: t for t in trials}
     for tr, k, (pos, vel, eff) in bag.samples(
-            SYSTEM.sample_topic, _joint_parser(names, ('position', 'velocity', 'effort'))):
+            SYSTEM.sample_topic, joint_state_parser(names, ('position', 'velocity', 'effort'))):
         s = by_index[tr.index].signals
         s.arm_q[k], s.wheel_rate[k], s.reported[k] = pos[:n], vel[n:], eff
     for tr, k, (quat, _) in bag.samples('base/imu', _imu):
         by_index[tr.index].signals.quaternion[k] = quat
-    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, _joint_parser(names, ('effort',))):
+    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].signals.commanded[k] = eff
     for tr, k, pos in bag.samples('base/odom', _odom):
         by_index[tr.index].base_position[k] = pos
