@@ -21,6 +21,7 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
 from ilc_ros.core.params import check_value
+from ilc_ros.core.trial import TrialBookkeeping
 
 
 def _table():
@@ -120,7 +121,7 @@ class TrialRecord:
     gains: KucGains = None   # the gains the trial ran with (and that learn() uses)
 
 
-class KucLearningController:
+class KucLearningController(TrialBookkeeping):
     """Sample-by-sample Kuc-Nam-Lee controller with its per-trial buffers.
 
     Drive it with :meth:`begin_trial`, then :meth:`command` for k = 0..N in order, then
@@ -162,37 +163,12 @@ class KucLearningController:
         self._next_k = None        # None: no trial running
         self.missing_samples = 0   # samples skipped in the running trial (allow_gap)
 
-    @property
-    def in_trial(self):
-        """Whether a trial is running."""
-        return self._next_k is not None
-
-    @property
-    def next_sample(self):
-        """Index of the sample the running trial expects next (None outside a trial)."""
-        return self._next_k
-
-    @property
-    def trial_ended(self):
-        """Whether the last sample N of the running trial has been commanded."""
-        return self._next_k == self.reference.n_samples
-
-    @property
-    def trial_complete(self):
-        """Whether every sample 0..N of the running trial has been commanded, with no gap."""
-        return self._next_k == self.reference.n_samples and not self.missing_samples
-
     def set_gains(self, gains):
         """Schedule new gains for the next trial boundary."""
         if self.in_trial:
             self._pending_gains = gains
         else:
             self.gains = gains
-
-    @property
-    def gains_pending(self):
-        """Whether new gains wait for the next trial boundary."""
-        return self._pending_gains is not None
 
     def begin_trial(self):
         """Start a trial: swap in pending gains, clear the buffers."""
@@ -216,12 +192,7 @@ class KucLearningController:
         samples are counted in :attr:`missing_samples`, and the trial can no longer be learned
         from; an earlier or repeated sample is always refused.
         """
-        if k != self._next_k:
-            if self._next_k is None:
-                raise IlcValueError('no trial is running')
-            if not (allow_gap and self._next_k < k < self.reference.n_samples):
-                raise IlcValueError(f'sample {k} out of order: expected sample '
-                                    f'{self._next_k}')
+        self._check_order(k, allow_gap)
         try:
             bad_shape = q.shape != self._shape1 or dq.shape != self._shape1
         except AttributeError:      # not an ndarray
@@ -234,9 +205,7 @@ class KucLearningController:
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
         self._q[k] = q
         self._dq[k] = dq
-        if k != self._next_k:
-            self.missing_samples += k - self._next_k
-        self._next_k = k + 1
+        self._advance(k)
         return T
 
     def close_trial(self):

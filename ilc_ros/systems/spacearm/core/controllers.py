@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
+from ilc_ros.core.trial import TrialBookkeeping
 from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
 from ilc_ros.systems.spacearm.core.reduced import GROUPS
 
@@ -181,7 +182,7 @@ class LyapunovMonitor:
         return 0.5 * float(s_x @ mass @ s_x) + 0.5 * float(tilde @ (self._inv * tilde))
 
 
-class _TrialBuffers:
+class _TrialBuffers(TrialBookkeeping):
     """Sample bookkeeping shared by the controllers (order, gaps, completeness)."""
 
     def _init_protocol(self, reference, iteration):
@@ -190,43 +191,6 @@ class _TrialBuffers:
         self._next_k = None
         self.missing_samples = 0
         self._pending_gains = None
-
-    @property
-    def in_trial(self):
-        """Whether a trial is running."""
-        return self._next_k is not None
-
-    @property
-    def next_sample(self):
-        """Index of the sample the running trial expects next (None outside a trial)."""
-        return self._next_k
-
-    @property
-    def trial_ended(self):
-        """Whether the last sample N of the running trial has been commanded."""
-        return self._next_k == self.reference.n_samples
-
-    @property
-    def trial_complete(self):
-        """Whether every sample 0..N of the running trial has been commanded, with no gap."""
-        return self._next_k == self.reference.n_samples and not self.missing_samples
-
-    @property
-    def gains_pending(self):
-        """Whether new gains wait for the next trial boundary."""
-        return self._pending_gains is not None
-
-    def _check_order(self, k, allow_gap):
-        if k != self._next_k:
-            if self._next_k is None:
-                raise IlcValueError('no trial is running')
-            if not (allow_gap and self._next_k < k < self.reference.n_samples):
-                raise IlcValueError(f'sample {k} out of order: expected sample {self._next_k}')
-
-    def _advance(self, k):
-        if k != self._next_k:
-            self.missing_samples += k - self._next_k
-        self._next_k = k + 1
 
 
 def _check_measurement(k, q, dq):
