@@ -322,7 +322,8 @@ def plot(analysis, path, title=None):
     _, e = analysis.series('rms_e')
     _, de = analysis.series('rms_de')
     ax = fig.add_subplot(grid[3, 0])
-    h2 = np.where(h2 > 0, h2, np.nan)      # H^1 = 0 has no place on a log axis
+    # H^1 = 0 (bar rounding: T - T_e from the bag) has no place on a log axis
+    h2 = np.where(h2 > 1e-9 * np.nanmax(h2), h2, np.nan)
     for j in range(n):
         ax.semilogy(it, h2[:, j], color=colors[j], lw=1.5, label=f'sum H^2, {names[j]}')
         ax.semilogy(it, te2[:, j], color=colors[j], lw=1.2, ls='--',
