@@ -9,7 +9,7 @@ Both are measured in the same run, on the same domain, with the same executor ki
   (``array.array`` for the float sequences), so the ratio shows what ilc_ros adds;
 - lockstep: plant_sim and ilc_controller as separate processes (the paper's experiment, 6 s
   trials of 1201 samples): samples per second, from the wall time between trial ends.
-Prints both rates and their ratio (target >= 0.7).
+Prints both rates and their ratio (target: median >= 0.9 over >= 5 rounds).
 """
 
 import argparse
@@ -126,8 +126,8 @@ def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--trials', type=int, default=4, help='timed trials per round')
-    parser.add_argument('--rounds', type=int, default=3,
-                        help='alternating baseline/lockstep measurements (medians reported)')
+    parser.add_argument('--rounds', type=int, default=5,
+                        help='alternating baseline/lockstep measurements (min/median/max reported)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
     parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
     args = parser.parse_args()
@@ -160,8 +160,8 @@ def main():
           f'({1e3 / base:.3f} ms each) {[round(b) for b in bases]}')
     print(f'lockstep kuc1991_plant <-> controller:        {rate:8.0f} samples/s '
           f'({1e3 / rate:.3f} ms each) {[round(r) for r in rates]}')
-    print(f'ratio lockstep / ping-pong: median {float(np.median(ratios)):.2f} '
-          f'{[round(x, 2) for x in ratios]} (target >= 0.7)')
+    print(f'ratio lockstep / ping-pong: min {min(ratios):.2f}, median {float(np.median(ratios)):.2f}, '
+          f'max {max(ratios):.2f} {[round(x, 2) for x in ratios]} (target: median >= 0.9)')
     return 0
 
 

@@ -7,8 +7,10 @@ A kuc1991 grid of --configs values of beta, each --iterations trials of the full
 Measured in the same run: the serial loop (one process, one configuration after the other),
 the same configurations on a plain pool of --num-cpus processes (concurrent.futures: what the
 machine gives without Ray), then through :func:`ilc_ros.cli.sweep.run_sweep` on a fresh local
-Ray runtime: the start-up of the runtime, the sweep itself, and the ratios serial / sweep with
-and without the start-up. The load average of the machine is printed (the 2 cores are shared).
+Ray runtime: the start-up of the runtime, the sweep with one configuration per task
+(``--stack 1``) and with its default stacking (the configurations spread over the CPUs, run
+together per task by the stacked batch run), and the ratios serial / sweep with and without
+the start-up. The load average of the machine is printed (the 2 cores are shared).
 """
 
 import argparse
@@ -58,26 +60,31 @@ def main():
     t0 = time.perf_counter()
     sweep.start_ray(num_cpus=args.num_cpus)
     t_start = time.perf_counter() - t0
+    sweeps = {}
     try:
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            result = sweep.run_sweep(system, configs, out, progress=False)
-            t_sweep = time.perf_counter() - t0
+        for label, stack in (('one configuration per task', 1), ('stacked (default)', None)):
+            with tempfile.TemporaryDirectory() as out:
+                t0 = time.perf_counter()
+                result = sweep.run_sweep(system, configs, out, progress=False, stack=stack)
+                sweeps[label] = (time.perf_counter() - t0, result)
     finally:
         ray.shutdown()
-    same = all(np.array_equal(np.asarray(r['rms_e']), np.asarray(s['rms_e']))
-               for rec, ser in zip(result['records'], serial)
-               for r, s in zip(rec['rows'], ser))
-    busy = sum(r['seconds'] for r in result['records'])
     print(f'serial loop: {t_serial:.2f} s ({t_serial / len(configs):.2f} s per configuration)')
     busy_pool = sum(r['seconds'] for r in pooled)
     print(f'plain process pool ({args.num_cpus} processes, warmed up): {t_pool:.2f} s, '
           f'speed-up {t_serial / t_pool:.2f}x; its tasks took {busy_pool:.2f} s of worker time')
-    print(f'Ray sweep on {args.num_cpus} CPUs: {t_sweep:.2f} s (+ {t_start:.2f} s runtime '
-          f'start-up); the tasks themselves took {busy:.2f} s of worker time')
-    print(f'speed-up serial / sweep: {t_serial / t_sweep:.2f}x without the start-up, '
-          f'{t_serial / (t_sweep + t_start):.2f}x with it (target >= 1.7x); rows identical to '
-          f'the serial run: {same}; load average after {os.getloadavg()[0]:.2f}')
+    print(f'Ray runtime start-up: {t_start:.2f} s')
+    for label, (t_sweep, result) in sweeps.items():
+        same = all(r == s for rec, ser in zip(result['records'], serial)
+                   for r, s in zip(rec['rows'], sweep.plain(ser)))
+        busy = sum(r['seconds'] for r in result['records'])
+        stacked = sorted({r.get('stacked', 1) for r in result['records']})
+        print(f'Ray sweep on {args.num_cpus} CPUs, {label} (stacks of {stacked}): '
+              f'{t_sweep:.2f} s, {busy:.2f} s of worker time; speed-up serial / sweep '
+              f'{t_serial / t_sweep:.2f}x without the start-up, '
+              f'{t_serial / (t_sweep + t_start):.2f}x with it (target >= 1.7x); rows identical '
+              f'to the serial run: {same}')
+    print(f'load average after {os.getloadavg()[0]:.2f}')
     return 0
 
 

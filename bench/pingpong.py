@@ -4,6 +4,7 @@ import array
 import sys
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ilc_ros.ros import qos
@@ -30,8 +31,8 @@ def main():
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass     # SIGINT, or SIGTERM from bench_lockstep.py: rclpy shuts the context down
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -2,11 +2,14 @@
 
     ilc_sweep SYSTEM --grid NAME=V1,V2,... [--grid ...] [--seeds N] [--iterations N] --out DIR
 
-Each configuration (one value per grid parameter, and a seed) is one Ray task that runs the
-system's batch run (``SystemSpec.batch``: the same core objects the ROS nodes run) with the
-parameter tables' defaults, the parameter file, ``--set`` and the grid values applied. A local
-Ray runtime is started by default (bound to 127.0.0.1, no dashboard; nothing to start
-beforehand); ``--address`` uses an existing cluster (whose nodes have ilc_ros installed).
+Each configuration (one value per grid parameter, and a seed) runs the system's batch run
+(``SystemSpec.batch``: the same core objects the ROS nodes run) with the parameter tables'
+defaults, the parameter file, ``--set`` and the grid values applied. A Ray task runs one
+configuration, or several at once where the system can stack them (``SystemSpec.batch_many``,
+kuc1991: one numpy expression per RK4 stage for all of them, each result bit for bit the serial
+one; ``--stack``). A local Ray runtime is started by default (bound to 127.0.0.1, no dashboard;
+nothing to start beforehand); ``--address`` uses an existing cluster (whose nodes have ilc_ros
+installed).
 
 Results: ``DIR/configs/<key>.json`` per finished configuration (written atomically as it
 finishes), ``DIR/results.csv`` (one row per configuration and iteration, every figure of the
@@ -185,6 +188,37 @@ def run_configuration(batch, settings, iterations):
                 'seconds': time.perf_counter() - t0}
 
 
+def run_chunk(batch, batch_many, settings_list, iterations):
+    """Run several configurations in this process; one outcome dict each (never raises).
+
+    With ``batch_many`` (the system's stacked run) they run together, else (or if the stacked
+    run fails: then each failure is its own configuration's row) one by one. Each outcome says
+    how many configurations ran together (``stacked``; its ``seconds`` are its share).
+    """
+    if batch_many and len(settings_list) > 1:
+        t0 = time.perf_counter()
+        try:
+            results = load(batch_many)(settings_list, iterations=iterations)
+        except RUN_ERRORS:
+            pass
+        else:
+            seconds = (time.perf_counter() - t0) / len(settings_list)
+            return [{'status': 'ok', 'rows': plain(rows), 'seconds': seconds,
+                     'stacked': len(settings_list)} for rows in results]
+    return [dict(run_configuration(batch, s, iterations), stacked=1) for s in settings_list]
+
+
+def chunks(todo, size):
+    """Split ``todo`` into runs of at most ``size`` configurations of one iteration count."""
+    out = []
+    for c in todo:
+        if out and len(out[-1]) < size and out[-1][0]['iterations'] == c['iterations']:
+            out[-1].append(c)
+        else:
+            out.append([c])
+    return out
+
+
 def start_ray(address=None, num_cpus=None):
     """Connect to Ray: a new local runtime on 127.0.0.1 (default) or the cluster at ``address``.
 
@@ -238,7 +272,7 @@ def finished(out_dir):
 
 
 def run_sweep(system, configs, out_dir, address=None, num_cpus=None, progress=True,
-              retry_failed=False, batch=None, out=print):
+              retry_failed=False, batch=None, out=print, stack=None):
     """Run the configurations not yet in ``out_dir`` on Ray; write every result.
 
     Parameters
@@ -258,7 +292,12 @@ def run_sweep(system, configs, out_dir, address=None, num_cpus=None, progress=Tr
     retry_failed : bool
         Run the configurations that failed in an earlier sweep again.
     batch : str, optional
-        ``'module:function'`` to run instead of the system's batch run (tests).
+        ``'module:function'`` to run instead of the system's batch run (tests); then one
+        configuration runs at a time.
+    stack : int, optional
+        Configurations per Ray task, run together by the system's stacked batch run
+        (``SystemSpec.batch_many``); default: the configurations spread evenly over the CPUs,
+        at most 16 per task; 1: one at a time.
     out : callable
         Where the messages go (``print``).
 
@@ -269,6 +308,7 @@ def run_sweep(system, configs, out_dir, address=None, num_cpus=None, progress=Tr
     """
     import ray
     os.makedirs(os.path.join(out_dir, 'configs'), exist_ok=True)
+    batch_many = None if batch else system.batch_many
     batch = batch or system.batch
     done = finished(out_dir)
     todo = [c for c in configs if c['key'] not in done
@@ -282,8 +322,13 @@ def run_sweep(system, configs, out_dir, address=None, num_cpus=None, progress=Tr
     t0 = time.perf_counter()
     try:
         if todo:
-            remote = ray.remote(num_cpus=1, max_retries=0)(run_configuration)
-            pending = {remote.remote(batch, c['settings'], c['iterations']): c for c in todo}
+            if stack is None:
+                cpus = max(1, int(ray.cluster_resources().get('CPU', 1)))
+                stack = min(16, -(-len(todo) // cpus)) if batch_many else 1
+            remote = ray.remote(num_cpus=1, max_retries=0)(run_chunk)
+            pending = {remote.remote(batch, batch_many, [c['settings'] for c in chunk],
+                                     chunk[0]['iterations']): chunk
+                       for chunk in chunks(todo, max(1, int(stack)))}
             if progress:
                 from tqdm import tqdm
                 bar = tqdm(total=len(configs), initial=reused, unit='config',
@@ -291,22 +336,23 @@ def run_sweep(system, configs, out_dir, address=None, num_cpus=None, progress=Tr
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
-                    config = pending.pop(ref)
+                    chunk = pending.pop(ref)
                     try:
-                        outcome = ray.get(ref)
+                        outcomes = ray.get(ref)
                     except ray.exceptions.RayError as exc:      # the worker died
-                        outcome = {'status': 'error', 'error': f'{type(exc).__name__}: {exc}',
-                                   'seconds': float('nan')}
-                    record = {k: config[k] for k in ('key', 'index', 'grid', 'seed',
-                                                     'iterations')}
-                    record['overrides'] = config['settings']
-                    record.update(outcome)
-                    _write_json(os.path.join(out_dir, 'configs', f'{config["key"]}.json'),
-                                record)
-                    done[config['key']] = record
+                        outcomes = [{'status': 'error', 'error': f'{type(exc).__name__}: {exc}',
+                                     'seconds': float('nan')}] * len(chunk)
+                    for config, outcome in zip(chunk, outcomes):
+                        record = {k: config[k] for k in ('key', 'index', 'grid', 'seed',
+                                                         'iterations')}
+                        record['overrides'] = config['settings']
+                        record.update(outcome)
+                        _write_json(os.path.join(out_dir, 'configs', f'{config["key"]}.json'),
+                                    record)
+                        done[config['key']] = record
                     if bar is not None:
-                        bar.update(1)
-                        last = outcome.get('error') or f'{outcome["seconds"]:.1f} s'
+                        bar.update(len(chunk))
+                        last = outcome.get('error') or f'{outcome["seconds"]:.1f} s each'
                         bar.set_postfix_str(f'{config["grid"]} seed {config["seed"]}: '
                                             f'{outcome["status"]} ({last})'[:80])
     finally:
@@ -346,12 +392,13 @@ def _cell(value):
 def write_csv(records, path):
     """One row per configuration and iteration (a failed configuration: one row, its error)."""
     grid_names = list(dict.fromkeys(k for r in records for k in r['grid']))
-    head = ['config', 'index', *grid_names, 'seed', 'status', 'error', 'seconds', 'iteration']
+    head = ['config', 'index', *grid_names, 'seed', 'status', 'error', 'seconds', 'stacked',
+            'iteration']
     figure_cols, rows = [], []
     for r in sorted(records, key=lambda r: r['index']):
         base = {'config': r['key'], 'index': r['index'], 'seed': r['seed'],
                 'status': r['status'], 'error': r.get('error', ''),
-                'seconds': r.get('seconds'), **r['grid']}
+                'seconds': r.get('seconds'), 'stacked': r.get('stacked', 1), **r['grid']}
         if r['status'] != 'ok' or not r.get('rows'):
             rows.append(base)
             continue
@@ -462,6 +509,10 @@ def build_parser():
                    'ray://host:10001 or auto); default: a local runtime on 127.0.0.1')
     p.add_argument('--num-cpus', type=int, metavar='N',
                    help='CPUs of the local Ray runtime (default: all)')
+    p.add_argument('--stack', type=int, metavar='N',
+                   help='configurations per Ray task, run together where the system can stack '
+                   'them (kuc1991); default: spread evenly over the CPUs, at most 16; 1: one at '
+                   'a time')
     p.add_argument('--retry-failed', action='store_true',
                    help='run the failed configurations of an earlier sweep again')
     p.add_argument('--summary', default='rms_e', metavar='FIGURE',
@@ -479,6 +530,8 @@ def _main(argv):
     args = build_parser().parse_args(rest)
     if args.seeds < 1:
         raise UsageError(f'--seeds must be >= 1; got {args.seeds}')
+    if args.stack is not None and args.stack < 1:
+        raise UsageError(f'--stack must be >= 1; got {args.stack}')
     params_file = args.params or find_params_file(system.config_file)
     file_params = read_params_file(params_file)
     known = {n.executable for n in system.nodes}
@@ -505,7 +558,7 @@ def _main(argv):
           f'iterations on {where}; results in {args.out}', flush=True)
     result = run_sweep(system, configs, args.out, address=args.address,
                        num_cpus=args.num_cpus, progress=not args.no_progress,
-                       retry_failed=args.retry_failed)
+                       retry_failed=args.retry_failed, stack=args.stack)
     print(f'ilc_sweep: {result["computed"]} computed ({result["seconds"]:.1f} s), '
           f'{result["reused"]} reused, {result["failed"]} failed; table '
           f'{os.path.join(args.out, "results.csv")}')

@@ -109,6 +109,10 @@ class SystemSpec:
     batch : str
         ``'module:function'`` of ``run(settings, iterations, progress=None) -> list of dict``,
         the in-process run of the same core objects (per-iteration figures).
+    batch_many : str or None
+        ``'module:function'`` of ``run_many(settings_list, iterations) -> list of lists``: several
+        configurations run at once, each result equal to what ``batch`` gives for it (the
+        sweep uses it; None: the system runs one configuration at a time).
     analysis : str
         Module with ``load(bag, allow_truncated=False)``, ``table(data)``, ``claims(data)``,
         ``format_claims(claims)``, ``figure(data, path)`` and ``write_csv(data, path)``.
@@ -131,6 +135,7 @@ class SystemSpec:
     batch: str
     analysis: str
     cli: str
+    batch_many: str = None
     extra_tools: dict = field(default_factory=dict)
     ros_batch_rtol: float = 1e-9
 

@@ -126,6 +126,35 @@ def test_rows_equal_the_serial_run_failures_are_rows_and_it_resumes(tmp_path, ra
     assert any('1 of 2 configurations already' in line for line in lines)
 
 
+def test_stacked_tasks_give_the_serial_rows_and_a_failure_stays_its_own_row(tmp_path,
+                                                                           ray_runtime):
+    """Three configurations per task (SystemSpec.batch_many): rows bit for bit the serial ones.
+
+    A task whose stack holds a failing configuration falls back to one at a time, so the good
+    configurations of it still give their rows and the bad one is one row with its error.
+    """
+    grid = sweep.parse_grid(SYSTEM, ['beta=0.3,0.9,1.2', 'plant.payload_mass=0,5'])
+    configs = sweep.configurations(SYSTEM, {'kuc1991_plant': {'payload_first_trial': 2}},
+                                   grid, 1, 2)
+    result = sweep.run_sweep(SYSTEM, configs, str(tmp_path / 'a'), progress=False,
+                             out=print, stack=3)
+    assert (result['computed'], result['failed']) == (6, 0)
+    assert [r['stacked'] for r in result['records']] == [3] * 6
+    for config, record in zip(configs, result['records']):
+        serial = sweep.plain(load(SYSTEM.batch)(config['settings'], iterations=2))
+        assert record['rows'] == serial
+    grid = sweep.parse_grid(SYSTEM, ['plant.dt=0.005,0.007,0.004'])
+    configs = sweep.configurations(SYSTEM, {}, grid, 1, 2)
+    result = sweep.run_sweep(SYSTEM, configs, str(tmp_path / 'b'), progress=False,
+                             out=print, stack=3)
+    assert [r['status'] for r in result['records']] == ['ok', 'error', 'ok']
+    assert [r['stacked'] for r in result['records']] == [1] * 3
+    assert 'whole number of samples' in result['records'][1]['error']
+    for config, record in zip(configs[::2], result['records'][::2]):
+        assert record['rows'] == sweep.plain(load(SYSTEM.batch)(config['settings'],
+                                                                iterations=2))
+
+
 def test_no_ray_process_is_left_behind(ray_runtime):
     """After ray.shutdown() every process the runtime started is gone (within 15 s)."""
     import ray

@@ -166,3 +166,108 @@ class ManipulatorPlant:
         q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
         v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
         return q_next, v_next
+
+
+class ManipulatorStack:
+    """Several :class:`ManipulatorPlant` stepped together, one numpy expression per RK4 stage.
+
+    For many configurations of one experiment (a sweep, a seed study) the per-sample Python cost
+    of the RK4 arithmetic is paid once for the stack, not once per plant; only the ABA calls
+    remain per plant. Each plant keeps its own model, limits and disturbance, and every step
+    does exactly the element-wise operations of :meth:`ManipulatorPlant.step`, so a stacked run
+    equals the plants run one by one bit for bit (a test checks it).
+
+    Parameters
+    ----------
+    plants : sequence of ManipulatorPlant
+        Plants with one joint count, ``dt`` and ``substeps``.
+    """
+
+    def __init__(self, plants):
+        self.plants = list(plants)
+        if not self.plants:
+            raise IlcValueError('a plant stack needs at least one plant')
+        first = self.plants[0]
+        for p in self.plants[1:]:
+            if (p.model.nv, p.dt, p.substeps) != (first.model.nv, first.dt, first.substeps):
+                raise IlcValueError('stacked plants must share the joint count, dt and substeps')
+        self.dt, self.substeps, self._h = first.dt, first.substeps, first._h
+        self.torque_limits = np.array([p.torque_limits for p in self.plants])
+        self._neg_limits = -self.torque_limits
+        shape = self.torque_limits.shape
+        self.q = np.zeros(shape)
+        self.dq = np.zeros(shape)
+        self.t = 0.0
+        self._a = [np.zeros(shape) for _ in range(4)]
+
+    def __len__(self):
+        return len(self.plants)
+
+    def reset(self, q0, dq0):
+        """Put every arm at its row of ``(q0, dq0)`` (shape (m, n), or (n,) for all)."""
+        shape = self.torque_limits.shape
+        q0 = np.broadcast_to(np.asarray(q0, dtype=float), shape)
+        dq0 = np.broadcast_to(np.asarray(dq0, dtype=float), shape)
+        for p, qi, dqi in zip(self.plants, q0, dq0):
+            p.reset(qi, dqi)        # validates each row
+        self.q = np.array([p.q for p in self.plants])
+        self.dq = np.array([p.dq for p in self.plants])
+        self.t = 0.0
+
+    def step(self, tau_cmd):
+        """Hold each row of ``tau_cmd`` (shape (m, n), saturated per plant) over one period.
+
+        Returns the applied torques and the saturation mask, both shape (m, n).
+        """
+        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        if tau_cmd.shape != self.torque_limits.shape:
+            raise IlcDimensionError(f'torque commands must have shape {self.torque_limits.shape};'
+                                    f' got {tau_cmd.shape}')
+        if not math.isfinite(np.vdot(tau_cmd, tau_cmd)) and not np.all(np.isfinite(tau_cmd)):
+            bad = sorted({int(i) for i in np.nonzero(~np.isfinite(tau_cmd))[0]})
+            raise IlcValueError(f'torque commands of stacked plants {bad} contain NaN or Inf')
+        applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
+        saturated = applied != tau_cmd
+        q, dq, t, h = self.q, self.dq, self.t, self._h
+        for _ in range(self.substeps):
+            q, dq = self._rk4(q, dq, applied, t, h)
+            t += h
+        self.q, self.dq = q, dq
+        self.t += self.dt
+        return applied, saturated
+
+    def sync(self):
+        """Copy the stacked state back into each plant (``plant.q``, ``plant.dq``, ``plant.t``)."""
+        for p, qi, dqi in zip(self.plants, self.q, self.dq):
+            p.q, p.dq, p.t = qi.copy(), dqi.copy(), self.t
+
+    def _disturbance(self, t):
+        return np.array([np.zeros(p.model.nv) if p.disturbance is None else p.disturbance(t)
+                         for p in self.plants])
+
+    def _aba(self, out, q, v, tau):
+        for i, (p, qi, vi, ti) in enumerate(zip(self.plants, q, v, tau)):
+            out[i] = _aba(p.model, p.data, qi, vi, ti)
+        return out
+
+    def _rk4(self, q, v, tau, t, h):
+        # The operations of ManipulatorPlant._rk4, row-stacked.
+        half = 0.5 * h
+        if all(p.disturbance is None for p in self.plants):
+            tau1 = tau2 = tau4 = tau
+        else:
+            tau1 = tau - self._disturbance(t)
+            tau2 = tau - self._disturbance(t + half)
+            tau4 = tau - self._disturbance(t + h)
+        a1, a2, a3, a4 = self._a
+        self._aba(a1, q, v, tau1)
+        v2 = v + half * a1
+        self._aba(a2, q + half * v, v2, tau2)
+        v3 = v + half * a2
+        self._aba(a3, q + half * v2, v3, tau2)
+        v4 = v + h * a3
+        self._aba(a4, q + h * v3, v4, tau4)
+        h6 = h / 6.0
+        q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
+        v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        return q_next, v_next

@@ -41,6 +41,7 @@ SYSTEM = SystemSpec(
     sample_topic='joint_states',
     command_topic='joint_commands',
     batch=f'{_P}.core.batch:run',
+    batch_many=f'{_P}.core.batch:run_many',
     analysis=f'{_P}.analysis',
     cli=f'{_P}.cli',
 )

@@ -7,7 +7,10 @@ run's numbers to rounding.
 
 from dataclasses import dataclass, field
 
-from ilc_ros.core.models.manipulator import (ManipulatorPlant, PayloadSchedule,
+import numpy as np
+
+from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.models.manipulator import (ManipulatorPlant, ManipulatorStack, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
 from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
@@ -77,6 +80,47 @@ def run_trial(plant, controller, learn=True):
     return controller.finish_trial(learn=learn)
 
 
+def run_trials(stack, controllers, learn=True):
+    """Run one trial of every controller on its plant of ``stack``, all samples in lockstep.
+
+    The stacked form of :func:`run_trial` for many configurations (a
+    :class:`ManipulatorStack` and one controller per plant, sharing one reference): the same
+    element-wise operations, so each record equals what :func:`run_trial` gives bit for bit,
+    at a fraction of the per-sample Python cost. ``learn`` is one flag for all or one per
+    controller. Returns the records in the controllers' order.
+    """
+    if len(controllers) != len(stack):
+        raise IlcValueError(f'{len(controllers)} controllers for {len(stack)} plants')
+    ref = controllers[0].reference
+    if any(c.reference.n_samples != ref.n_samples for c in controllers):
+        raise IlcValueError('stacked controllers must share the number of samples')
+    stack.reset(np.array([c.reference.q[0] for c in controllers]),
+                np.array([c.reference.dq[0] for c in controllers]))
+    for c in controllers:
+        c.begin_trial()
+    terms = [c.feedback_terms for c in controllers]
+    offset = np.stack([t[0] for t in terms], axis=1)     # (n_samples, m, n)
+    K = np.array([t[1] for t in terms])
+    L = np.array([t[2] for t in terms])
+    qs, dqs = np.empty_like(offset), np.empty_like(offset)
+    last = ref.n_samples - 1
+    step = stack.step
+    for k in range(last):
+        q, dq = stack.q, stack.dq
+        qs[k] = q
+        dqs[k] = dq
+        step(offset[k] - K * q - L * dq)
+    qs[last] = stack.q
+    dqs[last] = stack.dq
+    stack.sync()
+    flags = [learn] * len(controllers) if isinstance(learn, bool) else list(learn)
+    records = []
+    for i, (c, flag) in enumerate(zip(controllers, flags)):
+        c.record_trial(qs[:, i], dqs[:, i])
+        records.append(c.finish_trial(learn=flag))
+    return records
+
+
 def run_batch(exp, progress=None):
     """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts.
 
@@ -100,9 +144,59 @@ def run_batch(exp, progress=None):
     return results
 
 
+def run_batches(exps, progress=None):
+    """Run several experiments together (:func:`run_trials`); one result list per experiment.
+
+    Equal to ``[run_batch(exp) for exp in exps]`` bit for bit. The experiments must share the
+    trajectory sampling (``t_f``, ``dt``, ``substeps``) and the number of trials; gains, laws,
+    payloads and disturbances may differ. ``progress(iteration, metrics_list)`` is called after
+    every trial when given.
+    """
+    exps = list(exps)
+    first = exps[0]
+    for e in exps[1:]:
+        if (e.t_f, e.dt, e.substeps, e.n_iterations) != (first.t_f, first.dt, first.substeps,
+                                                         first.n_iterations):
+            raise IlcValueError('stacked experiments must share t_f, dt, substeps and the '
+                                'number of trials')
+    controllers, laws = [], []
+    for e in exps:
+        ref = e.reference()
+        laws.append(e.law.build(ref, e.gains))
+        controllers.append(KucLearningController(ref, e.gains, law=laws[-1]))
+    plants = [make_plant(e, 1) for e in exps]
+    stack = ManipulatorStack(plants)     # each plant's model is swapped per trial below
+    results = [[] for _ in exps]
+    models = {}
+    for trial in range(1, first.n_iterations + 1):
+        for e, p in zip(exps, plants):
+            mass = e.payload.mass_at(trial)
+            if mass not in models:
+                models[mass] = build_model(mass)
+            p.set_model(models[mass])
+        records = run_trials(stack, controllers, learn=[e.learning for e in exps])
+        for i, (e, record) in enumerate(zip(exps, records)):
+            metrics = record_metrics(record, PUMA560_KUC.torque_limits)
+            metrics['iteration'] = record.iteration
+            if e.learning:
+                metrics.update(law_figures(laws[i]))
+            results[i].append(metrics)
+        if progress is not None:
+            progress(trial, [r[-1] for r in results])
+    return results
+
+
 def run(settings, iterations=None, progress=None):
     """Run the system in-process with ``settings`` as the nodes would run them.
 
     Returns one dict of figures per trial (the iteration figures the controller publishes).
     """
     return run_batch(KucExperiment.from_settings(settings, iterations), progress=progress)
+
+
+def run_many(settings_list, iterations=None):
+    """Run several settings at once (:func:`run_batches`); one figure list per settings.
+
+    Each list equals ``run(settings, iterations)`` for its settings, bit for bit.
+    """
+    return run_batches([KucExperiment.from_settings(s, iterations) for s in settings_list])

@@ -208,6 +208,38 @@ class KucLearningController(TrialBookkeeping):
         self._advance(k)
         return T
 
+    @property
+    def feedback_terms(self):
+        """``(c, K, L)`` of the running trial: ``T(k) = c[k] - K q - L dq`` is :meth:`command`.
+
+        ``c`` has shape (n_samples, n). For running many controllers as one stack
+        (:func:`ilc_ros.systems.kuc1991.core.batch.run_trials`); read-only views.
+        """
+        if not self.in_trial:
+            raise IlcValueError('no trial is running')
+        c = self._offset.view()
+        c.setflags(write=False)
+        return c, self._K, self._L
+
+    def record_trial(self, q, dq):
+        """Take the measurements of every sample of the running trial at once.
+
+        The stacked form of calling :meth:`command` for k = 0..N: ``q`` (rad) and ``dq``
+        (rad/s) have shape (n_samples, n), are finite, and the trial must not have started
+        commanding. Afterwards the trial is complete (:meth:`close_trial` may follow).
+        """
+        if self._next_k != 0:
+            raise IlcValueError('record_trial needs a trial begun and not yet commanded')
+        shape = self._q.shape
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        if q.shape != shape or dq.shape != shape:
+            raise IlcValueError(f'q and dq must have shape {shape}; got {q.shape} and {dq.shape}')
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise IlcValueError('the trial\'s measurements contain NaN or Inf')
+        self._q[:] = q
+        self._dq[:] = dq
+        self._next_k = self.reference.n_samples
+
     def close_trial(self):
         """End the completed trial and return its :class:`TrialRecord`; H is not changed yet.
 
