@@ -53,7 +53,10 @@ spacearm_controller:
     Lambda: 2.0                   # s = de + Lambda e (1/s), every channel.
     KD_attitude: 400.0            # Feedback K_D on the base attitude channels (N m s/rad).
     KD_arm: [300.0, 200.00000000000003, 100.00000000000001]  # Feedback K_D per arm joint (N m
-                                                             # s/rad); default 300.0 (1 - i/n).
+                                                             # s/rad); default 300.0 (1 - i/n),
+                                                             # lowered for long arms until
+                                                             # lambda_max(M^-1 K_D) dt <= 1
+                                                             # (ilc_experiment --links N sets it).
     gamma: [50000.0, 10000.0, 10000.0, 1000.0]  # Adaptation gain per parameter group mass,
                                                 # first_moment, inertia, pair.
     estimate_limit: 1000.0        # Runaway bound: an estimate this many group scales from nominal

@@ -35,10 +35,20 @@ def config_text(name):
 
 def main(argv=None):
     """Write the files; print their paths."""
-    for name in (argv if argv else names()):
+    if argv and argv[0] in ('-h', '--help'):
+        print(__doc__)
+        return 0
+    wanted = argv if argv else names()
+    unknown = [n for n in wanted if n not in names()]
+    if unknown:
+        print(f'make_config: unknown system(s) {unknown}; the systems are {list(names())}',
+              file=sys.stderr)
+        return 2
+    for name in wanted:
+        text = config_text(name)          # before opening: an error leaves the file as it was
         path = os.path.join(ROOT, 'config', f'{name}.yaml')
         with open(path, 'w', encoding='utf-8') as f:
-            f.write(config_text(name))
+            f.write(text)
         print(path)
     return 0
 

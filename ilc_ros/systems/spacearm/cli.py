@@ -1,7 +1,7 @@
 """The spacearm options of ``ilc_experiment``, beyond the shared ones."""
 
 from ilc_ros.systems.spacearm.core.batch import CONTROLLERS
-from ilc_ros.systems.spacearm.core.controllers import default_arm_kd, default_ilc_gains
+from ilc_ros.systems.spacearm.core.controllers import default_ilc_gains, sized_arm_kd
 from ilc_ros.systems.spacearm.core.model import MAX_LINKS
 from ilc_ros.systems.spacearm.core.reduced import FORMULATIONS
 
@@ -18,7 +18,7 @@ def add_arguments(parser):
                         help='payload at the arm tip, unknown to the controllers (default 20)')
     parser.add_argument('--links', type=int, metavar='N',
                         help=f'arm joints n (1..{MAX_LINKS}; default 3); the per-joint gains '
-                        'take their default pattern for n')
+                        'take their defaults for n (K_D sized so that the sampled loop is stable)')
 
 
 def overrides(args):
@@ -35,7 +35,7 @@ def overrides(args):
         plant['n_links'] = ctrl['n_links'] = n
         if 1 <= n <= MAX_LINKS:
             gains = default_ilc_gains(n)
-            ctrl.update(KD_arm=list(default_arm_kd(n)), K=[float(v) for v in gains.K],
+            ctrl.update(KD_arm=list(sized_arm_kd(n)), K=[float(v) for v in gains.K],
                         L=[float(v) for v in gains.L], beta=[float(v) for v in gains.beta])
     return {'plant': plant, 'controller': ctrl}
 

@@ -245,3 +245,49 @@ def test_lyapunov_value_available_per_sample():
     tilde = ctl.theta - theta_true
     assert ctl.last_lyapunov == pytest.approx(0.5 * tilde @ (tilde / gains.gamma_vector(
         model.layout)))        # s = 0 at the first sample
+
+
+def test_default_kd_keeps_the_sampled_loop_stable_for_long_arms():
+    """sized_arm_kd: n = 3 keeps the pattern; n = 6, 12 lower it to lambda_max(M^-1 K_D) dt <= 1.
+
+    The rate predicts what a trial does: at n = 6 the plain pattern (rate 25) runs the
+    adaptation away within one trial, the sized gains track.
+    """
+    from ilc_ros.systems.spacearm.core.controllers import (default_arm_kd, KD_RATE_LIMIT,
+                                                           sized_arm_kd)
+    from ilc_ros.systems.spacearm.core.convergence import sampled_rate
+    assert sized_arm_kd(3) == default_arm_kd(3)
+    for n in (3, 6, 12):
+        nominal = SpaceArmParams.default(n).nominal()
+        model = SpaceArmControlModel(nominal, 'reduced')
+        theta = parameters_of(nominal, model.layout)
+        ref = sample_reference(n)
+        sized = sampled_rate(model, theta, ref, (400.0,) * 3 + sized_arm_kd(n), stride=50)
+        plain = sampled_rate(model, theta, ref, (400.0,) * 3 + default_arm_kd(n), stride=50)
+        assert sized <= KD_RATE_LIMIT + 0.05, (n, sized)     # stride 50 sees more samples
+        if n > 3:
+            assert plain > 20 and np.all(np.array(sized_arm_kd(n)) <= default_arm_kd(n))
+    assert AdaptiveGains.create(n_links=6).KD[3:].tolist() == list(sized_arm_kd(6))
+    setup, _, log = _run(SpaceArmExperiment(n_links=6))
+    assert _rms_arm(log, setup.reference) < 3e-3
+    plain_gains = AdaptiveGains.create(KD=(400.0,) * 3 + default_arm_kd(6), n_links=6)
+    with pytest.raises(AdaptationRunaway):
+        _run(SpaceArmExperiment(n_links=6, adaptive_gains=plain_gains))
+
+
+def test_the_session_reports_the_sampled_rate_for_both_formulations():
+    """What the controller node warns about: the same rate for reduced and measured_base."""
+    from ilc_ros.systems import get
+    from ilc_ros.systems.spacearm.core.controllers import default_arm_kd
+    from ilc_ros.systems.spacearm.core.session import ControllerSession
+    system = get('spacearm')
+    rates = []
+    for formulation in ('reduced', 'measured_base'):
+        values = system.settings({'spacearm_controller': {
+            'n_links': 6, 'KD_arm': list(default_arm_kd(6)),
+            'formulation': formulation}})['spacearm_controller']
+        rates.append(ControllerSession(values).sampled_rate(sample_reference(6)))
+    assert rates[0] == pytest.approx(rates[1], rel=1e-12) and rates[0] > 20
+    values = system.settings({'spacearm_controller': {'controller': 'ilc'}})
+    assert ControllerSession(values['spacearm_controller']).sampled_rate(sample_reference()) \
+        is None

@@ -30,6 +30,7 @@ is ``[arm (n), wheel_x, wheel_y, wheel_z]`` (N m). The controlled coordinates ar
 """
 
 from dataclasses import dataclass
+import functools
 import math
 
 import numpy as np
@@ -41,6 +42,7 @@ from ilc_ros.systems.spacearm.core.reduced import GROUPS
 
 ATTITUDE_KD = 400.0         # N m s/rad
 ARM_KD_FIRST = 300.0        # N m s/rad at joint 1, falling linearly to ARM_KD_FIRST / n
+KD_RATE_LIMIT = 1.0         # the default K_D keeps lambda_max(M^-1 K_D) dt at most this
 LAMBDA = 2.0                # 1/s
 GAMMA = (5e4, 1e4, 1e4, 1e3)   # per group of GROUPS
 ESTIMATE_LIMIT = 1000.0
@@ -68,8 +70,40 @@ def _vector(name, value, n, low=None, strict=True):
 
 
 def default_arm_kd(n_links):
-    """Arm K_D (N m s/rad): 300 at joint 1 falling linearly, ``300 (1 - i / n)``, i = 0..n-1."""
+    """Arm K_D pattern (N m s/rad): 300 at joint 1 falling linearly, ``300 (1 - i / n)``."""
     return tuple(ARM_KD_FIRST * (1.0 - i / n_links) for i in range(n_links))
+
+
+@functools.lru_cache(maxsize=None)
+def sized_arm_kd(n_links):
+    """Default arm K_D for ``n_links``: the pattern, lowered where the sampled loop needs it.
+
+    The distal joints of a long arm move little inertia (0.03 kg m^2 at some joints of n = 12
+    against 2.96 at the last joint of n = 3), so the pattern alone puts the fastest closed-loop
+    mode far beyond the sample rate (:func:`~.convergence.sampled_rate` 25 at n = 6, 169 at
+    n = 12, against 0.97 at n = 3) and the adaptation runs away. The rule: while that rate,
+    along the default reference and with the nominal model, exceeds :data:`KD_RATE_LIMIT`,
+    lower by 20 % the arm gain whose ``K_D,i (M^-1)_ii`` is largest (the rate is
+    :func:`~.convergence.sampled_rate`, evaluated on cached inverses). For n = 3 nothing
+    changes.
+    Deterministic; about 0.15 s at n = 12, cached.
+    """
+    from ilc_ros.systems.spacearm.core.model import SpaceArmParams
+    from ilc_ros.systems.spacearm.core.reduced import parameters_of, SpaceArmControlModel
+    from ilc_ros.systems.spacearm.core.trajectory import sample_reference
+    nominal = SpaceArmParams.default(n_links).nominal()
+    model = SpaceArmControlModel(nominal, 'reduced')
+    theta = parameters_of(nominal, model.layout)
+    reference = sample_reference(n_links)
+    KD = np.array((ATTITUDE_KD,) * 3 + default_arm_kd(n_links))
+    inv = [np.linalg.inv(model.mass_matrix(reference.q[k], theta))
+           for k in range(0, reference.n_samples, 100)]
+    diag = np.max([np.diag(a) for a in inv], axis=0)
+    rate = lambda kd: max(np.linalg.eigvals(a * kd).real.max() for a in inv) * reference.dt  # noqa: E731
+    while rate(KD) > KD_RATE_LIMIT:
+        i = 3 + int(np.argmax((KD * diag)[3:]))
+        KD[i] *= 0.8
+    return tuple(float(v) for v in KD[3:])
 
 
 @dataclass(frozen=True)
@@ -104,11 +138,11 @@ class AdaptiveGains:
                estimate_limit=ESTIMATE_LIMIT, n_links=3):
         """Validate and build; raises :class:`IlcConfigError` naming the offending gain.
 
-        ``KD`` defaults to ``[400] * 3`` for the attitude and :func:`default_arm_kd` for the arm.
+        ``KD`` defaults to ``[400] * 3`` for the attitude and :func:`sized_arm_kd` for the arm.
         """
         ny = n_links + 3
         if KD is None:
-            KD = (ATTITUDE_KD,) * 3 + default_arm_kd(n_links)
+            KD = (ATTITUDE_KD,) * 3 + sized_arm_kd(n_links)
         gamma = _vector('gamma', gamma, len(GROUPS), low=0.0, strict=False)
         if not isinstance(adapt, (bool, np.bool_)):
             raise IlcConfigError(f'adapt must be true or false; got {adapt!r}')

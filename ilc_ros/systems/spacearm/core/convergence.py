@@ -7,6 +7,10 @@ at rest it stays zero, so the wheel momentum is then a function of the motion,
 ``h = -E^-T M[att, :] dy`` (:func:`zero_momentum_wheels`), and the system on ``y`` has the form
 ``D(y) ddy + B(y, dy) = T`` that Kuc, Nam and Lee linearise.
 
+:func:`sampled_rate` is the fastest closed-loop mode of the passivity-based law's feedback,
+``lambda_max(M^-1 K_D) dt`` along the reference: ``M ds/dt = -K_D s + ...`` held over a sample
+has a discrete mode near ``1 - lambda dt`` per eigenvalue, stable only below 2.
+
 :func:`check_ilc_conditions` evaluates their Theorem's sufficient conditions along the desired
 trajectory with the same formulas as :func:`ilc_ros.systems.kuc1991.core.convergence.
 check_conditions` (which needs a Pinocchio model of ``D, B`` and so cannot take this reduced
@@ -59,6 +63,22 @@ def ilc_linearisation(model, theta, reference, stride=10, eps=1e-6):
             out['F'][i][:, j] = (_bias(model, theta, y + d, dy, ddy)
                                  - _bias(model, theta, y - d, dy, ddy)) / (2 * eps)
     return out['C'], out['Cdot'], out['E'], out['F']
+
+
+def sampled_rate(model, theta, reference, KD, stride=100):
+    """``max_k lambda_max(M(y_d(k))^-1 diag(KD)) dt`` over every ``stride``-th sample.
+
+    ``model``, ``theta``: the controller's model and parameters (the nominal ones: what a
+    designer knows); ``KD`` (N m s/rad), one per channel of ``y``. Above about 2 the sampled
+    feedback is unstable; the default gains keep it at most 1
+    (:func:`~.controllers.sized_arm_kd`).
+    """
+    KD = np.asarray(KD, dtype=float)
+    worst = 0.0
+    for k in range(0, reference.n_samples, max(1, int(stride))):
+        inv = np.linalg.inv(model.mass_matrix(reference.q[k], theta))
+        worst = max(worst, float(np.linalg.eigvals(inv * KD).real.max()))
+    return worst * reference.dt
 
 
 def check_ilc_conditions(model, theta, reference, gains, stride=10):

@@ -29,6 +29,7 @@ from ilc_ros.systems.kuc1991.core import memory as kuc_memory
 from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.kuc1991.core.metrics import record_metrics as kuc_record_metrics
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
+from ilc_ros.systems.spacearm.core.convergence import sampled_rate
 from ilc_ros.systems.spacearm.core.controllers import (
     AdaptiveGains, LyapunovMonitor, SpaceArmAdaptiveController, SpaceArmIlcController)
 from ilc_ros.systems.spacearm.core.metrics import (adaptive_metrics, attitude_angles,
@@ -289,6 +290,16 @@ class ControllerSession:
                 iteration=memory.iteration, monitor=self._monitor())
         self._monitor_pending = False
         return self.ctrl
+
+    def sampled_rate(self, reference):
+        """``lambda_max(M^-1 K_D) dt`` of the model-based law along ``reference`` (None: ilc)."""
+        if self.ilc:
+            return None
+        model, theta = self.model, self.theta_nominal
+        if model.formulation != 'reduced':       # the same channels y, on the reduced model
+            model = SpaceArmControlModel(self.system, 'reduced')
+            theta = parameters_of(self.system.nominal(), model.layout)
+        return sampled_rate(model, theta, reference, self.gains.KD)
 
     # --- samples --------------------------------------------------------------------------
 

@@ -89,7 +89,9 @@ CONTROLLER_PARAMS = (
               'Feedback K_D on the base attitude channels (N m s/rad).', low=0.0,
               open_low=True, high=1e7, read_only=True),
     ParamSpec('KD_arm', list(default_arm_kd(_N)),
-              f'Feedback K_D per arm joint (N m s/rad); default {ARM_KD_FIRST} (1 - i/n).',
+              f'Feedback K_D per arm joint (N m s/rad); default {ARM_KD_FIRST} (1 - i/n), '
+              'lowered for long arms until lambda_max(M^-1 K_D) dt <= 1 (ilc_experiment '
+              '--links N sets it).',
               positive_elements=True, read_only=True),
     ParamSpec('gamma', [float(g) for g in GAMMA],
               'Adaptation gain per parameter group ' + ', '.join(GROUPS) + '.',

@@ -57,6 +57,7 @@ from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
 from ilc_ros.systems.spacearm.core.session import ControllerSession, true_system, TRUTH_PARAMS
 from ilc_ros.systems.spacearm.params import CONTROLLER_PARAMS, validate
 
+UNSTABLE_RATE = 2.0        # lambda_max(M^-1 K_D) dt above which the sampled feedback diverges
 TRUTH_WAIT = 1.0           # s (wall) a waiting trial waits for the plant's true parameters
 MAX_HALVES = 200           # samples waiting for their other message (joint_states / base/imu)
 
@@ -157,6 +158,19 @@ class SpaceArmControllerNode(TrialControllerNode):
                                    f'mass {truth.total_mass():.1f} kg')
         self._truth_wanted = False
         self._pump()
+
+    def after_setup(self):
+        """Warn when K_D is too high for the sample period (the sampled loop would go unstable)."""
+        try:
+            rate = self.session.sampled_rate(self.ctrl.reference)
+        except (IlcError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self.get_logger().warning(f'could not check the sampled feedback ({exc})')
+            return
+        if rate is not None and rate > UNSTABLE_RATE:
+            self.get_logger().warning(
+                f'the sampled feedback is likely unstable: lambda_max(M^-1 K_D) dt = {rate:.3g} '
+                f'> {UNSTABLE_RATE:g} along the reference (nominal model); lower KD_arm or dt '
+                '(the defaults of ilc_experiment spacearm --links N keep it <= 1)')
 
     def ready_for_trials(self):
         """Before the first trial: the true parameters, if the monitor wants them (bounded)."""
