@@ -9,7 +9,11 @@ Both are measured in the same run, on the same domain, with the same executor ki
   (``array.array`` for the float sequences), so the ratio shows what ilc_ros adds;
 - lockstep: plant_sim and ilc_controller as separate processes (the paper's experiment, 6 s
   trials of 1201 samples): samples per second, from the wall time between trial ends.
-Prints both rates and their ratio (target: median >= 0.9 over >= 5 rounds).
+- a second baseline, the raw-bytes ping-pong: the same exchange with the serialized bytes
+  (``raw=True``) echoed back unchanged, the floor of an rclpy hop (the nodes' per-sample topics
+  use raw bytes too, :mod:`ilc_ros.ros.cdr`).
+Prints the rates and the ratios, min/median/max over the rounds (target: median >= 0.9 of the
+message ping-pong over >= 5 rounds).
 """
 
 import argparse
@@ -25,27 +29,32 @@ CONTROLLER_EXTRA = os.environ.get('BENCH_CONTROLLER_ARGS', '').split()
 sys.path.insert(0, os.path.dirname(HERE))
 
 
-def pingpong_rate(context, executor, n=3000):
-    """Round trips per second against bench/pingpong.py."""
+def pingpong_rate(context, executor, n=3000, raw=False):
+    """Round trips per second against bench/pingpong.py (``raw``: bytes both ways)."""
     import rclpy
     from sensor_msgs.msg import JointState
     from ilc_ros.ros import qos
     node = rclpy.create_node('bench_ping', context=context)
     pub = node.create_publisher(JointState, '/bench/ping', qos.STREAM)
     got = []
-    node.create_subscription(JointState, '/bench/pong', got.append, qos.STREAM)
+    node.create_subscription(JointState, '/bench/pong', got.append, qos.STREAM, raw=raw)
     executor.add_node(node)
     end = time.monotonic() + 20
     while (node.count_subscribers('/bench/ping') == 0 or
            node.count_publishers('/bench/pong') == 0) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     msg = JointState(name=['joint1', 'joint2', 'joint3'])
+    from ilc_ros.ros.cdr import JointStateEncoder
+    encode = JointStateEncoder(msg.name)
 
     def one(i):
-        msg.header.stamp.sec = i
-        msg.position = array.array('d', (0.1 * i, 0.2, 0.3))
-        msg.velocity = array.array('d', (0.4, 0.5, 0.6))
-        pub.publish(msg)
+        if raw:
+            pub.publish(encode(i, (0.1 * i, 0.2, 0.3), (0.4, 0.5, 0.6)))
+        else:
+            msg.header.stamp.sec = i
+            msg.position = array.array('d', (0.1 * i, 0.2, 0.3))
+            msg.velocity = array.array('d', (0.4, 0.5, 0.6))
+            pub.publish(msg)
         want = len(got) + 1
         while len(got) < want:
             executor.spin_once(timeout_sec=1.0)
@@ -75,26 +84,40 @@ def timed_trials(context, executor, nodes, config, trials, env):
 
     ``nodes``: ``[(executable, extra ros args)]`` (node executables of the registry), started in
     that order with ``config``. The first trial includes start-up, so the trials after it are
-    timed.
+    timed: by the verdicts' trial numbers, as this watcher may discover the plant's status
+    writer only after the first verdicts (a latched topic then gives it just the latest).
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from ilc_ros.ros import conversions as conv
     from ilc_ros.ros import qos
     node = rclpy.create_node('bench_watch', context=context)
     ends = []
     node.create_subscription(
         DiagnosticArray, '/ilc/trial_status',
-        lambda m: ends.extend((time.perf_counter(), s.message) for s in m.status
-                              if s.name.endswith('/trial')), qos.PER_TRIAL_READER)
+        lambda m: ends.extend((time.perf_counter(), conv.parse_values(s)['trial'], s.message)
+                              for s in m.status if s.name.endswith('/trial')),
+        qos.PER_TRIAL_READER)
     executor.add_node(node)
-    procs = [subprocess.Popen([sys.executable, '-m', module_of(n), '--ros-args',
-                               '--params-file', config] + extra, env=env,
-                              stdout=subprocess.DEVNULL,
-                              stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a'))
-             for n, extra in nodes]
+    procs = []
     try:
+        for n, extra in nodes:
+            procs.append(subprocess.Popen(
+                [sys.executable, '-m', module_of(n), '--ros-args', '--params-file', config]
+                + extra, env=env, stdout=subprocess.DEVNULL,
+                stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a')))
+            if n.endswith('_plant'):
+                # The plant waits for its controller; the watcher must see its status writer
+                # before the trials run (a latched topic gives a late joiner the latest only).
+                end = time.monotonic() + 30
+                while node.count_publishers('/ilc/trial_status') == 0 and \
+                        time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                end = time.monotonic() + 0.5
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
         end = time.monotonic() + 60 + 30 * trials
-        while len(ends) < trials + 1 and time.monotonic() < end:
+        while not (ends and ends[-1][1] == trials + 1) and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
     finally:
         for p in procs:
@@ -107,18 +130,21 @@ def timed_trials(context, executor, nodes, config, trials, env):
                 p.kill()
         executor.remove_node(node)
         node.destroy_node()
-    if len(ends) < trials + 1 or any(m != 'complete' for _, m in ends):
+    if not ends or ends[-1][1] != trials + 1 or any(m != 'complete' for *_, m in ends):
         raise RuntimeError(f'run incomplete: {ends}')
-    return (ends[-1][0] - ends[0][0]) / trials
+    (t0, first, _), (t1, last, _) = ends[0], ends[-1]
+    if last - first < max(1, trials // 2):
+        raise RuntimeError(f'saw the verdicts of trials {first}..{last} only: {ends}')
+    return (t1 - t0) / (last - first)
 
 
 def lockstep_rate(context, executor, trials, env):
     """Measure the samples per second of the lockstep experiment (plant + controller processes)."""
     cfg = os.path.join(os.path.dirname(HERE), 'config', 'kuc1991.yaml')
     per_trial = timed_trials(context, executor, [
-        ('kuc1991_controller', CONTROLLER_EXTRA),
         ('kuc1991_plant', ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true',
-                           '-p', 'payload_first_trial:=0'])], cfg, trials, env)
+                           '-p', 'payload_first_trial:=0']),
+        ('kuc1991_controller', CONTROLLER_EXTRA)], cfg, trials, env)
     return 1201 / per_trial, per_trial
 
 
@@ -127,7 +153,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--trials', type=int, default=4, help='timed trials per round')
     parser.add_argument('--rounds', type=int, default=5,
-                        help='alternating baseline/lockstep measurements (min/median/max reported)')
+                        help='alternating baseline/lockstep measurements '
+                        '(min/median/max reported)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
     parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
     args = parser.parse_args()
@@ -142,26 +169,36 @@ def main():
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)
-    bases, rates = [], []
+    bases, raws, rates = [], [], []
     for _ in range(args.rounds):
-        pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
-        try:
-            bases.append(pingpong_rate(context, executor))
-        finally:
-            pong.terminate()
-            pong.wait(timeout=10)
+        for raw, out in ((False, bases), (True, raws)):
+            pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')]
+                                    + (['raw'] if raw else []), env=env)
+            try:
+                out.append(pingpong_rate(context, executor, raw=raw))
+            finally:
+                pong.terminate()
+                pong.wait(timeout=10)
         rates.append(lockstep_rate(context, executor, args.trials, env)[0])
     executor.shutdown()
     rclpy.try_shutdown(context=context)
     base, rate = float(np.median(bases)), float(np.median(rates))
     ratios = [r / b for r, b in zip(rates, bases)]
+    raw_ratios = [r / b for r, b in zip(rates, raws)]
     print(f'executor: {args.executor}; {args.rounds} rounds, medians (all rounds in brackets)')
-    print(f'bare rclpy ping-pong (JointState, 2 processes): {base:8.0f} round trips/s '
+    print(f'bare rclpy ping-pong (JointState, 2 processes):     {base:8.0f} round trips/s '
           f'({1e3 / base:.3f} ms each) {[round(b) for b in bases]}')
-    print(f'lockstep kuc1991_plant <-> controller:        {rate:8.0f} samples/s '
+    raw = float(np.median(raws))
+    print(f'raw-bytes ping-pong (echo, no message objects):     {raw:8.0f} round trips/s '
+          f'({1e3 / raw:.3f} ms each) {[round(b) for b in raws]}')
+    print(f'lockstep kuc1991_plant <-> controller:            {rate:8.0f} samples/s '
           f'({1e3 / rate:.3f} ms each) {[round(r) for r in rates]}')
-    print(f'ratio lockstep / ping-pong: min {min(ratios):.2f}, median {float(np.median(ratios)):.2f}, '
-          f'max {max(ratios):.2f} {[round(x, 2) for x in ratios]} (target: median >= 0.9)')
+    print(f'ratio lockstep / ping-pong: min {min(ratios):.2f}, '
+          f'median {float(np.median(ratios)):.2f}, max {max(ratios):.2f} '
+          f'{[round(x, 2) for x in ratios]} (target: median >= 0.9)')
+    print(f'ratio lockstep / raw-bytes ping-pong: min {min(raw_ratios):.2f}, '
+          f'median {float(np.median(raw_ratios)):.2f}, max {max(raw_ratios):.2f} '
+          f'{[round(x, 2) for x in raw_ratios]}')
     return 0
 
 

@@ -5,7 +5,8 @@
 Runs plant_sim in-process (so its tick times can be read) with mode realtime, dt = 1/rate, and
 ilc_controller as a separate process. Prints the tick-interval jitter (|interval - dt|, p50 and
 p99 and the max), and the late and missing commands the plant counted, per trial and in total.
-Baseline in the same run: an empty rclpy timer at the same rate in the same executor kind.
+Baselines in the same run: an empty rclpy timer at the same rate in the same executor kind, and
+a plain Python sleep-and-spin loop without ROS (what the machine's scheduling allows).
 """
 
 import argparse
@@ -37,6 +38,26 @@ def bare_timer_jitter(context, rate, seconds):
     return np.abs(np.diff(ticks) - 1.0 / rate)
 
 
+def sleep_loop_jitter(rate, seconds, spin=2e-4):
+    """Jitter of a plain Python loop (no ROS): sleep until ``spin`` s before each tick, then spin.
+
+    What the machine's scheduling alone allows a Python process (s).
+    """
+    dt = 1.0 / rate
+    ticks = []
+    t_next = time.monotonic() + dt
+    end = t_next + seconds
+    while t_next < end:
+        rest = t_next - time.monotonic() - spin
+        if rest > 0:
+            time.sleep(rest)
+        while time.monotonic() < t_next:
+            pass
+        ticks.append(time.monotonic())
+        t_next += dt
+    return np.abs(np.diff(ticks) - dt)
+
+
 def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
@@ -58,6 +79,7 @@ def main():
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     base = bare_timer_jitter(context, args.rate, min(10.0, args.seconds))
+    floor = sleep_loop_jitter(args.rate, min(10.0, args.seconds))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     ctrl = subprocess.Popen(
         [sys.executable, '-m', 'ilc_ros.systems.kuc1991.nodes.controller', '--ros-args',
@@ -103,6 +125,9 @@ def main():
           f'mean rate {1.0 / intervals.mean():.0f} Hz')
     print(f'baseline empty timer: p50 {1e6 * np.percentile(base, 50):.0f} us, '
           f'p99 {1e6 * np.percentile(base, 99):.0f} us')
+    print(f'baseline plain Python sleep-and-spin loop (no ROS): p50 '
+          f'{1e6 * np.percentile(floor, 50):.0f} us, p99 {1e6 * np.percentile(floor, 99):.0f} us '
+          '(the scheduling floor of this machine)')
     print(f'commands: late {late}, missing {missing} of {samples} '
           f'({100.0 * missing / samples:.1f}% missing); per trial missing '
           f'{[s["missing_commands"] for s in statuses]}')

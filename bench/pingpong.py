@@ -1,4 +1,11 @@
-"""Echo side of the bare rclpy ping-pong baseline (run by bench_lockstep.py)."""
+"""Echo side of the bare rclpy ping-pong baselines (run by bench_lockstep.py).
+
+    python bench/pingpong.py [raw]
+
+Default: JointState messages, the answer built the cheapest way rclpy allows. ``raw``: the
+subscription takes the serialized bytes and publishes them back unchanged (the floor of one
+rclpy hop: no conversion to or from Python objects at all).
+"""
 
 import array
 import sys
@@ -13,6 +20,7 @@ from ilc_ros.ros.node import make_executor
 
 def main():
     """Answer every /bench/ping JointState with a JointState on /bench/pong."""
+    raw = sys.argv[1:] == ['raw']
     rclpy.init()
     node = rclpy.create_node('bench_pong')
     pub = node.create_publisher(JointState, '/bench/pong', qos.STREAM)
@@ -25,7 +33,10 @@ def main():
         out.effort = array.array('d', msg.position)
         pub.publish(out)
 
-    node.create_subscription(JointState, '/bench/ping', echo, qos.STREAM)
+    if raw:
+        node.create_subscription(JointState, '/bench/ping', pub.publish, qos.STREAM, raw=True)
+    else:
+        node.create_subscription(JointState, '/bench/ping', echo, qos.STREAM)
     executor = make_executor()
     executor.add_node(node)
     try:

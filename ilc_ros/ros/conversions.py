@@ -72,39 +72,6 @@ def joint_state_msg(ns, names, position=None, velocity=None, effort=None):
     return msg
 
 
-class JointStateFiller:
-    """Fill one reused JointState per publish (no message construction on the hot path).
-
-    Safe because ``Publisher.publish`` serializes the message before it returns.
-    """
-
-    def __init__(self, names):
-        self.msg = JointState()
-        self.msg.name = list(names)
-        self._stamp = self.msg.header.stamp
-
-    def __call__(self, ns, position=None, velocity=None, effort=None):
-        """Return the message stamped ``ns`` with the given arrays (others left empty)."""
-        msg = self.msg
-        self._stamp.sec, self._stamp.nanosec = divmod(int(ns), NS)
-        msg.position = _doubles(position) if position is not None else array.array('d')
-        msg.velocity = _doubles(velocity) if velocity is not None else array.array('d')
-        msg.effort = _doubles(effort) if effort is not None else array.array('d')
-        return msg
-
-
-class ClockFiller:
-    """Fill one reused rosgraph_msgs/Clock per publish."""
-
-    def __init__(self):
-        self.msg = Clock()
-
-    def __call__(self, ns):
-        """Return the message at ``ns``."""
-        self.msg.clock.sec, self.msg.clock.nanosec = divmod(int(ns), NS)
-        return self.msg
-
-
 def _order(msg_names, expected, what):
     names = list(msg_names)
     if names == list(expected):

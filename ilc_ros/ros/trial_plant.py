@@ -26,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import interface
 from ilc_ros.core.errors import IlcError
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import steady_timer
@@ -52,6 +53,7 @@ class TrialPlantNode(Node):
     STATE_TOPIC = 'joint_states'   # its subscribers must be there before the first trial
     COMMAND_TOPIC = 'joint_commands'
     COMMAND_TYPE = None
+    decode_command = None          # bytes -> message-like: subscribe to the raw bytes
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
@@ -59,14 +61,18 @@ class TrialPlantNode(Node):
         self.params = ParameterTable(self, spec.table, self.cross_check,
                                      on_change=self._params_changed)
         self.pub_clock = self.create_publisher(Clock, interface.CLOCK, qos.STREAM)
-        self._clock_msg = conv.ClockFiller()
+        self._clock_msg = cdr.clock_bytes
         self.pub_ref = self.create_publisher(JointTrajectory, interface.REFERENCE,
                                              qos.REFERENCE)
         self.pub_status = self.create_publisher(DiagnosticArray, interface.TRIAL_STATUS,
                                                 qos.PER_TRIAL)
         self.create_publishers()
-        self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
-                                 qos.STREAM)
+        if self.decode_command is None:
+            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
+                                     qos.STREAM)
+        else:       # the serialized bytes, decoded by the system (ilc_ros.ros.cdr)
+            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC,
+                                     self._on_raw_command, qos.STREAM, raw=True)
         self.done = False
         self.exit_code = 0
         self.trial = 0                 # number of the running (or last) trial, 1-based
@@ -354,6 +360,14 @@ class TrialPlantNode(Node):
         self.last_ignored = f'command stamped {stamp} ns ignored: {why}'
         self.get_logger().warning(self.last_ignored + ' (logged at most once a second)',
                                   throttle_duration_sec=1.0)
+
+    def _on_raw_command(self, data):
+        try:
+            msg = self.decode_command(data)
+        except IlcError as exc:
+            self._ignore('?', f'undecodable ({exc})')
+            return
+        self._on_command(msg)
 
     def _on_command(self, msg):
         stamp = conv.stamp_ns(msg.header.stamp)

@@ -126,8 +126,8 @@ def test_rows_equal_the_serial_run_failures_are_rows_and_it_resumes(tmp_path, ra
     assert any('1 of 2 configurations already' in line for line in lines)
 
 
-def test_stacked_tasks_give_the_serial_rows_and_a_failure_stays_its_own_row(tmp_path,
-                                                                           ray_runtime):
+def test_stacked_tasks_give_the_serial_rows_and_a_failure_stays_its_own_row(
+        tmp_path, ray_runtime):
     """Three configurations per task (SystemSpec.batch_many): rows bit for bit the serial ones.
 
     A task whose stack holds a failing configuration falls back to one at a time, so the good

@@ -28,6 +28,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
 from ilc_ros.core.trajectory import Reference
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
@@ -62,7 +63,7 @@ class Jiang2002PlantNode(TrialPlantNode):
         if self.params['carrier'] == 'puma560':
             from ilc_ros.systems.jiang2002.core.carrier import NAMES_6
             self.pub_joints = self.create_publisher(JointState, 'joint_states', qos.STREAM)
-            self._joint_msg = conv.JointStateFiller(NAMES_6)
+            self._joint_msg = cdr.JointStateEncoder(NAMES_6)
 
     def configure(self, p):
         """Build the camera, the tool, and the taught trajectory (the reference)."""

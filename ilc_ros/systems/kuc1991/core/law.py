@@ -235,7 +235,7 @@ class KucLearningController(TrialBookkeeping):
         if q.shape != shape or dq.shape != shape:
             raise IlcValueError(f'q and dq must have shape {shape}; got {q.shape} and {dq.shape}')
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
-            raise IlcValueError('the trial\'s measurements contain NaN or Inf')
+            raise IlcValueError("the trial's measurements contain NaN or Inf")
         self._q[:] = q
         self._dq[:] = dq
         self._next_k = self.reference.n_samples

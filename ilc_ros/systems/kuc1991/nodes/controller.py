@@ -41,6 +41,7 @@ from std_msgs.msg import Float64MultiArray
 from ilc_ros import interface
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer
@@ -114,16 +115,18 @@ class Kuc1991ControllerNode(TrialControllerNode):
         self.convergence = None
         steady_timer(self, 0.1, self._poll_check)
         self.pub_cmd = self.create_publisher(JointState, 'joint_commands', qos.STREAM)
-        self._command_msg = conv.JointStateFiller(self.names)
+        self._command_msg = cdr.JointStateEncoder(self.names)
+        self._decode_state = cdr.JointStateDecoder()
         self.pub_effort = None
         if self.params['publish_effort_controller']:
             self.pub_effort = self.create_publisher(Float64MultiArray,
                                                     'effort_controller/commands', qos.STREAM)
-        self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM)
+        self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM,
+                                 raw=True)
 
-    def _on_state(self, msg):
+    def _on_state(self, data):
         try:
-            stamp, fields = conv.parse_joint_state(msg, self.names)
+            stamp, fields = conv.parse_joint_state(self._decode_state(data), self.names)
         except IlcError as exc:
             self._reject(str(exc))
             return

@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 from ilc_ros.core.models.manipulator import (ManipulatorPlant, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.core.models.puma560 import build_model
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
@@ -49,7 +50,8 @@ class Kuc1991PlantNode(TrialPlantNode):
     def create_publishers(self):
         """Create /joint_states."""
         self.names = list(self.params['joint_names'])
-        self._state_msg = conv.JointStateFiller(self.names)
+        self._state_msg = cdr.JointStateEncoder(self.names)
+        self.decode_command = cdr.JointStateDecoder()
         self.pub_state = self.create_publisher(JointState, 'joint_states', qos.STREAM)
 
     def configure(self, p):

@@ -76,7 +76,7 @@ def default_arm_kd(n_links):
 
 @functools.lru_cache(maxsize=None)
 def sized_arm_kd(n_links):
-    """Default arm K_D for ``n_links``: the pattern, lowered where the sampled loop needs it.
+    """Return the default arm K_D for ``n_links``: the pattern, lowered where needed.
 
     The distal joints of a long arm move little inertia (0.03 kg m^2 at some joints of n = 12
     against 2.96 at the last joint of n = 3), so the pattern alone puts the fastest closed-loop
@@ -99,7 +99,10 @@ def sized_arm_kd(n_links):
     inv = [np.linalg.inv(model.mass_matrix(reference.q[k], theta))
            for k in range(0, reference.n_samples, 100)]
     diag = np.max([np.diag(a) for a in inv], axis=0)
-    rate = lambda kd: max(np.linalg.eigvals(a * kd).real.max() for a in inv) * reference.dt  # noqa: E731
+
+    def rate(kd):
+        return max(np.linalg.eigvals(a * kd).real.max() for a in inv) * reference.dt
+
     while rate(KD) > KD_RATE_LIMIT:
         i = 3 + int(np.argmax((KD * diag)[3:]))
         KD[i] *= 0.8

@@ -29,9 +29,9 @@ from ilc_ros.systems.kuc1991.core import memory as kuc_memory
 from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.kuc1991.core.metrics import record_metrics as kuc_record_metrics
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
-from ilc_ros.systems.spacearm.core.convergence import sampled_rate
 from ilc_ros.systems.spacearm.core.controllers import (
     AdaptiveGains, LyapunovMonitor, SpaceArmAdaptiveController, SpaceArmIlcController)
+from ilc_ros.systems.spacearm.core.convergence import sampled_rate
 from ilc_ros.systems.spacearm.core.metrics import (adaptive_metrics, attitude_angles,
                                                    model_torque_error)
 from ilc_ros.systems.spacearm.core.model import SpaceArmParams

@@ -48,6 +48,7 @@ from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import Imu, JointState
 
 from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer
@@ -103,11 +104,13 @@ class SpaceArmControllerNode(TrialControllerNode):
         self.names = list(self.session.joint_names)
         self._n = self.session.n_links
         self.pub_cmd = self.create_publisher(JointState, 'joint_commands', qos.STREAM)
-        self._command_msg = conv.JointStateFiller(self.names)
+        self._command_msg = cdr.JointStateEncoder(self.names)
+        self._decode_state = cdr.JointStateDecoder()
         self._parts = ('state', 'imu') + (('odom',) if self.session.measured_base else ())
         self._halves = {}             # stamp -> {part: value}: a sample waiting for a message
         self._last_pair = 0
-        self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM)
+        self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM,
+                                 raw=True)
         self.create_subscription(Imu, 'base/imu', self._on_imu, qos.STREAM)
         if self.session.measured_base:
             self.create_subscription(Odometry, 'base/odom', self._on_odom, qos.STREAM)
@@ -178,9 +181,9 @@ class SpaceArmControllerNode(TrialControllerNode):
                 or self._truth_given_up)
 
     # ---------------------------------------------------------------- samples
-    def _on_state(self, msg):
+    def _on_state(self, data):
         try:
-            stamp, fields = conv.parse_joint_state(msg, self.names,
+            stamp, fields = conv.parse_joint_state(self._decode_state(data), self.names,
                                                    ('position', 'velocity', 'effort'))
         except IlcError as exc:
             self._reject(str(exc))

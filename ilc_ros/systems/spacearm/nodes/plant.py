@@ -34,6 +34,7 @@ The trial protocol (lockstep and realtime, time slots, junk-robust command match
 import numpy as np
 from sensor_msgs.msg import JointState
 
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
@@ -75,7 +76,8 @@ class SpaceArmPlantNode(TrialPlantNode):
         self.plant, self.reference = make_plant(p)
         self.names = list(self.plant.joint_names)
         self.channels = ['base_yaw', 'base_pitch', 'base_roll'] + self.names[:-3]
-        self._state_msg = conv.JointStateFiller(self.names)
+        self._state_msg = cdr.JointStateEncoder(self.names)
+        self.decode_command = cdr.JointStateDecoder()
         self.ref_msg = None
         self._momentum_start = None
 
