@@ -16,6 +16,37 @@ from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 _aba = pin.aba      # forward dynamics; returns a new array each call (no aliasing of data.ddq)
 
 
+def rk4_stages(accel, q, v, tau1, tau2, tau4, h):
+    """One classical RK4 step of ``ddq = accel(q, dq, tau)`` over ``h`` with a held torque.
+
+    ``tau1``, ``tau2``, ``tau4``: the torque at the start, the middle and the end of the step (they
+    differ only by a time-varying disturbance). Element-wise on arrays of any shape, so the
+    single plant and the stacked plants do the very same operations. Returns ``(q, dq)``.
+    """
+    half = 0.5 * h
+    a1 = accel(q, v, tau1)
+    v2 = v + half * a1
+    a2 = accel(q + half * v, v2, tau2)
+    v3 = v + half * a2
+    a3 = accel(q + half * v2, v3, tau2)
+    v4 = v + h * a3
+    a4 = accel(q + h * v3, v4, tau4)
+    h6 = h / 6.0
+    return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+
+
+class _HeldTorque:
+    """Hold a saturated torque over one sample period: ``substeps`` RK4 steps of ``_rk4``."""
+
+    def _hold(self, applied):
+        q, dq, t, h = self.q, self.dq, self.t, self._h
+        for _ in range(self.substeps):
+            q, dq = self._rk4(q, dq, applied, t, h)
+            t += h
+        self.q, self.dq = q, dq
+        self.t += self.dt
+
+
 @dataclass(frozen=True)
 class SinusoidalDisturbance:
     """Repetitive disturbance torque ``T_a(t) = offset + amplitude * sin(2 pi f t + phase)``.
@@ -54,7 +85,7 @@ class PayloadSchedule:
         return 0.0
 
 
-class ManipulatorPlant:
+class ManipulatorPlant(_HeldTorque):
     """A Pinocchio manipulator integrated with RK4 under a held, saturated torque.
 
     Parameters
@@ -135,40 +166,21 @@ class ManipulatorPlant:
             raise IlcValueError(f'torque command contains NaN or Inf: {tau_cmd.tolist()}')
         applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
         saturated = applied != tau_cmd
-        h = self._h
-        if self.substeps == 1:
-            self.q, self.dq = self._rk4(self.q, self.dq, applied, self.t, h)
-        else:
-            q, dq, t = self.q, self.dq, self.t
-            for _ in range(self.substeps):
-                q, dq = self._rk4(q, dq, applied, t, h)
-                t += h
-            self.q, self.dq = q, dq
-        self.t += self.dt
+        self._hold(applied)
         return applied, saturated
 
+    def _accel(self, q, v, tau):
+        return _aba(self.model, self.data, q, v, tau)
+
     def _rk4(self, q, v, tau, t, h):
-        model, data = self.model, self.data
         dist = self.disturbance
-        half = 0.5 * h
         if dist is None:
-            tau1 = tau2 = tau4 = tau
-        else:
-            tau1, tau2, tau4 = tau - dist(t), tau - dist(t + half), tau - dist(t + h)
-        a1 = _aba(model, data, q, v, tau1)
-        v2 = v + half * a1
-        a2 = _aba(model, data, q + half * v, v2, tau2)
-        v3 = v + half * a2
-        a3 = _aba(model, data, q + half * v2, v3, tau2)
-        v4 = v + h * a3
-        a4 = _aba(model, data, q + h * v3, v4, tau4)
-        h6 = h / 6.0
-        q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
-        v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-        return q_next, v_next
+            return rk4_stages(self._accel, q, v, tau, tau, tau, h)
+        return rk4_stages(self._accel, q, v, tau - dist(t), tau - dist(t + 0.5 * h),
+                          tau - dist(t + h), h)
 
 
-class ManipulatorStack:
+class ManipulatorStack(_HeldTorque):
     """Several :class:`ManipulatorPlant` stepped together, one numpy expression per RK4 stage.
 
     For many configurations of one experiment (a sweep, a seed study) the per-sample Python cost
@@ -198,7 +210,6 @@ class ManipulatorStack:
         self.q = np.zeros(shape)
         self.dq = np.zeros(shape)
         self.t = 0.0
-        self._a = [np.zeros(shape) for _ in range(4)]
 
     def __len__(self):
         return len(self.plants)
@@ -228,12 +239,7 @@ class ManipulatorStack:
             raise IlcValueError(f'torque commands of stacked plants {bad} contain NaN or Inf')
         applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
         saturated = applied != tau_cmd
-        q, dq, t, h = self.q, self.dq, self.t, self._h
-        for _ in range(self.substeps):
-            q, dq = self._rk4(q, dq, applied, t, h)
-            t += h
-        self.q, self.dq = q, dq
-        self.t += self.dt
+        self._hold(applied)
         return applied, saturated
 
     def sync(self):
@@ -245,29 +251,14 @@ class ManipulatorStack:
         return np.array([np.zeros(p.model.nv) if p.disturbance is None else p.disturbance(t)
                          for p in self.plants])
 
-    def _aba(self, out, q, v, tau):
+    def _accel(self, q, v, tau):
+        out = np.empty_like(q)
         for i, (p, qi, vi, ti) in enumerate(zip(self.plants, q, v, tau)):
             out[i] = _aba(p.model, p.data, qi, vi, ti)
         return out
 
     def _rk4(self, q, v, tau, t, h):
-        # The operations of ManipulatorPlant._rk4, row-stacked.
-        half = 0.5 * h
         if all(p.disturbance is None for p in self.plants):
-            tau1 = tau2 = tau4 = tau
-        else:
-            tau1 = tau - self._disturbance(t)
-            tau2 = tau - self._disturbance(t + half)
-            tau4 = tau - self._disturbance(t + h)
-        a1, a2, a3, a4 = self._a
-        self._aba(a1, q, v, tau1)
-        v2 = v + half * a1
-        self._aba(a2, q + half * v, v2, tau2)
-        v3 = v + half * a2
-        self._aba(a3, q + half * v2, v3, tau2)
-        v4 = v + h * a3
-        self._aba(a4, q + h * v3, v4, tau4)
-        h6 = h / 6.0
-        q_next = q + h6 * (v + 2.0 * (v2 + v3) + v4)
-        v_next = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-        return q_next, v_next
+            return rk4_stages(self._accel, q, v, tau, tau, tau, h)
+        return rk4_stages(self._accel, q, v, tau - self._disturbance(t),
+                          tau - self._disturbance(t + 0.5 * h), tau - self._disturbance(t + h), h)
