@@ -5,8 +5,10 @@ through the kinds below), and at a tenth of it references and trial statuses; no
 real plant or controller could have sent:
 
 * samples stamped far in the future, stamped just after the trial's slot but off the sample
-  grid, on the grid but with NaN, with unknown joint names, with the wrong lengths;
-* commands stamped for samples that do not exist (off the grid, far future), finite or NaN;
+  grid, on the grid but with NaN, with unknown joint names, with the wrong lengths, and
+  serialized bytes cut short (the nodes read these topics as raw bytes);
+* commands stamped for samples that do not exist (off the grid, far future), finite or NaN,
+  and cut-short bytes;
 * references that are malformed (one point) or of another trajectory (other joint values);
 * trial statuses of trials that do not exist, or with values that are not JSON, and the run
   status of another system.
@@ -28,6 +30,7 @@ DT = 5_000_000
 def make_node(context=None, rate=500.0, seed=0, namespace=''):
     """Create the junk node (its timer publishes ``rate`` rounds of junk per second)."""
     import rclpy
+    from rclpy.serialization import serialize_message
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -56,7 +59,7 @@ def make_node(context=None, rate=500.0, seed=0, namespace=''):
         now = node.get_clock().now().nanoseconds
         slot = 6 * NS + DT                          # a trial's slot at 1201 samples of 5 ms
         base = (i % 7) * slot
-        kind = i % 6
+        kind = i % 7
         if kind == 0:
             msg = state_msg(10**6 * NS + i)                          # far future
         elif kind == 1:
@@ -67,10 +70,15 @@ def make_node(context=None, rate=500.0, seed=0, namespace=''):
             msg = state_msg(base + (i % 50) * DT, ['a', 'b', 'c'])   # unknown names
         elif kind == 4:
             msg = state_msg(base + (i % 50) * DT, NAMES[:2], 2)      # wrong length
-        else:
+        elif kind == 5:
             msg = state_msg(now + 3600 * NS)                         # an hour ahead
+        else:                                                        # bytes cut short
+            msg = serialize_message(state_msg(base + (i % 50) * DT))[:4 + (i % 40)]
         pub_state.publish(msg)
-        if i % 2:
+        if i % 7 == 3:
+            pub_cmd.publish(serialize_message(conv.joint_state_msg(
+                base + (i % 50) * DT, NAMES, effort=[1.0] * 3))[:4 + (i % 60)])
+        elif i % 2:
             pub_cmd.publish(conv.joint_state_msg(base + (i % 50) * DT + 7, NAMES,
                                                  effort=[1e3, -1e3, 1e3]))   # off grid, finite
         else:

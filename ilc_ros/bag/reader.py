@@ -5,6 +5,7 @@ scanned up to their last complete chunk when ``allow_truncated`` is given. Messa
 with mcap-ros2-support's public decoder factory.
 """
 
+import collections
 import heapq
 import io
 from pathlib import Path
@@ -189,6 +190,7 @@ class BagReader:
             files = [self.path]
         self._files = [_McapFile(f, allow_truncated) for f in files]
         self.truncated = any(f.truncated for f in self._files)
+        self.undecodable = collections.Counter()    # topic -> messages skipped by messages()
         custom = None
         if self.metadata is not None:
             custom = self.metadata.get('custom_data')
@@ -280,7 +282,10 @@ class BagReader:
         """Yield ``(topic, msgtype, log_time_ns, msg)`` in log-time order, decoded.
 
         The messages are ``mcap_ros2`` objects with the fields as attributes (``uint8[]`` is
-        ``bytes``, other arrays are lists).
+        ``bytes``, other arrays are lists). A message whose bytes do not decode as its type (a
+        stray publisher's junk that the recorder kept, as the nodes saw it and rejected it) is
+        skipped and counted in :attr:`undecodable`; the file's own integrity is checked by the
+        MCAP layer (chunk CRCs), not here.
 
         Parameters
         ----------
@@ -295,9 +300,9 @@ class BagReader:
         for schema, channel, msg in self._iter(topics):
             try:
                 decoded = decode_message(schema.name, msg.data, schema.data.decode())
-            except BagError as exc:
-                raise BagError(f'{self.path}: topic {channel.topic} at {msg.log_time}: {exc}') \
-                    from None
+            except BagError:
+                self.undecodable[channel.topic] += 1
+                continue
             yield channel.topic, schema.name, msg.log_time, decoded
 
     def __enter__(self):

@@ -57,6 +57,14 @@ def test_flood_changes_nothing_and_is_counted(ros, tmp_path):
     rec.close()
     done = load_bag(bag).completed()
     assert [t.iteration for t in done] == [1, 2, 3, 4]
+    # The cut-short bytes are in the bag as sent; reading skips and counts them.
+    from ilc_ros.bag.reader import open_bag
+    reader = open_bag(bag)
+    decoded = sum(1 for _ in reader.messages(['/joint_states', '/joint_commands']))
+    assert reader.undecodable['/joint_states'] > 10 and reader.undecodable['/joint_commands'] > 5
+    counts = reader.message_counts
+    assert decoded + sum(reader.undecodable.values()) == \
+        counts['/joint_states'] + counts['/joint_commands']
     for i, ref in enumerate(batch):
         for name in ('rms_e', 'rms_de', 'sum_H2', 'sum_Te2', 'peak_torque'):
             np.testing.assert_allclose(ctrl.memory.history[name][i], ref[name], rtol=1e-12)
