@@ -61,6 +61,9 @@ spacearm_controller:
                                                 # first_moment, inertia, pair.
     estimate_limit: 1000.0        # Runaway bound: an estimate this many group scales from nominal
                                   # stops the trial.
+    leakage: 0.0                  # sigma-modification (1/s): the estimates leak toward nominal at
+                                  # this rate; 0 is the paper's law (a leak bounds the drift of
+                                  # long arms).
     K: [100.0, 200.0, 100.0, 100.0, 200.0, 100.0]  # ILC position gains K per channel (yaw, pitch,
                                                    # roll, arm...) (N m/rad).
     L: [30.0, 70.0, 30.0, 30.0, 70.0, 30.0]  # ILC velocity gains L per channel (N m s/rad).

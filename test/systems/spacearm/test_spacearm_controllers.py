@@ -291,3 +291,31 @@ def test_the_session_reports_the_sampled_rate_for_both_formulations():
     values = system.settings({'spacearm_controller': {'controller': 'ilc'}})
     assert ControllerSession(values['spacearm_controller']).sampled_rate(sample_reference()) \
         is None
+
+
+def test_leakage_pulls_the_estimates_toward_nominal_by_dt_sigma():
+    """At sample 0 the arm is on the reference (s = 0): only the leak moves the estimates.
+
+    The step is exactly -dt sigma (theta_hat - theta_0), and the plain law (sigma = 0) leaves them
+    as they were. The gain is checked like every gain: negative, NaN or a bool is refused.
+    """
+    params = SpaceArmParams.default(3)
+    model = SpaceArmControlModel(params)
+    ref = sample_reference(3, t_f=0.05, dt=0.005, delta=(1e-4,))
+    nominal = parameters_of(params.nominal(), model.layout)
+    start = nominal * 1.3 + 0.01
+    updates = []
+    for sigma in (0.0, 2.0):
+        gains = AdaptiveGains.create(n_links=3, leakage=sigma)
+        ctl = SpaceArmAdaptiveController(ref, model, gains, nominal, theta=start)
+        plant = SpaceArmPlant(params, 0.005)
+        plant.reset(ref.q[0, 3:])
+        ctl.begin_trial()
+        ctl.command(0, *plant.measurement())
+        updates.append(ctl.theta_hat.copy())
+    np.testing.assert_allclose(updates[1] - updates[0], -0.005 * 2.0 * (start - nominal),
+                               rtol=1e-9, atol=1e-15)
+    np.testing.assert_array_equal(updates[0], start)
+    for bad in (-1.0, float('nan'), True):
+        with pytest.raises(IlcConfigError, match='leakage'):
+            AdaptiveGains.create(n_links=3, leakage=bad)

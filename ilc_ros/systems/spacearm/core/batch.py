@@ -126,7 +126,7 @@ class SpaceArmExperiment:
         gains = self.adaptive_gains or AdaptiveGains.create(n_links=self.n_links)
         if self.controller == 'computed_torque' and gains.adapt:
             gains = AdaptiveGains(gains.Lambda, gains.KD, gains.gamma, False,
-                                  gains.estimate_limit)
+                                  gains.estimate_limit, gains.leakage)
         return gains
 
 

@@ -128,6 +128,11 @@ class AdaptiveGains:
     estimate_limit : float
         Runaway bound: an estimate farther from its nominal value than ``estimate_limit`` times
         the largest nominal magnitude of its group stops the trial.
+    leakage : float
+        sigma (1/s) of the sigma-modification ``theta_hat_dot = -Gamma Y^T s - sigma (theta_hat -
+        theta_nominal)``, >= 0; 0 (default) is the paper's law. A leak bounds the estimates of
+        poorly excited parameters (the drift of long arms) at the price of some accuracy: the
+        estimates no longer settle where Y^T s = 0 alone would put them.
     """
 
     Lambda: np.ndarray
@@ -135,10 +140,11 @@ class AdaptiveGains:
     gamma: np.ndarray
     adapt: bool = True
     estimate_limit: float = ESTIMATE_LIMIT
+    leakage: float = 0.0
 
     @classmethod
     def create(cls, Lambda=LAMBDA, KD=None, gamma=GAMMA, adapt=True,
-               estimate_limit=ESTIMATE_LIMIT, n_links=3):
+               estimate_limit=ESTIMATE_LIMIT, n_links=3, leakage=0.0):
         """Validate and build; raises :class:`IlcConfigError` naming the offending gain.
 
         ``KD`` defaults to ``[400] * 3`` for the attitude and :func:`sized_arm_kd` for the arm.
@@ -152,9 +158,12 @@ class AdaptiveGains:
         if isinstance(estimate_limit, bool) or not isinstance(estimate_limit, (int, float)) \
                 or not math.isfinite(estimate_limit) or estimate_limit <= 0:
             raise IlcConfigError(f'estimate_limit must be finite and > 0; got {estimate_limit!r}')
+        if isinstance(leakage, bool) or not isinstance(leakage, (int, float)) \
+                or not math.isfinite(leakage) or leakage < 0:
+            raise IlcConfigError(f'leakage must be finite and >= 0; got {leakage!r}')
         return cls(Lambda=_vector('Lambda', Lambda, ny, low=0.0),
                    KD=_vector('KD', KD, ny, low=0.0), gamma=gamma, adapt=bool(adapt),
-                   estimate_limit=float(estimate_limit))
+                   estimate_limit=float(estimate_limit), leakage=float(leakage))
 
     def gamma_vector(self, layout):
         """Per-parameter adaptation gains, shape (layout.size,)."""
@@ -395,6 +404,8 @@ class SpaceArmAdaptiveController(_TrialBuffers):
         new_theta = theta_hat
         if self._gamma is not None:
             new_theta = theta_hat - ref.dt * self._gamma * grad
+            if g.leakage:
+                new_theta -= (ref.dt * g.leakage) * (theta_hat - self.theta_nominal)
             self._check_runaway(k, new_theta)
         if self._V is not None:
             self._V[k] = self.monitor(x, s_x, theta_hat)

@@ -89,7 +89,7 @@ def adaptive_gains(controller_values):
     return AdaptiveGains.create(
         Lambda=c['Lambda'], KD=[float(c['KD_attitude'])] * 3 + _per_joint(c['KD_arm'], n),
         gamma=c['gamma'], adapt=c['controller'] == 'adaptive',
-        estimate_limit=float(c['estimate_limit']), n_links=n)
+        estimate_limit=float(c['estimate_limit']), n_links=n, leakage=float(c['leakage']))
 
 
 def ilc_gains(controller_values):

@@ -99,6 +99,10 @@ CONTROLLER_PARAMS = (
     ParamSpec('estimate_limit', float(ESTIMATE_LIMIT),
               'Runaway bound: an estimate this many group scales from nominal stops the trial.',
               low=0.0, open_low=True, high=1e9, read_only=True),
+    ParamSpec('leakage', 0.0,
+              'sigma-modification (1/s): the estimates leak toward nominal at this rate; 0 is '
+              "the paper's law (a leak bounds the drift of long arms).",
+              low=0.0, high=1e3, read_only=True),
     ParamSpec('K', [float(v) for v in _KUC.K],
               'ILC position gains K per channel (yaw, pitch, roll, arm...) (N m/rad).',
               positive_elements=True, read_only=True),
