@@ -34,8 +34,9 @@ def check_value(spec, value):
     """Return None if ``value`` is valid for ``spec``, else a reason naming the parameter."""
     name = spec.name
     if isinstance(spec.default, (list, tuple)):
-        values = list(value) if isinstance(value, (list, tuple)) or hasattr(value, '__len__') \
-            else None
+        sequence = isinstance(value, (list, tuple)) or (
+            hasattr(value, '__len__') and not isinstance(value, (str, bytes)))
+        values = list(value) if sequence else None
         if values is None:
             return f'{name} must be a list; got {value!r}'
         if spec.length is not None and len(values) != spec.length:

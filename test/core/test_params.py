@@ -46,6 +46,7 @@ def test_every_default_passes_its_check(spec):
     (CTRL, 'K', [100.0, 200.0, 100.0, 1.0], ['K', '3 values']),
     (CTRL, 'K', [100.0, math.nan, 100.0], ['K', 'finite']),
     (CTRL, 'K', 100.0, ['K', 'list']),
+    (CTRL, 'K', 'abc', ['K', 'list', "'abc'"]),
     (CTRL, 'L', [30.0, 70.0, -30.0], ['L', 'positive']),
     (CTRL, 'L', [30.0, math.inf, 30.0], ['L', 'finite']),
     (CTRL, 'shift', -1, ['shift', '>= 0']),
