@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import interface
@@ -52,8 +53,7 @@ class TrialPlantNode(Node):
     ROLE = 'plant'
     STATE_TOPIC = 'joint_states'   # its subscribers must be there before the first trial
     COMMAND_TOPIC = 'joint_commands'
-    COMMAND_TYPE = None
-    decode_command = None          # bytes -> message-like: subscribe to the raw bytes
+    COMMAND_TYPE = None            # JointState commands are read as raw bytes (ros/cdr.py)
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
@@ -61,18 +61,19 @@ class TrialPlantNode(Node):
         self.params = ParameterTable(self, spec.table, self.cross_check,
                                      on_change=self._params_changed)
         self.pub_clock = self.create_publisher(Clock, interface.CLOCK, qos.STREAM)
-        self._clock_msg = cdr.clock_bytes
+        self._clock_bytes = cdr.clock_bytes
         self.pub_ref = self.create_publisher(JointTrajectory, interface.REFERENCE,
                                              qos.REFERENCE)
         self.pub_status = self.create_publisher(DiagnosticArray, interface.TRIAL_STATUS,
                                                 qos.PER_TRIAL)
         self.create_publishers()
-        if self.decode_command is None:
-            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
-                                     qos.STREAM)
-        else:       # the serialized bytes, decoded by the system (ilc_ros.ros.cdr)
+        if self.COMMAND_TYPE is JointState:     # the serialized bytes (ilc_ros.ros.cdr)
+            self._decode_command = cdr.JointStateDecoder()
             self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC,
                                      self._on_raw_command, qos.STREAM, raw=True)
+        else:
+            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
+                                     qos.STREAM)
         self.done = False
         self.exit_code = 0
         self.trial = 0                 # number of the running (or last) trial, 1-based
@@ -239,7 +240,7 @@ class TrialPlantNode(Node):
         self.publish_state(ns)
         # /clock after the sample: the controller answers the sample first and updates its
         # clock while the plant waits for the answer (the two overlap instead of adding up).
-        self.pub_clock.publish(self._clock_msg(ns))
+        self.pub_clock.publish(self._clock_bytes(ns))
         self.n_states += 1
         self._t_published = time.monotonic()
         if not again:
@@ -363,7 +364,7 @@ class TrialPlantNode(Node):
 
     def _on_raw_command(self, data):
         try:
-            msg = self.decode_command(data)
+            msg = self._decode_command(data)
         except IlcError as exc:
             self._ignore('?', f'undecodable ({exc})')
             return

@@ -210,6 +210,7 @@ class ManipulatorStack(_HeldTorque):
         self.q = np.zeros(shape)
         self.dq = np.zeros(shape)
         self.t = 0.0
+        self._disturbed = any(p.disturbance is not None for p in self.plants)
 
     def __len__(self):
         return len(self.plants)
@@ -258,7 +259,7 @@ class ManipulatorStack(_HeldTorque):
         return out
 
     def _rk4(self, q, v, tau, t, h):
-        if all(p.disturbance is None for p in self.plants):
+        if not self._disturbed:
             return rk4_stages(self._accel, q, v, tau, tau, tau, h)
         return rk4_stages(self._accel, q, v, tau - self._disturbance(t),
                           tau - self._disturbance(t + 0.5 * h), tau - self._disturbance(t + h), h)

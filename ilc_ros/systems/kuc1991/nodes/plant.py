@@ -51,7 +51,6 @@ class Kuc1991PlantNode(TrialPlantNode):
         """Create /joint_states."""
         self.names = list(self.params['joint_names'])
         self._state_msg = cdr.JointStateEncoder(self.names)
-        self.decode_command = cdr.JointStateDecoder()
         self.pub_state = self.create_publisher(JointState, 'joint_states', qos.STREAM)
 
     def configure(self, p):

@@ -83,11 +83,11 @@ def sized_arm_kd(n_links):
     mode far beyond the sample rate (:func:`~.convergence.sampled_rate` 25 at n = 6, 169 at
     n = 12, against 0.97 at n = 3) and the adaptation runs away. The rule: while that rate,
     along the default reference and with the nominal model, exceeds :data:`KD_RATE_LIMIT`,
-    lower by 20 % the arm gain whose ``K_D,i (M^-1)_ii`` is largest (the rate is
-    :func:`~.convergence.sampled_rate`, evaluated on cached inverses). For n = 3 nothing
-    changes.
+    lower by 20 % the arm gain whose ``K_D,i (M^-1)_ii`` is largest (the rate of
+    :func:`~.convergence.sampled_rate`, on inverses computed once). For n = 3 nothing changes.
     Deterministic; about 0.15 s at n = 12, cached.
     """
+    from ilc_ros.systems.spacearm.core.convergence import inverse_masses, rate_of
     from ilc_ros.systems.spacearm.core.model import SpaceArmParams
     from ilc_ros.systems.spacearm.core.reduced import parameters_of, SpaceArmControlModel
     from ilc_ros.systems.spacearm.core.trajectory import sample_reference
@@ -96,14 +96,9 @@ def sized_arm_kd(n_links):
     theta = parameters_of(nominal, model.layout)
     reference = sample_reference(n_links)
     KD = np.array((ATTITUDE_KD,) * 3 + default_arm_kd(n_links))
-    inv = [np.linalg.inv(model.mass_matrix(reference.q[k], theta))
-           for k in range(0, reference.n_samples, 100)]
+    inv = inverse_masses(model, theta, reference)
     diag = np.max([np.diag(a) for a in inv], axis=0)
-
-    def rate(kd):
-        return max(np.linalg.eigvals(a * kd).real.max() for a in inv) * reference.dt
-
-    while rate(KD) > KD_RATE_LIMIT:
+    while rate_of(inv, KD, reference.dt) > KD_RATE_LIMIT:
         i = 3 + int(np.argmax((KD * diag)[3:]))
         KD[i] *= 0.8
     return tuple(float(v) for v in KD[3:])

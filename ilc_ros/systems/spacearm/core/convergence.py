@@ -73,12 +73,19 @@ def sampled_rate(model, theta, reference, KD, stride=100):
     feedback is unstable; the default gains keep it at most 1
     (:func:`~.controllers.sized_arm_kd`).
     """
+    return rate_of(inverse_masses(model, theta, reference, stride), KD, reference.dt)
+
+
+def inverse_masses(model, theta, reference, stride=100):
+    """``M(y_d(k))^-1`` at every ``stride``-th sample of ``reference`` (list of ndarrays)."""
+    return [np.linalg.inv(model.mass_matrix(reference.q[k], theta))
+            for k in range(0, reference.n_samples, max(1, int(stride)))]
+
+
+def rate_of(inverses, KD, dt):
+    """``max lambda_max(M^-1 diag(KD)) dt`` over the given inverse mass matrices."""
     KD = np.asarray(KD, dtype=float)
-    worst = 0.0
-    for k in range(0, reference.n_samples, max(1, int(stride))):
-        inv = np.linalg.inv(model.mass_matrix(reference.q[k], theta))
-        worst = max(worst, float(np.linalg.eigvals(inv * KD).real.max()))
-    return worst * reference.dt
+    return max(float(np.linalg.eigvals(inv * KD).real.max()) for inv in inverses) * dt
 
 
 def check_ilc_conditions(model, theta, reference, gains, stride=10):

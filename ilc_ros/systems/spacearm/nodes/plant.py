@@ -77,7 +77,6 @@ class SpaceArmPlantNode(TrialPlantNode):
         self.names = list(self.plant.joint_names)
         self.channels = ['base_yaw', 'base_pitch', 'base_roll'] + self.names[:-3]
         self._state_msg = cdr.JointStateEncoder(self.names)
-        self.decode_command = cdr.JointStateDecoder()
         self.ref_msg = None
         self._momentum_start = None
 
