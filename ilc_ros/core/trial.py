@@ -10,10 +10,11 @@ from ilc_ros.core.errors import IlcValueError
 
 
 class TrialBookkeeping:
-    """Mixin: ``in_trial``, ``next_sample``, ``trial_ended``, ``trial_complete``, gaps.
+    """Mixin: ``in_trial``, ``next_sample``, ``trial_ended``, ``trial_complete``, gaps, gains.
 
-    The subclass sets ``self.reference`` (with ``n_samples``), ``self._next_k`` (None outside a
-    trial, 0 at its start), ``self.missing_samples`` and ``self._pending_gains``.
+    The subclass sets ``self.reference`` (with ``n_samples``), ``self.gains``, ``self._next_k``
+    (None outside a trial, 0 at its start), ``self.missing_samples`` and ``self._pending_gains``,
+    and calls :meth:`_swap_pending_gains` when it begins a trial.
     """
 
     @property
@@ -40,6 +41,19 @@ class TrialBookkeeping:
     def gains_pending(self):
         """Whether new gains wait for the next trial boundary."""
         return self._pending_gains is not None
+
+    def set_gains(self, gains):
+        """Schedule new gains for the next trial boundary (now, if no trial is running)."""
+        if self.in_trial:
+            self._pending_gains = gains
+        else:
+            self.gains = gains
+
+    def _swap_pending_gains(self):
+        """At a trial's start: the scheduled gains, if any, become ``self.gains``."""
+        if self._pending_gains is not None:
+            self.gains = self._pending_gains
+            self._pending_gains = None
 
     def _check_order(self, k, allow_gap):
         """Raise IlcValueError unless ``k`` is the awaited sample (or, with a gap, a later one)."""

@@ -163,18 +163,9 @@ class KucLearningController(TrialBookkeeping):
         self._next_k = None        # None: no trial running
         self.missing_samples = 0   # samples skipped in the running trial (allow_gap)
 
-    def set_gains(self, gains):
-        """Schedule new gains for the next trial boundary."""
-        if self.in_trial:
-            self._pending_gains = gains
-        else:
-            self.gains = gains
-
     def begin_trial(self):
         """Start a trial: swap in pending gains, clear the buffers."""
-        if self._pending_gains is not None:
-            self.gains = self._pending_gains
-            self._pending_gains = None
+        self._swap_pending_gains()
         g, ref = self.gains, self.reference
         # T(k) = K (q_d - q) + L (dq_d - dq) + H  =  c(k) - K q - L dq,  c = K q_d + L dq_d + H,
         # so each sample costs two products and two differences.

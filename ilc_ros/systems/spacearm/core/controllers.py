@@ -305,18 +305,9 @@ class SpaceArmAdaptiveController(_TrialBuffers):
             raise IlcValueError('estimates can only be replaced between trials')
         self.theta = self._checked_theta('theta', theta, self.model.layout.size)
 
-    def set_gains(self, gains):
-        """Schedule new gains for the next trial boundary."""
-        if self.in_trial:
-            self._pending_gains = gains
-        else:
-            self.gains = gains
-
     def begin_trial(self):
         """Start a trial from the memory's estimates; swap in pending gains."""
-        if self._pending_gains is not None:
-            self.gains = self._pending_gains
-            self._pending_gains = None
+        self._swap_pending_gains()
         g, ny, n_samples = self.gains, self.model.ny, self.reference.n_samples
         self._gamma = g.gamma_vector(self.model.layout) if g.adapt else None
         self.theta_hat = self.theta.copy()
