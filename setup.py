@@ -29,7 +29,7 @@ SHARED = {
 def executables():
     """``{console script: 'module:function'}`` of every system and the shared tools."""
     out = dict(SHARED)
-    for system in all_systems():
+    for system in all_systems(check=False):
         for node in system.nodes:
             out[node.executable] = node.entry
         out.update(system.extra_tools)

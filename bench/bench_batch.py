@@ -26,7 +26,7 @@ def main():
     """Measure and print."""
     import pinocchio as pin
     from ilc_ros.systems.kuc1991.core.batch import KucExperiment, make_plant, run_trial
-    from ilc_ros.systems.kuc1991.core.law import KucLearningController
+    from ilc_ros.core.joint_space.controller import JointLearningController
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--trials', type=int, default=30)
@@ -38,7 +38,7 @@ def main():
     exp = KucExperiment()
     ref = exp.reference()
     plant = make_plant(exp)
-    ctrl = KucLearningController(ref, exp.gains)
+    ctrl = JointLearningController(ref, exp.gains)
     times = []
     for _ in range(args.trials):
         t0 = time.perf_counter()
@@ -53,7 +53,7 @@ def main():
             pin.aba(model, data, q, v, tau)
         floor.append(time.perf_counter() - t0)
     stack = ManipulatorStack([make_plant(exp) for _ in range(args.stack)])
-    ctrls = [KucLearningController(ref, exp.gains) for _ in range(args.stack)]
+    ctrls = [JointLearningController(ref, exp.gains) for _ in range(args.stack)]
     stacked = []
     for _ in range(max(3, args.trials // 4)):
         t0 = time.perf_counter()

@@ -35,7 +35,7 @@ def main():
     """Measure and print."""
     from ilc_ros.core.ilc.norm_optimal import dense_factor, dense_solve, NormOptimalSolver
     from ilc_ros.systems.kuc1991.core.batch import KucExperiment
-    from ilc_ros.systems.kuc1991.core.laws import LawSettings
+    from ilc_ros.core.joint_space.laws import LawSettings
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeat', type=int, default=20)

@@ -42,7 +42,7 @@ def check_value(spec, value):
         if spec.length is not None and len(values) != spec.length:
             return (f'{name} must have {spec.length} values (one per joint); '
                     f'got {len(values)}')
-        if values and isinstance(spec.default[0], float):
+        if values and (not spec.default or isinstance(spec.default[0], float)):
             if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
                 return f'{name} must be finite numbers; got {list(values)}'
             if spec.positive_elements and any(v <= 0 for v in values):

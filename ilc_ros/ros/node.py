@@ -12,6 +12,18 @@ from rclpy.parameter import Parameter
 from ilc_ros.core.errors import IlcError
 
 
+def message_class(msgtype):
+    """Return the message class of ``pkg/msg/Type`` (IlcError naming an unknown one)."""
+    import importlib
+    package, sep, name = msgtype.replace('/msg/', '/').partition('/')
+    try:
+        if not sep or not name.isidentifier():
+            raise ValueError('not of the form pkg/msg/Type')
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (AttributeError, ImportError, ValueError) as exc:
+        raise IlcError(f'unknown message type {msgtype!r}: {exc}') from None
+
+
 def use_sim_time(node):
     """Run the node on sim time (/clock) unless its parameters say otherwise."""
     if 'use_sim_time' not in node._parameter_overrides:

@@ -30,7 +30,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import steady_timer
+from ilc_ros.ros.node import message_class, steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -49,11 +49,8 @@ def slot_cross_check(v):
 class TrialPlantNode(Node):
     """Base of the plant simulators; see the module docstring."""
 
-    SYSTEM = None                  # the SystemSpec of the subclass
+    SYSTEM = None                  # the SystemSpec of the subclass (topic names and types)
     ROLE = 'plant'
-    STATE_TOPIC = 'joint_states'   # its subscribers must be there before the first trial
-    COMMAND_TOPIC = 'joint_commands'
-    COMMAND_TYPE = None            # JointState commands are read as raw bytes (ros/cdr.py)
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
@@ -67,12 +64,14 @@ class TrialPlantNode(Node):
         self.pub_status = self.create_publisher(DiagnosticArray, interface.TRIAL_STATUS,
                                                 qos.PER_TRIAL)
         self.create_publishers()
-        if self.COMMAND_TYPE is JointState:     # the serialized bytes (ilc_ros.ros.cdr)
+        self.command_topic = self.SYSTEM.command_topic
+        command_type = message_class(self.SYSTEM.topic_type(self.command_topic))
+        if command_type is JointState:     # the serialized bytes (ilc_ros.ros.cdr)
             self._decode_command = cdr.JointStateDecoder()
-            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC,
+            self.create_subscription(command_type, self.command_topic,
                                      self._on_raw_command, qos.STREAM, raw=True)
         else:
-            self.create_subscription(self.COMMAND_TYPE, self.COMMAND_TOPIC, self._on_command,
+            self.create_subscription(command_type, self.command_topic, self._on_command,
                                      qos.STREAM)
         self.done = False
         self.exit_code = 0
@@ -105,7 +104,7 @@ class TrialPlantNode(Node):
         self.get_logger().info(
             f'plant ready: mode {c["mode"]}, dt {c["dt"]} s, t_f {c["t_f"]} s, '
             f'{c["n_trials"]} trials; waiting for {c["min_subscribers"]} subscriber(s) on '
-            f'{self.resolve_topic_name(self.STATE_TOPIC)}')
+            f'{self.resolve_topic_name(self.start_topic())}')
 
     # ---------------------------------------------------------------- system hooks
     def cross_check(self, values):
@@ -114,6 +113,13 @@ class TrialPlantNode(Node):
 
     def create_publishers(self):
         """Create the system's publishers."""
+
+    def start_topic(self):
+        """Return the topic whose subscribers must be there before the first trial.
+
+        The system's sample topic (its spec) unless a plant says otherwise.
+        """
+        return self.SYSTEM.sample_topic
 
     def configure(self, p):
         """Build the reference (``self.reference``, with ``n_samples``) and the plant."""
@@ -171,7 +177,7 @@ class TrialPlantNode(Node):
         The graph (count_subscribers) can know a reader before DDS has matched it; a per-trial
         message published in between would reach it only as the latest of a depth-1 history.
         """
-        state = self.resolve_topic_name(self.STATE_TOPIC)
+        state = self.resolve_topic_name(self.start_topic())
         pubs = [self.pub_ref, self.pub_status]
         pubs += [p for p in self.publishers if p.topic_name == state]
         return all(p.get_subscription_count() >= self.count_subscribers(p.topic_name)
@@ -179,12 +185,12 @@ class TrialPlantNode(Node):
 
     def _ready_to_start(self):
         want = self._config['min_subscribers']
-        have = self.count_subscribers(self.STATE_TOPIC)
+        have = self.count_subscribers(self.start_topic())
         # The command topic's subscribers (this plant, a recorder) must be known as well, and a
         # short grace lets the other nodes match each other before the first sample.
         if have >= want and (want == 0 or (
-                self.count_publishers(self.COMMAND_TOPIC) > 0
-                and self.count_subscribers(self.COMMAND_TOPIC) >= want
+                self.count_publishers(self.command_topic) > 0
+                and self.count_subscribers(self.command_topic) >= want
                 and self._matched())):
             now = time.monotonic()
             if self._ready_since is None:

@@ -10,13 +10,137 @@ be ROS-free).
 
 Names in a spec are strings (``'module:attr'``, message type names, QoS profile names), so
 reading the registry imports neither rclpy nor the system's nodes.
+
+The contract a system meets is written here as :class:`typing.Protocol` classes and checked when
+the registry loads the system (:meth:`SystemSpec.check`): its learning core
+(:class:`LearningCore`), its memory (:class:`Memory`), its analysis module
+(:class:`AnalysisModule`), its CLI module (:class:`CliModule`), and that each node's module runs
+as ``python -m module`` (a ``main`` and an ``if __name__ == '__main__'`` guard: the experiment
+starts nodes that way). A missing member is an error naming it.
 """
 
+import ast
 from dataclasses import dataclass, field
 import importlib
+import importlib.util
+import inspect
+from typing import Protocol
 
+from ilc_ros import interface
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.core.params import check_value, spec_table
+
+#: Seconds within which a controller must answer the first sample of a trial: the plant sends
+#: it once more at half its ``command_timeout`` (default this) and aborts the trial after it.
+FIRST_SAMPLE_DEADLINE = 2.0
+
+
+class LearningCore(Protocol):
+    """The core controller a controller node drives (ROS-free; see ilc_ros.core.trials).
+
+    Its ``command``-like method is the system's own (called from the node's ``compute``);
+    the trial machinery reads and calls exactly these members.
+    """
+
+    reference: object            # the trial's Reference (``n_samples``, ``fingerprint()``)
+    iteration: int               # number of the next (or running) trial, 1-based
+    in_trial: bool               # a trial is running
+    next_sample: int             # sample awaited next (None outside a trial)
+    missing_samples: int         # samples skipped in the running trial
+    trial_ended: bool            # the last sample has been answered
+
+    def begin_trial(self):
+        """Start a trial (pending settings take effect here)."""
+
+    def close_trial(self):
+        """End the completed trial and return its record (learning comes later)."""
+
+    def abort_trial(self):
+        """Discard the running trial; what was learned stays."""
+
+    def reset(self):
+        """Forget what was learned (iteration 1)."""
+
+
+class Memory(Protocol):
+    """A controller's per-iteration memory (persisted by the system's load/save functions)."""
+
+    iteration: int               # number of the next trial to run
+    n_completed: int             # completed (learned) trials it holds
+
+
+class AnalysisModule(Protocol):
+    """A system's analysis module (``ilc_analyze`` calls these on a bag)."""
+
+    def load(self, bag, allow_truncated=False):
+        """Read the bag into the system's data."""
+
+    def table(self, data):
+        """Return the per-iteration table as text."""
+
+    def claims(self, data):
+        """Return the paper's claims as measured."""
+
+    def format_claims(self, claims):
+        """Return the claims as text."""
+
+    def figure(self, data, path):
+        """Draw the figure to ``path``; return the path."""
+
+    def write_csv(self, data, path):
+        """Write the per-iteration table as CSV."""
+
+
+class CliModule(Protocol):
+    """A system's CLI module (``ilc_experiment <system>`` calls these)."""
+
+    def add_arguments(self, parser):
+        """Add the system's own options."""
+
+    def overrides(self, args):
+        """Return ``{role: {param: value}}`` from the parsed options."""
+
+    def progress_text(self, values):
+        """Return the progress bar's text for one iteration's figures."""
+
+
+def protocol_members(protocol):
+    """Return the names a Protocol declares (annotations, methods, properties), sorted."""
+    names = set(getattr(protocol, '__annotations__', {}))
+    for name, value in vars(protocol).items():
+        if not name.startswith('_') and (callable(value) or isinstance(value, property)):
+            names.add(name)
+    return sorted(names)
+
+
+def missing_members(obj, protocol):
+    """Return the members of ``protocol`` that ``obj`` (a class or a module) lacks.
+
+    A class declares a member by defining it or by annotating it (an attribute set in
+    ``__init__`` is annotated in the class body); a module by defining it.
+    """
+    annotated = set()
+    if inspect.isclass(obj):
+        for klass in obj.__mro__:
+            annotated |= set(getattr(klass, '__annotations__', {}))
+    return [name for name in protocol_members(protocol)
+            if not hasattr(obj, name) and name not in annotated]
+
+
+def _has_main_guard(module):
+    """Whether ``module``'s source has ``main`` and an ``if __name__ == '__main__'`` guard."""
+    found = importlib.util.find_spec(module)
+    if found is None or not found.origin or not found.origin.endswith('.py'):
+        return False
+    with open(found.origin, encoding='utf-8') as f:
+        tree = ast.parse(f.read(), found.origin)
+    for node in tree.body:
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
+            names = {getattr(n, 'id', None) for n in ast.walk(node.test)}
+            values = {getattr(n, 'value', None) for n in ast.walk(node.test)}
+            if '__name__' in names and '__main__' in values:
+                return True
+    return False
 
 
 def load(target):
@@ -124,6 +248,15 @@ class SystemSpec:
     ros_batch_rtol : float
         How closely a lockstep run over ROS reproduces the batch run's figures (relative): the
         messages' precision (float64 everywhere: rounding only; float32 fields: more).
+    cores : tuple of str
+        ``'module:Class'`` of each learning core its controller can run (checked against
+        :class:`LearningCore`; none for a system without a learning controller).
+    memories : tuple of str
+        ``'module:Class'`` of each memory type (checked against :class:`Memory`).
+    protocol : bool
+        Whether the system runs the trial protocol: then the spec adds its topics itself
+        (``/clock``, ``ilc/reference``, ``ilc/trial_status``, ``ilc/metrics``,
+        ``ilc/metrics_values``; :func:`protocol_topics`) and a system declares only its own.
     """
 
     name: str
@@ -138,6 +271,59 @@ class SystemSpec:
     batch_many: str = None
     extra_tools: dict = field(default_factory=dict)
     ros_batch_rtol: float = 1e-9
+    cores: tuple = ()
+    memories: tuple = ()
+    protocol: bool = True
+
+    def __post_init__(self):
+        if not self.protocol:
+            return
+        names = {t.name for t in self.topics}
+        clash = sorted(names & {t.name for t in protocol_topics(self)})
+        if clash:
+            raise IlcConfigError(f'system {self.name} declares the protocol topics {clash} '
+                                 'itself; the spec adds them (declare only its own topics)')
+        own = tuple(self.topics)
+        clock, rest = protocol_topics(self)[0], protocol_topics(self)[1:]
+        object.__setattr__(self, 'topics', (clock,) + own + rest)
+
+    def check(self):
+        """Check the system against the contract; return self (IlcConfigError naming gaps).
+
+        Imports its core, analysis and CLI modules (ROS-free), never its nodes: a node's module
+        is read as source for its ``__main__`` guard.
+        """
+        problems = []
+        for target in self.cores:
+            lack = missing_members(load(target), LearningCore)
+            if lack:
+                problems.append(f'learning core {target} lacks {", ".join(lack)}')
+        for target in self.memories:
+            lack = missing_members(load(target), Memory)
+            if lack:
+                problems.append(f'memory {target} lacks {", ".join(lack)}')
+        for target, protocol in ((self.analysis, AnalysisModule), (self.cli, CliModule)):
+            lack = missing_members(load(target), protocol)
+            if lack:
+                problems.append(f'module {target} lacks {", ".join(lack)}')
+        for node in self.nodes:
+            module, _, func = node.entry.partition(':')
+            if not _has_main_guard(module):
+                problems.append(f'node module {module} ({node.executable}) has no '
+                                "if __name__ == '__main__' guard calling main (the experiment "
+                                'starts nodes with python -m)')
+            node.table        # noqa: B018 -- its parameter table must import
+        for role, topic in (('sample', self.sample_topic), ('command', self.command_topic)):
+            if topic not in {t.name for t in self.topics}:
+                problems.append(f'{role} topic {topic!r} is not among its topics')
+        if problems:
+            raise IlcConfigError(f'system {self.name} does not meet the contract: '
+                                 + '; '.join(problems))
+        return self
+
+    def topic_type(self, name):
+        """Return the message type of topic ``name`` (``pkg/msg/Type``)."""
+        return self.topic(name).msgtype
 
     @property
     def config_file(self):
@@ -195,3 +381,23 @@ class SystemSpec:
                 return node
         raise IlcConfigError(f'system {self.name} has no node {who!r}; its nodes: '
                              f'{[n.executable for n in self.nodes]}')
+
+
+def protocol_topics(system):
+    """Return the trial protocol's topics of ``system`` (:mod:`ilc_ros.interface`), in order."""
+    plant = next((n.executable for n in system.nodes if n.role == 'plant'), 'plant')
+    ctrl = next((n.executable for n in system.nodes if n.role == 'controller'), 'controller')
+    return (
+        TopicSpec(interface.CLOCK, 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
+                  'sim time of every sample'),
+        TopicSpec(interface.REFERENCE, 'trajectory_msgs/msg/JointTrajectory', 'reference',
+                  'plant', "the trial's desired trajectory, one point per sample; stamp = trial "
+                  'start'),
+        TopicSpec(interface.TRIAL_STATUS, 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'plant', f'{plant}/trial (complete/aborted, with the reason) and {plant}/run'),
+        TopicSpec(interface.METRICS, 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
+                  'controller', f'{ctrl}/iteration figures, {ctrl}/stop and other reports '
+                  '(JSON values)'),
+        TopicSpec(interface.METRICS_VALUES, 'std_msgs/msg/Float64MultiArray', 'per_trial',
+                  'controller', 'the iteration figures as plottable numbers'),
+    )

@@ -6,10 +6,10 @@ import pytest
 from ilc_ros.core.errors import IlcDimensionError
 from ilc_ros.core.ilc.lifted import (_rk4_step_jacobian, LtvModel, manipulator_closed_loop,
                                      nominal_torque)
+from ilc_ros.core.joint_space.controller import JointGains, JointLearningController
 from ilc_ros.core.models.manipulator import ManipulatorPlant
 from ilc_ros.core.models.puma560 import build_model
 from ilc_ros.systems.kuc1991.core.batch import run_trial
-from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
 
 K = np.array([100.0, 200.0, 100.0])
@@ -86,10 +86,10 @@ def test_closed_loop_model_matches_the_nonlinear_trial(substeps):
     lm = manipulator_closed_loop(model, ref.q, ref.dq, tau, ref.dt, K, L, substeps=substeps)
     assert (lm.n_steps, lm.n_states, lm.n_inputs) == (100, 6, 3)
     plant = ManipulatorPlant(model, [1e6] * 3, ref.dt, substeps)
-    gains = KucGains.create(K, L, 0.6)
+    gains = JointGains.create(K, L, 0.6)
 
     def deviation(H):
-        record = run_trial(plant, KucLearningController(ref, gains, H=H), learn=False)
+        record = run_trial(plant, JointLearningController(ref, gains, H=H), learn=False)
         return -np.hstack((record.e, record.de))        # x - x_d
 
     H0 = np.vstack((tau, tau[-1:]))

@@ -182,7 +182,7 @@ def test_recorder_killed_leaves_readable_bag(tmp_path, procs):
 @pytest.mark.slow
 def test_controller_sigkill_keeps_last_memory(tmp_path, procs, domain_id):
     """SIGKILL the controller at random moments: the memory file always loads, consistent."""
-    from ilc_ros.systems.kuc1991.core.memory import load_memory
+    from ilc_ros.core.joint_space.memory import load_memory
     path = str(tmp_path / 'mem.npz')
     rng = np.random.default_rng(3)
     procs.node('kuc1991_plant', '-p', 'n_trials:=0', '-p', 'command_timeout:=0.5', '-p',

@@ -24,8 +24,6 @@ SYSTEM = SystemSpec(
                  description='OpenCV marker extraction: camera/image_raw -> camera/features'),
     ),
     topics=(
-        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
-                  'sim time of every servo sample'),
         TopicSpec('camera/camera_info', 'sensor_msgs/msg/CameraInfo', 'latched', 'plant',
                   'the intrinsics a reader needs to turn pixels into normalized coordinates'),
         TopicSpec('camera/features', 'geometry_msgs/msg/PolygonStamped', 'stream', 'plant',
@@ -38,14 +36,6 @@ SYSTEM = SystemSpec(
                   'joint1..6 of the carrying PUMA 560 (carrier puma560)', optional=True),
         TopicSpec('servo_node/delta_twist_cmds', 'geometry_msgs/msg/TwistStamped', 'stream',
                   'controller', 'twist [V, omega] of the tool in the camera frame (m/s, rad/s)'),
-        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
-                  'the taught image trajectories p1_u .. p3_v (px), one point per sample'),
-        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'plant', 'jiang2002_plant/trial (complete/aborted) and jiang2002_plant/run'),
-        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'controller', 'jiang2002_controller/iteration figures'),
-        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
-                  'controller', 'the iteration figures as plottable numbers'),
         TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
                   'features', 'markers the extractor could not find', optional=True),
     ),
@@ -56,4 +46,6 @@ SYSTEM = SystemSpec(
     cli=f'{_P}.cli',
     extra_tools={'ilc_teach': f'{_P}.teach:main', 'ilc_visual_study': f'{_P}.study:main'},
     ros_batch_rtol=1e-6,     # the batch run rounds pixels to float32 like camera/features
+    cores=(f'{_P}.core.law:VisualLearningController',),
+    memories=(f'{_P}.core.memory:VisualMemory',),
 )

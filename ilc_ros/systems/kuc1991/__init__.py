@@ -19,8 +19,6 @@ SYSTEM = SystemSpec(
                  description="PD feedback plus the learned feedforward H (the paper's law)"),
     ),
     topics=(
-        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
-                  'sim time of every sample'),
         TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
                   'joint1..3 position (rad), velocity (rad/s), effort = torque applied over '
                   'the previous sample (N m); stamp = sim time of the sample'),
@@ -29,14 +27,6 @@ SYSTEM = SystemSpec(
         TopicSpec('effort_controller/commands', 'std_msgs/msg/Float64MultiArray', 'stream',
                   'controller', 'the same torques in the ros2_control forward-command form',
                   optional=True),
-        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
-                  'desired q, dq, ddq of the trial, one point per sample; stamp = trial start'),
-        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'plant', 'kuc1991_plant/trial (complete/aborted) and kuc1991_plant/run'),
-        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'controller', 'kuc1991_controller/iteration figures and /convergence'),
-        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
-                  'controller', 'the iteration figures as plottable numbers'),
     ),
     sample_topic='joint_states',
     command_topic='joint_commands',
@@ -44,4 +34,6 @@ SYSTEM = SystemSpec(
     batch_many=f'{_P}.core.batch:run_many',
     analysis=f'{_P}.analysis',
     cli=f'{_P}.cli',
+    cores=('ilc_ros.core.joint_space.controller:JointLearningController',),
+    memories=('ilc_ros.core.joint_space.memory:LearningMemory',),
 )

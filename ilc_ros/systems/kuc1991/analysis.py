@@ -16,9 +16,9 @@ import numpy as np
 
 from ilc_ros.bag.trials import joint_state_parser, load_trials
 from ilc_ros.core.errors import BagError
+from ilc_ros.core.joint_space.metrics import METRIC_NAMES, trial_metrics
 from ilc_ros.core.models.puma560 import PUMA560_KUC
 from ilc_ros.systems.kuc1991 import SYSTEM
-from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES, trial_metrics
 
 NS = 1_000_000_000
 

@@ -27,8 +27,6 @@ SYSTEM = SystemSpec(
                  'on the arm joints and, through the wheels, the base attitude'),
     ),
     topics=(
-        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
-                  'sim time of every sample'),
         TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
                   'arm_joint1..n, wheel_x, wheel_y, wheel_z: position (rad), velocity (rad/s, '
                   'wheels relative to the base), effort = torque applied over the previous '
@@ -42,17 +40,6 @@ SYSTEM = SystemSpec(
         TopicSpec('joint_commands', 'sensor_msgs/msg/JointState', 'stream', 'controller',
                   'effort = commanded torque, arm joints then wheels (N m), stamped with the '
                   'sample it answers'),
-        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
-                  'desired base_yaw, base_pitch, base_roll (held at the initial attitude) and '
-                  'arm joints: q, dq, ddq per sample; stamp = trial start'),
-        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'plant', 'spacearm_plant/trial (complete/aborted; saturated and speed-limited '
-                  'samples, momentum drift) and spacearm_plant/run'),
-        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'controller', 'spacearm_controller/iteration figures (V per sample included) '
-                  'and spacearm_controller/stop (a runaway adaptation)'),
-        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
-                  'controller', 'the iteration figures as plottable numbers'),
     ),
     sample_topic='joint_states',
     command_topic='joint_commands',
@@ -60,4 +47,8 @@ SYSTEM = SystemSpec(
     analysis=f'{_P}.analysis',
     cli=f'{_P}.cli',
     extra_tools={'spacearm_compare': f'{_P}.compare:main'},
+    cores=(f'{_P}.core.controllers:SpaceArmAdaptiveController',
+           f'{_P}.core.controllers:SpaceArmIlcController'),
+    memories=(f'{_P}.core.memory:AdaptiveMemory',
+              'ilc_ros.core.joint_space.memory:LearningMemory'),
 )

@@ -25,8 +25,6 @@ SYSTEM = SystemSpec(
                  'laser/image_raw frame (laser/faces, laser/markers)'),
     ),
     topics=(
-        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'stream', 'plant',
-                  'sim time of every frame'),
         TopicSpec('laser/camera_info', 'sensor_msgs/msg/CameraInfo', 'latched', 'plant',
                   'the camera intrinsics (pinhole, no distortion)'),
         TopicSpec('laser/image_raw', 'sensor_msgs/msg/Image', 'images', 'plant',
@@ -39,16 +37,6 @@ SYSTEM = SystemSpec(
                   'the estimated plane (m), z axis = normal towards the camera; empty: none'),
         TopicSpec('laser/markers', 'visualization_msgs/msg/MarkerArray', 'stream',
                   'controller', 'grid points on each estimated plane and its normal, for RViz'),
-        TopicSpec('ilc/reference', 'trajectory_msgs/msg/JointTrajectory', 'reference', 'plant',
-                  "each pose's frame schedule: noise_sigma (grey levels) per frame"),
-        TopicSpec('ilc/trial_status', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'plant', 'tseng1991_scene/trial (with the pose and the ground truth) and '
-                  'tseng1991_scene/run'),
-        TopicSpec('ilc/metrics', 'diagnostic_msgs/msg/DiagnosticArray', 'per_trial',
-                  'controller', 'tseng1991_laser_grid/image per frame (ERROR: no face, bad '
-                  'image) and tseng1991_laser_grid/iteration per pose (every route)'),
-        TopicSpec('ilc/metrics_values', 'std_msgs/msg/Float64MultiArray', 'per_trial',
-                  'controller', 'the per-pose figures as plottable numbers'),
     ),
     sample_topic='laser/image_raw',
     command_topic='laser/faces',

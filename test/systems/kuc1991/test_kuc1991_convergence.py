@@ -4,10 +4,10 @@ import numpy as np
 from puma560_reference import ARMATURE, jacobian_model, newton_euler
 import pytest
 
+from ilc_ros.core.joint_space.controller import JointGains
+from ilc_ros.core.joint_space.convergence import check_conditions, linearisation
 from ilc_ros.core.models.puma560 import build_model
 from ilc_ros.core.trajectory import Reference
-from ilc_ros.systems.kuc1991.core.convergence import check_conditions, linearisation
-from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
 
 PAPER = {'K': (100.0, 200.0, 100.0), 'L': (30.0, 70.0, 30.0), 'beta': 0.6}
@@ -82,7 +82,7 @@ def _norms_by_hand(ref, payload=0.0):
 def test_report_norms_match_independent_model(paper_ref):
     """||C_d||_m, ||dC_d/dt||_m, ||E_d||_m, ||F_d||_m over every 20th sample, by hand."""
     sub = sub_reference(paper_ref, range(0, paper_ref.n_samples, 20))
-    report = check_conditions(build_model(0.0), sub, KucGains.create(**PAPER))
+    report = check_conditions(build_model(0.0), sub, JointGains.create(**PAPER))
     c_max, cdot_max, e_max, f_max = _norms_by_hand(sub)
     assert report.C_max == pytest.approx(c_max, rel=1e-10)
     assert report.Cdot_max == pytest.approx(cdot_max, rel=1e-6)
@@ -95,7 +95,7 @@ def test_report_formulas_rederived(paper_ref):
     for K, L, beta in [(PAPER['K'], PAPER['L'], 0.6), ((1000.0, 2000.0, 1000.0),
                                                        (300.0, 700.0, 300.0), 0.6),
                        ((500.0,) * 3, (100.0,) * 3, (0.6, 1.9, 0.6))]:
-        g = KucGains.create(K, L, beta)
+        g = JointGains.create(K, L, beta)
         r = check_conditions(build_model(0.0), paper_ref, g)
         lam = np.min((2.0 - np.asarray(g.beta)) * np.asarray(L))
         assert r.lambda_min == pytest.approx(lam, rel=1e-15)
@@ -116,7 +116,7 @@ def test_report_formulas_rederived(paper_ref):
 def test_per_joint_beta_takes_the_smallest_eigenvalue(paper_ref):
     """With beta (0.6, 1.9, 0.6), L 100: lambda_min((2 - beta) L) = 0.1 * 100 = 10."""
     r = check_conditions(build_model(0.0), paper_ref,
-                         KucGains.create((500.0,) * 3, (100.0,) * 3, (0.6, 1.9, 0.6)))
+                         JointGains.create((500.0,) * 3, (100.0,) * 3, (0.6, 1.9, 0.6)))
     assert r.lambda_min == pytest.approx(10.0, rel=1e-14)
 
 
@@ -124,7 +124,7 @@ def test_per_joint_beta_takes_the_smallest_eigenvalue(paper_ref):
 def test_proportional_gains(paper_ref, a):
     """K = a L exactly (up to rounding): proportional True and a equals the ratio."""
     L = np.array([30.0, 70.0, 30.0])
-    r = check_conditions(build_model(0.0), paper_ref, KucGains.create(a * L, L, 0.6))
+    r = check_conditions(build_model(0.0), paper_ref, JointGains.create(a * L, L, 0.6))
     assert r.proportional is True
     assert r.a == pytest.approx(a, rel=1e-14)
     assert 'not a multiple' not in r.summary()
@@ -132,7 +132,7 @@ def test_proportional_gains(paper_ref, a):
 
 def test_paper_gains_not_proportional(paper_ref):
     """K (100, 200, 100), L (30, 70, 30): proportional False, a = min K/L = 200/70."""
-    r = check_conditions(build_model(0.0), paper_ref, KucGains.create(**PAPER))
+    r = check_conditions(build_model(0.0), paper_ref, JointGains.create(**PAPER))
     assert r.proportional is False
     assert r.a == pytest.approx(200.0 / 70.0, rel=1e-15)
     assert 'not a multiple of L' in r.summary() and 'indicative' in r.summary()
@@ -142,23 +142,23 @@ def test_nearly_proportional_is_not_proportional(paper_ref):
     """A 1e-6 relative mismatch of one ratio is not 'proportional'."""
     L = np.array([30.0, 70.0, 30.0])
     K = 2.5 * L * np.array([1.0, 1.0 + 1e-6, 1.0])
-    assert check_conditions(build_model(0.0), paper_ref, KucGains.create(K, L, 0.6)) \
+    assert check_conditions(build_model(0.0), paper_ref, JointGains.create(K, L, 0.6)) \
         .proportional is False
 
 
 def test_small_ratios_not_proportional(paper_ref):
     """K (1e-6, 5e-6, 1e-6), L 1000: ratios differ 5x, so proportional is False."""
-    g = KucGains.create((1e-6, 5e-6, 1e-6), (1000.0,) * 3, 0.6)
+    g = JointGains.create((1e-6, 5e-6, 1e-6), (1000.0,) * 3, 0.6)
     assert check_conditions(build_model(0.0), paper_ref, g).proportional is False
 
 
 def test_holds_flips_with_larger_gains(paper_ref):
     """Paper gains: the conditions do not hold; K and L both 10x: they hold."""
     model = build_model(0.0)
-    paper = check_conditions(model, paper_ref, KucGains.create(**PAPER))
+    paper = check_conditions(model, paper_ref, JointGains.create(**PAPER))
     assert paper.holds is False
     assert 'do NOT hold' in paper.summary()
-    big = check_conditions(model, paper_ref, KucGains.create(
+    big = check_conditions(model, paper_ref, JointGains.create(
         np.array(PAPER['K']) * 10, np.array(PAPER['L']) * 10, 0.6))
     assert big.holds is True
     assert all(m > 0 for m in big.margins)
@@ -169,7 +169,7 @@ def test_scaling_l_alone_never_satisfies_l_b(paper_ref):
     """K fixed, L x s: a = K/L shrinks as 1/s, so l_b = s (1.4 L - 2 F_max L/K) stays < 0."""
     model = build_model(0.0)
     for s in (1.0, 10.0, 100.0):
-        r = check_conditions(model, paper_ref, KucGains.create(
+        r = check_conditions(model, paper_ref, JointGains.create(
             PAPER['K'], np.array(PAPER['L']) * s, 0.6))
         assert r.l_b < 0 and r.holds is False
         assert r.l_b == pytest.approx(s * (1.4 * 30.0 - 2 * r.F_max * 70.0 / 200.0), rel=1e-12)
@@ -178,7 +178,7 @@ def test_scaling_l_alone_never_satisfies_l_b(paper_ref):
 def test_proportional_design_holds(paper_ref):
     """K = 5 L with L = 100 (unit-free check): l_a, l_b > 0 and the cross condition holds."""
     r = check_conditions(build_model(0.0), paper_ref,
-                         KucGains.create((500.0,) * 3, (100.0,) * 3, 0.6))
+                         JointGains.create((500.0,) * 3, (100.0,) * 3, 0.6))
     assert r.proportional and r.holds
     lam = 1.4 * 100.0
     assert r.l_a == pytest.approx(lam - 10.0 * r.C_max - r.Cdot_max, rel=1e-13)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcError, IlcValueError
+from ilc_ros.core.joint_space.controller import JointGains, JointLearningController, kuc_update
+from ilc_ros.core.joint_space.metrics import METRIC_NAMES, record_metrics, trial_metrics
 from ilc_ros.core.trajectory import Reference
-from ilc_ros.systems.kuc1991.core.law import kuc_update, KucGains, KucLearningController
-from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES, record_metrics, trial_metrics
 
 K0, L0, BETA0 = (100.0, 200.0, 100.0), (30.0, 70.0, 30.0), 0.6
 
@@ -23,7 +23,7 @@ def paper_gains(**kw):
     """Return the paper's gains (K 100,200,100; L 30,70,30; beta 0.6; shift 1), overridable."""
     args = {'K': K0, 'L': L0, 'beta': BETA0, 'shift': 1}
     args.update(kw)
-    return KucGains.create(**args)
+    return JointGains.create(**args)
 
 
 def run_trial(ctrl, states):
@@ -39,7 +39,7 @@ def random_states(ref, seed):
             for _ in range(ref.n_samples)]
 
 
-# ----------------------------------------------------------------------------- KucGains
+# ----------------------------------------------------------------------------- JointGains
 
 
 def test_gains_create_accepts_paper_values():
@@ -162,7 +162,7 @@ def test_command_torque_is_pd_plus_feedforward():
     rng = np.random.default_rng(1)
     H = rng.normal(size=(ref.n_samples, 3)) * 10
     g = paper_gains()
-    ctrl = KucLearningController(ref, g, H=H)
+    ctrl = JointLearningController(ref, g, H=H)
     states = random_states(ref, 2)
     torques = run_trial(ctrl, states)
     for k, (q, dq) in enumerate(states):
@@ -173,7 +173,7 @@ def test_command_torque_is_pd_plus_feedforward():
 
 def test_command_before_begin_trial_raises():
     """command() with no trial running raises IlcValueError."""
-    ctrl = KucLearningController(small_reference(), paper_gains())
+    ctrl = JointLearningController(small_reference(), paper_gains())
     assert not ctrl.in_trial and ctrl.next_sample is None
     with pytest.raises(IlcValueError, match='no trial'):
         ctrl.command(0, np.zeros(3), np.zeros(3))
@@ -183,7 +183,7 @@ def test_command_before_begin_trial_raises():
 def test_command_out_of_order_raises_and_stores_nothing(k):
     """A sample other than the next one raises; the expected sample is unchanged."""
     ref = small_reference()
-    ctrl = KucLearningController(ref, paper_gains())
+    ctrl = JointLearningController(ref, paper_gains())
     ctrl.begin_trial()
     with pytest.raises(IlcValueError, match='out of order'):
         ctrl.command(k, np.zeros(3), np.zeros(3))
@@ -197,7 +197,7 @@ def test_command_out_of_order_raises_and_stores_nothing(k):
 def test_command_non_finite_state_raises_and_stores_nothing():
     """A NaN joint state raises IlcValueError and the sample can be retried."""
     ref = small_reference()
-    ctrl = KucLearningController(ref, paper_gains())
+    ctrl = JointLearningController(ref, paper_gains())
     ctrl.begin_trial()
     with pytest.raises(IlcValueError, match='not finite'):
         ctrl.command(0, np.array([0.0, np.nan, 0.0]), np.zeros(3))
@@ -209,7 +209,7 @@ def test_command_non_finite_state_raises_and_stores_nothing():
 @pytest.mark.parametrize('q', [0.5, np.array([0.5]), np.zeros((3, 3))])
 def test_command_wrong_shape_state_raises_ilc_value_error(q):
     """A q of the wrong shape raises IlcValueError (the docstring's contract)."""
-    ctrl = KucLearningController(small_reference(), paper_gains())
+    ctrl = JointLearningController(small_reference(), paper_gains())
     ctrl.begin_trial()
     with pytest.raises(IlcValueError):
         ctrl.command(0, q, np.zeros(3))
@@ -222,14 +222,14 @@ def test_non_finite_initial_h_rejected(bad):
     H = np.zeros((ref.n_samples, 3))
     H[2, 1] = bad
     with pytest.raises(IlcValueError, match='NaN or Inf'):
-        KucLearningController(ref, paper_gains(), H=H)
+        JointLearningController(ref, paper_gains(), H=H)
 
 
 def test_wrong_shape_initial_h_rejected():
     """An initial H of the wrong shape is refused."""
     ref = small_reference()
     with pytest.raises(IlcDimensionError):
-        KucLearningController(ref, paper_gains(), H=np.zeros((ref.n_samples + 1, 3)))
+        JointLearningController(ref, paper_gains(), H=np.zeros((ref.n_samples + 1, 3)))
 
 
 def test_finish_trial_updates_h_exactly_as_kuc_update():
@@ -239,7 +239,7 @@ def test_finish_trial_updates_h_exactly_as_kuc_update():
     H0 = rng.normal(size=(7, 3))
     for shift in (0, 1, 3):
         g = paper_gains(beta=(0.3, 0.6, 1.7), shift=shift)
-        ctrl = KucLearningController(ref, g, H=H0, iteration=4)
+        ctrl = JointLearningController(ref, g, H=H0, iteration=4)
         states = random_states(ref, 4)
         torques = run_trial(ctrl, states)
         record = ctrl.finish_trial()
@@ -262,8 +262,8 @@ def test_close_trial_then_learn_matches_finish_trial():
     ref = small_reference(n_samples=6)
     H0 = np.random.default_rng(5).normal(size=(6, 3))
     states = random_states(ref, 6)
-    a = KucLearningController(ref, paper_gains(), H=H0)
-    b = KucLearningController(ref, paper_gains(), H=H0)
+    a = JointLearningController(ref, paper_gains(), H=H0)
+    b = JointLearningController(ref, paper_gains(), H=H0)
     run_trial(a, states)
     run_trial(b, states)
     rec_a = a.finish_trial()
@@ -280,7 +280,7 @@ def test_close_trial_then_learn_matches_finish_trial():
 def test_close_incomplete_trial_raises():
     """close_trial before every sample was commanded raises; the trial keeps running."""
     ref = small_reference()
-    ctrl = KucLearningController(ref, paper_gains())
+    ctrl = JointLearningController(ref, paper_gains())
     ctrl.begin_trial()
     ctrl.command(0, np.zeros(3), np.zeros(3))
     with pytest.raises(IlcValueError, match='incomplete'):
@@ -294,7 +294,7 @@ def test_learn_without_update_keeps_h_advances_iteration():
     """learn(update=False) / finish_trial(learn=False) count the trial but keep H."""
     ref = small_reference()
     H0 = np.random.default_rng(7).normal(size=(ref.n_samples, 3))
-    ctrl = KucLearningController(ref, paper_gains(), H=H0, iteration=10)
+    ctrl = JointLearningController(ref, paper_gains(), H=H0, iteration=10)
     run_trial(ctrl, random_states(ref, 8))
     rec = ctrl.close_trial()
     ctrl.learn(rec, update=False)
@@ -310,7 +310,7 @@ def test_abort_trial_keeps_h_and_iteration():
     """abort_trial discards the trial: H and the iteration are unchanged, no trial runs."""
     ref = small_reference()
     H0 = np.random.default_rng(10).normal(size=(ref.n_samples, 3))
-    ctrl = KucLearningController(ref, paper_gains(), H=H0, iteration=3)
+    ctrl = JointLearningController(ref, paper_gains(), H=H0, iteration=3)
     ctrl.begin_trial()
     ctrl.command(0, np.ones(3), np.ones(3))
     ctrl.command(1, np.ones(3), np.ones(3))
@@ -332,7 +332,7 @@ def test_gains_set_mid_trial_apply_at_next_begin_trial():
     ref = small_reference()
     g1 = paper_gains()
     g2 = paper_gains(K=(1.0, 2.0, 3.0), L=(4.0, 5.0, 6.0), beta=1.5, shift=0)
-    ctrl = KucLearningController(ref, g1)
+    ctrl = JointLearningController(ref, g1)
     q, dq = np.full(3, 0.25), np.full(3, -0.5)
 
     def torque(g, k):
@@ -357,7 +357,7 @@ def test_gains_set_between_trials_apply_immediately():
     """Outside a trial, set_gains takes effect at once."""
     ref = small_reference()
     g2 = paper_gains(beta=1.2)
-    ctrl = KucLearningController(ref, paper_gains())
+    ctrl = JointLearningController(ref, paper_gains())
     ctrl.set_gains(g2)
     assert ctrl.gains is g2 and not ctrl.gains_pending
 
@@ -366,7 +366,7 @@ def test_learn_uses_the_gains_the_trial_ran_with():
     """learn() after close_trial uses the beta/shift in force during the trial."""
     ref = small_reference()
     g1, g2 = paper_gains(), paper_gains(beta=1.5, shift=0)
-    ctrl = KucLearningController(ref, g1)
+    ctrl = JointLearningController(ref, g1)
     run_trial(ctrl, random_states(ref, 12))
     rec = ctrl.close_trial()
     ctrl.set_gains(g2)
@@ -377,7 +377,7 @@ def test_learn_uses_the_gains_the_trial_ran_with():
 def test_reset_forgets_h_and_iteration():
     """reset: H = 0, iteration 1, no trial running."""
     ref = small_reference()
-    ctrl = KucLearningController(ref, paper_gains(), H=np.ones((ref.n_samples, 3)), iteration=9)
+    ctrl = JointLearningController(ref, paper_gains(), H=np.ones((ref.n_samples, 3)), iteration=9)
     ctrl.begin_trial()
     ctrl.command(0, np.zeros(3), np.zeros(3))
     ctrl.reset()
@@ -408,7 +408,7 @@ def test_scalar_ilc_converges_to_the_needed_torque():
     K, L, dt = 100.0, 20.0, 0.01
     ref = _unit_mass_reference(dt)
     n = ref.n_samples
-    ctrl = KucLearningController(ref, KucGains.create(K, L, 0.6, shift=1, n=1))
+    ctrl = JointLearningController(ref, JointGains.create(K, L, 0.6, shift=1, n=1))
     sums = []
     for _ in range(250):
         x, v = ref.q[0].copy(), ref.dq[0].copy()
@@ -458,7 +458,7 @@ def test_trial_metrics_hand_values():
 def test_record_metrics_matches_trial_metrics():
     """record_metrics of a controller's record equals trial_metrics of its arrays."""
     ref = small_reference()
-    ctrl = KucLearningController(ref, paper_gains())
+    ctrl = JointLearningController(ref, paper_gains())
     run_trial(ctrl, random_states(ref, 13))
     rec = ctrl.finish_trial()
     a = record_metrics(rec, (97.6, 186.4, 89.4))

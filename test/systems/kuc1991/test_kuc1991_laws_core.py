@@ -7,11 +7,11 @@ import pinocchio as pin
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
+from ilc_ros.core.joint_space.gains import JointGains
+from ilc_ros.core.joint_space.laws import LawSettings, scaled_model
+from ilc_ros.core.models.puma560 import build_model, LinkInertia, PUMA560_KUC
 from ilc_ros.systems.kuc1991 import SYSTEM
-from ilc_ros.systems.kuc1991.core.batch import KucExperiment, run, run_batch
-from ilc_ros.systems.kuc1991.core.law import KucGains
-from ilc_ros.systems.kuc1991.core.laws import law_model, law_params, LawSettings
+from ilc_ros.systems.kuc1991.core.batch import KucExperiment, PAPER_LAW, run, run_batch
 
 
 def settings(t_f=1.0, payload_first_trial=0, **ctrl):
@@ -26,9 +26,11 @@ def ratios(results, k):
 
 
 def test_law_settings_defaults_are_the_tables():
-    """LawSettings() is what the tables' defaults build; bad values are refused by name."""
-    assert LawSettings() == KucExperiment.from_settings(SYSTEM.settings()).law
-    assert KucExperiment().law == LawSettings()
+    """PAPER_LAW is what the tables' defaults build; bad values are refused by name."""
+    assert PAPER_LAW == KucExperiment.from_settings(SYSTEM.settings()).law
+    assert KucExperiment().law == PAPER_LAW
+    # Empty vectors derive from the gains exactly as the table's defaults were chosen.
+    assert LawSettings().resolved(KucExperiment().gains) == PAPER_LAW
     with pytest.raises(IlcConfigError, match='law must be one of'):
         SYSTEM.settings({'controller': {'law': 'p_type'}})
     with pytest.raises(IlcConfigError, match='model_error must be >= -0.5'):
@@ -40,19 +42,29 @@ def test_law_settings_defaults_are_the_tables():
 
 
 def test_model_error_scales_every_inertial_parameter():
-    """With model_error 0.2, D, B and G of the law's model are 1.2 times the plant's."""
-    p = law_params(0.2)
-    assert [link.mass for link in p.links] == pytest.approx(
-        [1.2 * link.mass for link in PUMA560_KUC.links])
-    assert p.mdh == PUMA560_KUC.mdh and p.torque_limits == PUMA560_KUC.torque_limits
-    plant, law = build_model(0.0), law_model(0.2)
+    """With model_error 0.2, D, B and G of the law's model are 1.2 times the plant's.
+
+    Checked against the arm built from Table I's numbers scaled by hand, and by RNEA.
+    """
+    s = 1.2
+    links = tuple(LinkInertia(k.mass * s, k.com, tuple(i * s for i in k.inertia_diag))
+                  for k in PUMA560_KUC.links)
+    by_hand = build_model(0.0, dataclasses.replace(
+        PUMA560_KUC, links=links,
+        armature=tuple(a * s for a in PUMA560_KUC.armature)))
+    plant, law = build_model(0.0), scaled_model(build_model(0.0), 0.2)
+    for a, b in zip(by_hand.inertias, law.inertias):
+        np.testing.assert_allclose(a.toDynamicParameters(), b.toDynamicParameters(),
+                                   rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(by_hand.armature, law.armature)
     rng = np.random.default_rng(0)
     for _ in range(5):
         q, v, a = rng.uniform(-1, 1, 3), rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 3)
         np.testing.assert_allclose(pin.rnea(law, law.createData(), q, v, a),
                                    1.2 * pin.rnea(plant, plant.createData(), q, v, a),
                                    rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(law_model(0.0).armature, build_model(0.0).armature)
+    np.testing.assert_array_equal(scaled_model(plant, 0.0).armature, plant.armature)
+    np.testing.assert_array_equal(build_model(0.0).inertias[2].mass, plant.inertias[2].mass)
 
 
 def test_kuc_law_is_unchanged():
@@ -63,7 +75,7 @@ def test_kuc_law_is_unchanged():
     for x, y in zip(a, b):
         for name in ('rms_e', 'rms_de', 'sum_H2'):
             np.testing.assert_array_equal(x[name], y[name])
-    assert LawSettings().build(exp.reference(), exp.gains) is None
+    assert LawSettings().build(exp.reference(), exp.gains, build_model(0.0)) is None
 
 
 @pytest.mark.parametrize('model_error', [0.0, 0.2])
@@ -87,12 +99,12 @@ def test_norm_optimal_reaches_one_percent_within_a_handful(model_error):
 def test_norm_optimal_wrong_sign_model_diverges():
     """A control: the update with the model's sign flipped makes the error grow."""
     exp = KucExperiment.from_settings(settings(law='norm_optimal'), 3)
-    law = exp.law.build(exp.reference(), exp.gains)
+    law = exp.law.build(exp.reference(), exp.gains, build_model(0.0))
     solver = law.solver
     solver._G = -solver._G                       # the feedforward term with the wrong sign
     from ilc_ros.systems.kuc1991.core.batch import make_plant, run_trial
-    from ilc_ros.systems.kuc1991.core.law import KucLearningController
-    ctrl = KucLearningController(exp.reference(), exp.gains, law=law)
+    from ilc_ros.core.joint_space.controller import JointLearningController
+    ctrl = JointLearningController(exp.reference(), exp.gains, law=law)
     plant = make_plant(exp)
     first = run_trial(plant, ctrl)
     second = run_trial(plant, ctrl)
@@ -103,10 +115,11 @@ def test_pd_q_batch_applies_the_filtered_update():
     """The batch pd_q run: H of trial 2 is Q[H_1 + kp e_1(k+1) + kd de_1(k+1)] (H_1 = 0)."""
     from ilc_ros.core.ilc.q_filter import ZeroPhaseLowpass
     from ilc_ros.systems.kuc1991.core.batch import make_plant, run_trial
-    from ilc_ros.systems.kuc1991.core.law import KucLearningController
+    from ilc_ros.core.joint_space.controller import JointLearningController
     exp = KucExperiment.from_settings(settings(law='pd_q', pdq_cutoff=8.0), 2)
-    ctrl = KucLearningController(exp.reference(), exp.gains,
-                                 law=exp.law.build(exp.reference(), exp.gains))
+    ctrl = JointLearningController(exp.reference(), exp.gains,
+                                   law=exp.law.build(exp.reference(), exp.gains,
+                                                     build_model(0.0)))
     rec = run_trial(make_plant(exp), ctrl)
     kp, kd = np.array(exp.law.pdq_kp), np.array(exp.law.pdq_kd)
     want = ZeroPhaseLowpass(8.0, 0.005)(kp * rec.e[1:] + kd * rec.de[1:])
@@ -121,7 +134,8 @@ def test_law_changes_with_gains_of_the_record():
     exp = KucExperiment.from_settings(settings(law='norm_optimal', t_f=0.2), 1)
     ref = exp.reference()
     stiff = dataclasses.replace(exp.gains, K=exp.gains.K * 2)
-    a = exp.law.linear_model(ref, exp.gains)
-    b = exp.law.linear_model(ref, KucGains.create(stiff.K, stiff.L, stiff.beta))
+    model = build_model(0.0)
+    a = exp.law.linear_model(ref, exp.gains, model)
+    b = exp.law.linear_model(ref, JointGains.create(stiff.K, stiff.L, stiff.beta), model)
     assert np.abs(a.A - b.A).max() > 1e-3
     np.testing.assert_array_equal(a.B, b.B)

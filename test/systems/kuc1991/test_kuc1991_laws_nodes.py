@@ -56,7 +56,7 @@ def test_lockstep_law_equals_the_batch_run(ros, law, extra):
         assert 'Q-filtered PD-type ILC' in got[-1].message
         assert values['holds'] is True and 0 < values['lifted_norm'] < 1
         ctrl.close()
-        assert ctrl._check_thread is None
+        assert ctrl._check is None or not ctrl._check.running
     else:
         assert 'norm-optimal' in got[-1].message and values['model_error'] == 0.2
         assert batch[0]['noilc_predicted_cost'] < batch[0]['noilc_cost']

@@ -14,11 +14,11 @@ import pytest
 
 from ilc_ros.core import arrayfile as io_module
 from ilc_ros.core.errors import MemoryFileError
+from ilc_ros.core.joint_space import memory as memory_module
+from ilc_ros.core.joint_space.controller import TrialRecord
+from ilc_ros.core.joint_space.memory import LearningMemory, load_memory, save_memory
+from ilc_ros.core.joint_space.metrics import METRIC_NAMES
 from ilc_ros.core.trajectory import Reference
-from ilc_ros.systems.kuc1991.core import memory as memory_module
-from ilc_ros.systems.kuc1991.core.law import TrialRecord
-from ilc_ros.systems.kuc1991.core.memory import LearningMemory, load_memory, save_memory
-from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -466,9 +466,9 @@ def test_loaded_memory_is_compatible(tmp_path):
 WRITER = textwrap.dedent("""
     import sys
     import numpy as np
-    from ilc_ros.systems.kuc1991.core.law import TrialRecord
-    from ilc_ros.systems.kuc1991.core.memory import load_memory, save_memory
-    from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES
+    from ilc_ros.core.joint_space.controller import TrialRecord
+    from ilc_ros.core.joint_space.memory import load_memory, save_memory
+    from ilc_ros.core.joint_space.metrics import METRIC_NAMES
 
     path = sys.argv[1]
     mem = load_memory(path)

@@ -9,11 +9,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from ilc_ros.core.joint_space.memory import load_memory
 from ilc_ros.core.models.manipulator import PayloadSchedule
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.systems.kuc1991.core.batch import KucExperiment, run_batch
-from ilc_ros.systems.kuc1991.core.memory import load_memory
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
 from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
 from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
@@ -266,7 +266,7 @@ def test_memory_resume_and_restart(ros, tmp_path):
 def test_memory_errors_leave_file_untouched(ros, tmp_path):
     """Missing (resume), corrupt, or foreign memory: a clear error; the file is not changed."""
     from ilc_ros.core.errors import MemoryFileError
-    from ilc_ros.systems.kuc1991.core.memory import LearningMemory, save_memory
+    from ilc_ros.core.joint_space.memory import LearningMemory, save_memory
     with pytest.raises(MemoryFileError, match='does not exist'):
         Kuc1991ControllerNode(context=ros.context, parameter_overrides=params(
             memory_path=str(tmp_path / 'none.npz'), memory_mode='resume'))

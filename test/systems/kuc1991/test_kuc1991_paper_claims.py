@@ -9,11 +9,11 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from ilc_ros.cli.analyze import main as analyze_main
+from ilc_ros.core.joint_space.controller import JointGains
 from ilc_ros.core.models.manipulator import PayloadSchedule, SinusoidalDisturbance
 from ilc_ros.ros.recorder import TrialRecorderNode
 from ilc_ros.systems.kuc1991.analysis import load_bag, paper_claims
 from ilc_ros.systems.kuc1991.core.batch import KucExperiment, run_batch
-from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
 from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
 
@@ -51,16 +51,16 @@ def test_claims_from_the_bag_of_the_full_experiment(ros, tmp_path):
 
 def test_same_sample_update_stalls():
     """With shift = 0: H(0) never learns and the velocity error stops falling (joint 3 rises)."""
-    gains0 = KucGains.create((100.0, 200.0, 100.0), (30.0, 70.0, 30.0), 0.6, shift=0)
+    gains0 = JointGains.create((100.0, 200.0, 100.0), (30.0, 70.0, 30.0), 0.6, shift=0)
     exp = KucExperiment(gains=gains0, n_iterations=50, payload=PayloadSchedule(0.0, 0))
     res = run_batch(exp)
     de = np.array([r['rms_de'] for r in res])
     ratio = de / de[0]
     assert not np.any(np.all(ratio < 0.01, axis=1))
     assert ratio[49, 2] > 1.5 * ratio[17, 2]       # joint 3: worse at 50 than at 18
-    from ilc_ros.systems.kuc1991.core.law import KucLearningController
+    from ilc_ros.core.joint_space.controller import JointLearningController
     from ilc_ros.systems.kuc1991.core.batch import make_plant, run_trial
-    ctrl = KucLearningController(exp.reference(), gains0)
+    ctrl = JointLearningController(exp.reference(), gains0)
     plant = make_plant(exp)
     for _ in range(3):
         run_trial(plant, ctrl)

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.joint_space.controller import JointGains, JointLearningController
+from ilc_ros.core.joint_space.laws import LawSettings
 from ilc_ros.core.models.manipulator import (ManipulatorStack, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.systems import get
 from ilc_ros.systems.base import load
 from ilc_ros.systems.kuc1991.core.batch import (KucExperiment, make_plant, run_batch,
                                                 run_batches, run_trial, run_trials)
-from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
-from ilc_ros.systems.kuc1991.core.laws import LawSettings
 
 BASE = KucExperiment(n_iterations=3, payload=PayloadSchedule(5.0, 2))
 
@@ -37,8 +37,8 @@ def test_stacked_experiments_equal_the_serial_ones_bit_for_bit():
     """Gains, payload, disturbance, saturation, no learning and the pd_q law, in one stack."""
     exps = [
         BASE,
-        dataclasses.replace(BASE, gains=KucGains.create(K=(400, 800, 400), L=(5, 10, 5),
-                                                        beta=1.5)),
+        dataclasses.replace(BASE, gains=JointGains.create(K=(400, 800, 400), L=(5, 10, 5),
+                                                          beta=1.5)),
         dataclasses.replace(BASE, payload=PayloadSchedule(0.0, 0), disturbance=(
             SinusoidalDisturbance((8.0, 4.0, 2.0), (1.0, 0.5, 2.0), (0.0, 1.0, 2.0),
                                   (1.0, 0.0, -1.0)))),
@@ -68,10 +68,10 @@ def test_run_many_equals_run_for_each_settings():
 def test_one_stacked_trial_equals_run_trial_and_leaves_the_plants_where_it_ended():
     exp = KucExperiment()
     ref = exp.reference()
-    serial_plant, serial_ctrl = make_plant(exp), KucLearningController(ref, exp.gains)
+    serial_plant, serial_ctrl = make_plant(exp), JointLearningController(ref, exp.gains)
     record = run_trial(serial_plant, serial_ctrl)
     plants = [make_plant(exp) for _ in range(2)]
-    ctrls = [KucLearningController(ref, exp.gains) for _ in range(2)]
+    ctrls = [JointLearningController(ref, exp.gains) for _ in range(2)]
     records = run_trials(ManipulatorStack(plants), ctrls)
     for r, p, c in zip(records, plants, ctrls):
         for name in ('e', 'de', 'H', 'Te', 'T'):
@@ -101,7 +101,7 @@ def test_the_stack_refuses_bad_input_and_keeps_its_state():
     applied, saturated = stack.step(np.full((2, 3), 1e9))
     assert np.array_equal(applied, np.tile(stack.plants[0].torque_limits, (2, 1)))
     assert saturated.all()
-    ctrl = KucLearningController(exp.reference(), exp.gains)
+    ctrl = JointLearningController(exp.reference(), exp.gains)
     with pytest.raises(IlcValueError, match='no trial is running'):
         ctrl.feedback_terms
     ctrl.begin_trial()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
-from ilc_ros.systems.kuc1991.core.law import kuc_update, KucLearningController
+from ilc_ros.core.joint_space.controller import JointLearningController, kuc_update
 from ilc_ros.systems.spacearm.core.batch import make_setup, run_trial, SpaceArmExperiment
 from ilc_ros.systems.spacearm.core.controllers import (
     AdaptationRunaway, AdaptiveGains, default_ilc_gains, LyapunovMonitor,
@@ -200,11 +200,11 @@ def test_wheel_torques_put_the_commanded_force_on_the_attitude():
 
 
 def test_ilc_is_the_kuc_law_itself():
-    """The ilc controller runs KucLearningController (reused) and learns by its rule."""
+    """The ilc controller runs JointLearningController (reused) and learns by its rule."""
     exp = SpaceArmExperiment(controller='ilc', **SHORT)
     setup = make_setup(exp)
     ctl = setup.controller
-    assert type(ctl.law) is KucLearningController
+    assert type(ctl.law) is JointLearningController
     record, log = run_trial(setup.plant, ctl, setup.reference)
     g = default_ilc_gains(3)
     np.testing.assert_array_equal(ctl.H, kuc_update(record.H, record.Te, g.beta, g.shift))

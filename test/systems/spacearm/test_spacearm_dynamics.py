@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from ilc_ros.systems.kuc1991.core.law import KucGains
+from ilc_ros.core.joint_space.controller import JointGains
 from ilc_ros.systems.spacearm.core.controllers import default_ilc_gains
 from ilc_ros.systems.spacearm.core.convergence import angular_momentum, check_ilc_conditions
 from ilc_ros.systems.spacearm.core.model import (
@@ -276,6 +276,6 @@ def test_kuc_conditions_fail_for_the_puma_gains_and_hold_for_large_uniform_ones(
     puma = check_ilc_conditions(cm, theta, ref, default_ilc_gains(3), stride=400)
     assert not puma.holds and puma.l_a < -1000
     assert puma.C_max > 500          # kg m^2: the largest inertia of the reduced model
-    strong = check_ilc_conditions(cm, theta, ref, KucGains.create(1200.0, 1200.0, 0.6, n=6),
+    strong = check_ilc_conditions(cm, theta, ref, JointGains.create(1200.0, 1200.0, 0.6, n=6),
                                   stride=400)
     assert strong.holds

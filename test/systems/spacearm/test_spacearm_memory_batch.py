@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import MemoryFileError
-from ilc_ros.systems.kuc1991.core import memory as kuc_memory
+from ilc_ros.core.joint_space import memory as kuc_memory
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
 from ilc_ros.systems.spacearm.core.batch import make_setup, run_batch, SpaceArmExperiment
 

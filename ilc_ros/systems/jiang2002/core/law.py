@@ -243,6 +243,10 @@ class VisualLearningController:
     config : VisualIlcConfig
     """
 
+    reference: object        # the Reference it learns
+    iteration: int           # number of the next (or running) trial, 1-based
+    missing_samples: int     # samples skipped in the running trial
+
     def __init__(self, p_d, config, reference=None):
         self.cfg = config.validate()
         self.reference = reference      # the pixel-space Reference (identifies the experiment)

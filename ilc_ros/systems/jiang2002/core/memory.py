@@ -1,6 +1,6 @@
 """Per-iteration memory of the visual learning controller (u_l, W, the point estimates).
 
-Written and read like :mod:`ilc_ros.systems.kuc1991.core.memory` (atomic, checksummed, no pickles).
+Written and read like :mod:`ilc_ros.core.joint_space.memory` (atomic, checksummed, no pickles).
 """
 
 from dataclasses import dataclass, field

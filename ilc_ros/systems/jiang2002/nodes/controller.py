@@ -23,10 +23,11 @@ import numpy as np
 from sensor_msgs.msg import CameraInfo
 
 from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.trials import StampPairing, StopTrial
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
-from ilc_ros.ros.trial_controller import StopTrial, TrialControllerNode
+from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import image_error_metrics
 from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfig,
@@ -48,7 +49,6 @@ class Jiang2002ControllerNode(TrialControllerNode):
     """The visual learning controller; see the module docstring."""
 
     SYSTEM = SYSTEM
-    SAMPLE_TOPIC = 'camera/features'
 
     def cross_check(self, values):
         """Check the learning settings (e.g. the kernel's positive realness)."""
@@ -62,7 +62,9 @@ class Jiang2002ControllerNode(TrialControllerNode):
         """Create the twist publisher and the features/pose/camera subscriptions."""
         self.frame = self.params['camera_frame']
         self.camera = None
-        self._halves = {}          # stamp -> {'px': ..., 'pose': ...}
+        # Features and tool pose of one sample, joined by stamp (a real pair completes within
+        # a sample; junk far from the last pair is dropped first).
+        self._pairing = StampPairing(('px', 'pose'), self._on_paired, self.reject_sample, 1000)
         self.pub_twist = self.create_publisher(TwistStamped, 'servo_node/delta_twist_cmds',
                                                qos.STREAM)
         self.create_subscription(PolygonStamped, 'camera/features', self._on_features,
@@ -78,13 +80,13 @@ class Jiang2002ControllerNode(TrialControllerNode):
             self.get_logger().error(f'rejected camera/camera_info: {exc}',
                                     throttle_duration_sec=1.0)
             return
-        self._pump()
+        self.advance()
 
     def _on_features(self, msg):
         try:
             stamp, px = conv.parse_polygon(msg)
         except IlcError as exc:
-            self._reject(str(exc))
+            self.reject_sample(str(exc))
             return
         self._half(stamp, 'px', px)
 
@@ -92,27 +94,16 @@ class Jiang2002ControllerNode(TrialControllerNode):
         try:
             stamp, R, p = conv.parse_pose(msg)
         except IlcError as exc:
-            self._reject(str(exc))
+            self.reject_sample(str(exc))
             return
         self._half(stamp, 'pose', (R, p))
 
     def _half(self, stamp, key, value):
-        entry = self._halves.get(stamp)
-        if entry is None:
-            if len(self._halves) >= 1000:
-                # Drop the half that waited longest (a real pair completes within a sample).
-                old = next(iter(self._halves))
-                del self._halves[old]
-                self._reject(f'stamp {old} ns: features and tool pose never both arrived')
-            entry = self._halves[stamp] = {}
-        if key in entry:
-            self._reject(f'stamp {stamp} ns: a second {key} for this stamp (duplicate)')
-            return
-        entry[key] = value
-        if len(entry) == 2:
-            del self._halves[stamp]
-            R, p = entry['pose']
-            self._on_sample(stamp, (entry['px'], R, p))
+        self._pairing.add(key, stamp, value)
+
+    def _on_paired(self, stamp, entry):
+        R, p = entry['pose']
+        self.on_sample(stamp, (entry['px'], R, p))
 
     def ready_for_trials(self):
         """Trials start once the camera intrinsics are known."""

@@ -21,7 +21,7 @@ ROS parameters
     :data:`ilc_ros.systems.jiang2002.params.PLANT_PARAMS` (config/jiang2002.yaml).
 """
 
-from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+from geometry_msgs.msg import PolygonStamped, PoseStamped
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
@@ -44,11 +44,8 @@ class Jiang2002PlantNode(TrialPlantNode):
     """The camera + tool plant; see the module docstring."""
 
     SYSTEM = SYSTEM
-    COMMAND_TOPIC = 'servo_node/delta_twist_cmds'
-    COMMAND_TYPE = TwistStamped
 
-    @property
-    def STATE_TOPIC(self):  # noqa: N802 -- overrides the base class constant
+    def start_topic(self):
         """Return the topic whose subscribers must be there before the first trial."""
         return 'camera/features' if self.params['publish_features'] else 'camera/image_raw'
 

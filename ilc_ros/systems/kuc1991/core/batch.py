@@ -1,22 +1,25 @@
 """The Kuc-Nam-Lee experiment run in-process, without ROS: the reference for the ROS run.
 
-The ROS nodes call exactly the same core objects (:class:`ManipulatorPlant`,
-:class:`KucLearningController`) in the same order, so a lockstep ROS run reproduces the batch
-run's numbers to rounding.
+The ROS nodes call exactly the same core objects (:class:`ManipulatorPlant`, the joint-space
+:class:`~ilc_ros.core.joint_space.JointLearningController`) in the same order, so a lockstep
+ROS run reproduces the batch run's numbers to rounding.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
 
 from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.joint_space import (JointGains, JointLearningController, law_figures,
+                                      LawSettings, record_metrics, run_trial, run_trials)
 from ilc_ros.core.models.manipulator import (ManipulatorPlant, ManipulatorStack, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
-from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
-from ilc_ros.systems.kuc1991.core.laws import law_figures, LawSettings
-from ilc_ros.systems.kuc1991.core.metrics import record_metrics
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
+from ilc_ros.systems.kuc1991.params import CONTROLLER_PARAMS
+
+#: The paper's gains and law (the controller table's defaults).
+PAPER_GAINS = JointGains.from_params({s.name: s.default for s in CONTROLLER_PARAMS}, n=3)
+PAPER_LAW = LawSettings.from_params({s.name: s.default for s in CONTROLLER_PARAMS}, n=3)
 
 
 @dataclass(frozen=True)
@@ -27,13 +30,12 @@ class KucExperiment:
     t_f: float = 6.0                 # s
     dt: float = 0.005                # s
     substeps: int = 1
-    gains: KucGains = field(default_factory=lambda: KucGains.create(
-        K=(100.0, 200.0, 100.0), L=(30.0, 70.0, 30.0), beta=0.6, shift=1))
+    gains: JointGains = PAPER_GAINS
     payload: PayloadSchedule = PayloadSchedule(mass=5.0, first_trial=51)
     disturbance: object = None       # callable T_a(t) or None
     n_iterations: int = 80
     learning: bool = True
-    law: LawSettings = LawSettings()   # the paper's law by default
+    law: LawSettings = PAPER_LAW     # the paper's law (kuc) and the tables' law settings
 
     def reference(self):
         """Return the sampled desired trajectory."""
@@ -54,7 +56,7 @@ class KucExperiment:
                                      tuple(plant['disturbance_offset']))
         return cls(trajectory=plant['trajectory'], t_f=plant['t_f'], dt=plant['dt'],
                    substeps=plant['substeps'],
-                   gains=KucGains.create(ctrl['K'], ctrl['L'], ctrl['beta'], ctrl['shift'], n=n),
+                   gains=JointGains.from_params(ctrl, n),
                    payload=PayloadSchedule(plant['payload_mass'], plant['payload_first_trial']),
                    disturbance=None if dist.is_zero else dist,
                    n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
@@ -67,68 +69,14 @@ def make_plant(exp, trial=1):
                             exp.dt, exp.substeps, exp.disturbance)
 
 
-def run_trial(plant, controller, learn=True):
-    """Run one trial from the reference's initial state; returns its record."""
-    ref = controller.reference
-    plant.reset(ref.q[0], ref.dq[0])
-    controller.begin_trial()
-    last = ref.n_samples - 1
-    command, step = controller.command, plant.step
-    for k in range(last):
-        step(command(k, plant.q, plant.dq))
-    command(last, plant.q, plant.dq)       # the last sample is measured, not applied
-    return controller.finish_trial(learn=learn)
-
-
-def run_trials(stack, controllers, learn=True):
-    """Run one trial of every controller on its plant of ``stack``, all samples in lockstep.
-
-    The stacked form of :func:`run_trial` for many configurations (a
-    :class:`ManipulatorStack` and one controller per plant, sharing one reference): the same
-    element-wise operations, so each record equals what :func:`run_trial` gives bit for bit,
-    at a fraction of the per-sample Python cost. ``learn`` is one flag for all or one per
-    controller. Returns the records in the controllers' order.
-    """
-    if len(controllers) != len(stack):
-        raise IlcValueError(f'{len(controllers)} controllers for {len(stack)} plants')
-    ref = controllers[0].reference
-    if any(c.reference.n_samples != ref.n_samples for c in controllers):
-        raise IlcValueError('stacked controllers must share the number of samples')
-    stack.reset(np.array([c.reference.q[0] for c in controllers]),
-                np.array([c.reference.dq[0] for c in controllers]))
-    for c in controllers:
-        c.begin_trial()
-    terms = [c.feedback_terms for c in controllers]
-    offset = np.stack([t[0] for t in terms], axis=1)     # (n_samples, m, n)
-    K = np.array([t[1] for t in terms])
-    L = np.array([t[2] for t in terms])
-    qs, dqs = np.empty_like(offset), np.empty_like(offset)
-    last = ref.n_samples - 1
-    step = stack.step
-    for k in range(last):
-        q, dq = stack.q, stack.dq
-        qs[k] = q
-        dqs[k] = dq
-        step(offset[k] - K * q - L * dq)
-    qs[last] = stack.q
-    dqs[last] = stack.dq
-    stack.sync()
-    flags = [learn] * len(controllers) if isinstance(learn, bool) else list(learn)
-    records = []
-    for i, (c, flag) in enumerate(zip(controllers, flags)):
-        c.record_trial(qs[:, i], dqs[:, i])
-        records.append(c.finish_trial(learn=flag))
-    return records
-
-
 def run_batch(exp, progress=None):
     """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts.
 
     ``progress(iteration, metrics)`` is called after every trial when given.
     """
     ref = exp.reference()
-    law = exp.law.build(ref, exp.gains)
-    controller = KucLearningController(ref, exp.gains, law=law)
+    law = exp.law.build(ref, exp.gains, build_model(0.0))
+    controller = JointLearningController(ref, exp.gains, law=law)
     plant = make_plant(exp, 1)
     results = []
     for trial in range(1, exp.n_iterations + 1):
@@ -162,8 +110,8 @@ def run_batches(exps, progress=None):
     controllers, laws = [], []
     for e in exps:
         ref = e.reference()
-        laws.append(e.law.build(ref, e.gains))
-        controllers.append(KucLearningController(ref, e.gains, law=laws[-1]))
+        laws.append(e.law.build(ref, e.gains, build_model(0.0)))
+        controllers.append(JointLearningController(ref, e.gains, law=laws[-1]))
     plants = [make_plant(e, 1) for e in exps]
     stack = ManipulatorStack(plants)     # each plant's model is swapped per trial below
     results = [[] for _ in exps]

@@ -43,9 +43,6 @@ class Kuc1991PlantNode(TrialPlantNode):
     """The PUMA 560 plant simulator; see the module docstring for its interface."""
 
     SYSTEM = SYSTEM
-    STATE_TOPIC = 'joint_states'
-    COMMAND_TOPIC = 'joint_commands'
-    COMMAND_TYPE = JointState
 
     def create_publishers(self):
         """Create /joint_states."""

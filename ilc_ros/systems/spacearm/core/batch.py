@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
-from ilc_ros.systems.kuc1991.core import memory as kuc_memory
-from ilc_ros.systems.kuc1991.core.law import KucGains
-from ilc_ros.systems.kuc1991.core.metrics import record_metrics as kuc_record_metrics
+from ilc_ros.core.joint_space import memory as kuc_memory
+from ilc_ros.core.joint_space.controller import JointGains
+from ilc_ros.core.joint_space.metrics import record_metrics as kuc_record_metrics
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
 from ilc_ros.systems.spacearm.core import session as sess
 from ilc_ros.systems.spacearm.core.controllers import (
@@ -65,7 +65,7 @@ class SpaceArmExperiment:
         Trials.
     adaptive_gains : AdaptiveGains or None
         None: :meth:`AdaptiveGains.create` defaults for ``n_links``.
-    ilc_gains : KucGains or None
+    ilc_gains : JointGains or None
         None: :func:`default_ilc_gains` (the PUMA 560 pattern).
     learning : bool
         Carry what is learned to the next trial (false: every trial from the same memory).
@@ -87,7 +87,7 @@ class SpaceArmExperiment:
     payload_mass: float = 20.0
     n_iterations: int = 20
     adaptive_gains: AdaptiveGains = None
-    ilc_gains: KucGains = None
+    ilc_gains: JointGains = None
     learning: bool = True
     monitor: bool = True
     torque_error_stride: int = 10

@@ -1,7 +1,7 @@
 """Controllers of the space manipulator, driven sample by sample like the Kuc-Nam-Lee law.
 
 Every controller here has the protocol of
-:class:`~ilc_ros.systems.kuc1991.core.law.KucLearningController`: ``reference``,
+:class:`~ilc_ros.core.joint_space.controller.JointLearningController`: ``reference``,
 ``iteration``, ``in_trial``, ``next_sample``, ``missing_samples``, ``trial_ended``,
 ``trial_complete``, ``begin_trial()``, ``command(k, q, dq, allow_gap=False)`` -> effort,
 ``close_trial()`` -> record, ``learn(record, update=True)``, ``finish_trial(learn=True)``,
@@ -36,8 +36,8 @@ import math
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
+from ilc_ros.core.joint_space.controller import JointGains, JointLearningController
 from ilc_ros.core.trial import TrialBookkeeping
-from ilc_ros.systems.kuc1991.core.law import KucGains, KucLearningController
 from ilc_ros.systems.spacearm.core.reduced import GROUPS
 
 ATTITUDE_KD = 400.0         # N m s/rad
@@ -168,8 +168,8 @@ class AdaptiveGains:
 def default_ilc_gains(n_links, beta=0.6, shift=1):
     """Return the Kuc-Nam-Lee PUMA 560 gains K = (100, 200, 100), L = (30, 70, 30), cycled."""
     ny = n_links + 3
-    return KucGains.create(K=[PUMA_K[i % 3] for i in range(ny)],
-                           L=[PUMA_L[i % 3] for i in range(ny)], beta=beta, shift=shift, n=ny)
+    return JointGains.create(K=[PUMA_K[i % 3] for i in range(ny)],
+                             L=[PUMA_L[i % 3] for i in range(ny)], beta=beta, shift=shift, n=ny)
 
 
 @dataclass
@@ -262,6 +262,10 @@ class SpaceArmAdaptiveController(_TrialBuffers):
     monitor : LyapunovMonitor, optional
         When given, V is evaluated at every sample and kept in the record.
     """
+
+    reference: object        # the Reference it learns
+    iteration: int           # number of the next (or running) trial, 1-based
+    missing_samples: int     # samples skipped in the running trial
 
     def __init__(self, reference, model, gains, theta_nominal, theta=None, iteration=1,
                  monitor=None):
@@ -474,7 +478,7 @@ class SpaceArmAdaptiveController(_TrialBuffers):
 class SpaceArmIlcController:
     """The Kuc-Nam-Lee learning law on the coordinates ``y``, attitude through the wheels.
 
-    The law is :class:`~ilc_ros.systems.kuc1991.core.law.KucLearningController` itself; this
+    The law is :class:`~ilc_ros.core.joint_space.controller.JointLearningController` itself; this
     class only converts the measurement to ``(y, dy)`` and the attitude torques to wheel
     torques. Its records and memory are the Kuc law's (``H`` per sample and channel).
 
@@ -484,7 +488,7 @@ class SpaceArmIlcController:
         Desired ``y`` (n + 3 channels).
     model : SpaceArmControlModel
         For the coordinates and the wheel map only (no parameters are used).
-    gains : KucGains
+    gains : JointGains
         n + 3 channels (:func:`default_ilc_gains`).
     H : ndarray, optional
         Learned feedforward (n_samples, n + 3) to start from.
@@ -496,7 +500,7 @@ class SpaceArmIlcController:
             raise IlcConfigError(f'reference has {reference.n_joints} channels; the model '
                                  f'controls {model.ny}')
         self.model = model
-        self.law = KucLearningController(reference, gains, H=H, iteration=iteration)
+        self.law = JointLearningController(reference, gains, H=H, iteration=iteration)
 
     reference = property(lambda self: self.law.reference, doc='The desired trajectory.')
     in_trial = property(lambda self: self.law.in_trial, doc='Whether a trial is running.')
@@ -526,7 +530,7 @@ class SpaceArmIlcController:
         self.law.begin_trial()
 
     def command(self, k, q, dq, allow_gap=False, base_velocity=None):
-        """Effort ``[arm (n), wheels (3)]`` (N m) for sample k; see :class:`KucLearningController`.
+        """Effort ``[arm (n), wheels (3)]`` (N m) for sample k (see JointLearningController).
 
         ``base_velocity`` is accepted for a uniform call and ignored.
         """

@@ -12,7 +12,7 @@ at rest it stays zero, so the wheel momentum is then a function of the motion,
 has a discrete mode near ``1 - lambda dt`` per eigenvalue, stable only below 2.
 
 :func:`check_ilc_conditions` evaluates their Theorem's sufficient conditions along the desired
-trajectory with the same formulas as :func:`ilc_ros.systems.kuc1991.core.convergence.
+trajectory with the same formulas as :func:`ilc_ros.core.joint_space.convergence.
 check_conditions` (which needs a Pinocchio model of ``D, B`` and so cannot take this reduced
 one): ``C_d = M(y_d)``, ``dC_d/dt``, ``E_d = dB/d(dy)`` and ``F_d = d(M ddy_d + B)/dy`` by
 central differences of the recursive model.
@@ -21,7 +21,7 @@ central differences of the recursive model.
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.systems.kuc1991.core.convergence import ConvergenceReport
+from ilc_ros.core.joint_space.convergence import ConvergenceReport
 from ilc_ros.systems.spacearm.core.model import euler_rate_matrix
 
 
@@ -99,7 +99,7 @@ def check_ilc_conditions(model, theta, reference, gains, stride=10):
         Parameters of the plant (true, for the analysis).
     reference : Reference
         Desired ``y``.
-    gains : KucGains
+    gains : JointGains
         n + 3 channels.
     stride : int
         Evaluate every ``stride``-th sample.

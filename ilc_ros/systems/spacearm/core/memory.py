@@ -7,7 +7,7 @@ sample time, channel names, formulation, parameter layout), and the history of c
 each one's final estimates and a few figures.
 
 The ``ilc`` controller is the Kuc-Nam-Lee law and uses that system's memory
-(:mod:`ilc_ros.systems.kuc1991.core.memory`) with the channel names of ``y``.
+(:mod:`ilc_ros.core.joint_space.memory`) with the channel names of ``y``.
 """
 
 from dataclasses import dataclass, field

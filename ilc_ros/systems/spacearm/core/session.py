@@ -25,9 +25,9 @@ only, never in the law. Without it those figures are left out.
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, MemoryFileError
-from ilc_ros.systems.kuc1991.core import memory as kuc_memory
-from ilc_ros.systems.kuc1991.core.law import KucGains
-from ilc_ros.systems.kuc1991.core.metrics import record_metrics as kuc_record_metrics
+from ilc_ros.core.joint_space import memory as kuc_memory
+from ilc_ros.core.joint_space.controller import JointGains
+from ilc_ros.core.joint_space.metrics import record_metrics as kuc_record_metrics
 from ilc_ros.systems.spacearm.core import memory as adaptive_memory
 from ilc_ros.systems.spacearm.core.controllers import (
     AdaptiveGains, LyapunovMonitor, SpaceArmAdaptiveController, SpaceArmIlcController)
@@ -93,10 +93,10 @@ def adaptive_gains(controller_values):
 
 
 def ilc_gains(controller_values):
-    """Return the Kuc-Nam-Lee :class:`KucGains` (n + 3 channels) of the controller's values."""
+    """Return the Kuc-Nam-Lee :class:`JointGains` (n + 3 channels) of the controller's values."""
     c = controller_values
-    return KucGains.create(K=c['K'], L=c['L'], beta=c['beta'], shift=c['shift'],
-                           n=int(c['n_links']) + 3)
+    return JointGains.create(K=c['K'], L=c['L'], beta=c['beta'], shift=c['shift'],
+                             n=int(c['n_links']) + 3)
 
 
 class TrialSignals:

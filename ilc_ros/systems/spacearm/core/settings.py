@@ -12,8 +12,8 @@ Per-joint lists accept one value (used for every joint) or one per joint.
 
 import inspect
 
+from ilc_ros.core.joint_space.controller import JointGains
 from ilc_ros.core.params import check_value, controller_params, ParamSpec, trial_params
-from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.spacearm.core import session
 from ilc_ros.systems.spacearm.core.batch import CONTROLLERS, SpaceArmExperiment
 from ilc_ros.systems.spacearm.core.controllers import (
@@ -29,8 +29,8 @@ _DEFAULT = {name: p.default for name, p in
             if p.default is not inspect.Parameter.empty}
 _N = _EXP.n_links
 _NY = _N + 3
-_KUC = KucGains.create(K=[PUMA_K[i % 3] for i in range(_NY)],
-                       L=[PUMA_L[i % 3] for i in range(_NY)], beta=0.6, shift=1, n=_NY)
+_KUC = JointGains.create(K=[PUMA_K[i % 3] for i in range(_NY)],
+                         L=[PUMA_L[i % 3] for i in range(_NY)], beta=0.6, shift=1, n=_NY)
 
 STATE_TOPIC = 'joint_states'
 COMMAND_TOPIC = 'joint_commands'

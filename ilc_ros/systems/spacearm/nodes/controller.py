@@ -48,11 +48,12 @@ from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import Imu, JointState
 
 from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
+from ilc_ros.core.trials import StampPairing, StopTrial
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer
-from ilc_ros.ros.trial_controller import StopTrial, TrialControllerNode
+from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
 from ilc_ros.systems.spacearm.core.session import ControllerSession, true_system, TRUTH_PARAMS
@@ -67,7 +68,6 @@ class SpaceArmControllerNode(TrialControllerNode):
     """The space manipulator's controller; see the module docstring for its interface."""
 
     SYSTEM = SYSTEM
-    SAMPLE_TOPIC = 'joint_states'
     _session = None
 
     def __init__(self, **kwargs):
@@ -106,9 +106,8 @@ class SpaceArmControllerNode(TrialControllerNode):
         self.pub_cmd = self.create_publisher(JointState, 'joint_commands', qos.STREAM)
         self._command_msg = cdr.JointStateEncoder(self.names)
         self._decode_state = cdr.JointStateDecoder()
-        self._parts = ('state', 'imu') + (('odom',) if self.session.measured_base else ())
-        self._halves = {}             # stamp -> {part: value}: a sample waiting for a message
-        self._last_pair = 0
+        parts = ('state', 'imu') + (('odom',) if self.session.measured_base else ())
+        self._pairing = StampPairing(parts, self._on_paired, self.reject_sample, MAX_HALVES)
         self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM,
                                  raw=True)
         self.create_subscription(Imu, 'base/imu', self._on_imu, qos.STREAM)
@@ -137,7 +136,7 @@ class SpaceArmControllerNode(TrialControllerNode):
                 f'no answer from {self._truth_client.srv_name} within {TRUTH_WAIT} s of the '
                 'first trial: running without the true parameters (V, theta_error and '
                 'model_torque_error are not reported until they arrive)')
-            self._pump()
+            self.advance()
         if self._truth_busy or not self._truth_client.service_is_ready():
             return
         self._truth_busy = True
@@ -160,7 +159,7 @@ class SpaceArmControllerNode(TrialControllerNode):
                                    f'(diagnostics only): payload {truth.payload_mass} kg, total '
                                    f'mass {truth.total_mass():.1f} kg')
         self._truth_wanted = False
-        self._pump()
+        self.advance()
 
     def after_setup(self):
         """Warn when K_D is too high for the sample period (the sampled loop would go unstable)."""
@@ -186,7 +185,7 @@ class SpaceArmControllerNode(TrialControllerNode):
             stamp, fields = conv.parse_joint_state(self._decode_state(data), self.names,
                                                    ('position', 'velocity', 'effort'))
         except IlcError as exc:
-            self._reject(str(exc))
+            self.reject_sample(str(exc))
             return
         self._on_part('state', stamp, fields)
 
@@ -194,7 +193,7 @@ class SpaceArmControllerNode(TrialControllerNode):
         try:
             stamp, quat, rate = conv.parse_imu(msg, 'base/imu')
         except IlcError as exc:
-            self._reject(str(exc))
+            self.reject_sample(str(exc))
             return
         self._on_part('imu', stamp, (quat, rate))
 
@@ -202,35 +201,22 @@ class SpaceArmControllerNode(TrialControllerNode):
         try:
             stamp, odom = conv.parse_odometry(msg, 'base/odom')
         except IlcError as exc:
-            self._reject(str(exc))
+            self.reject_sample(str(exc))
             return
         self._on_part('odom', stamp, odom['linear_velocity'])
 
     def _on_part(self, part, stamp, value):
-        """Pair the messages of one sample by stamp; a complete pair is a sample."""
-        slot = self._halves.get(stamp)
-        if slot is None:
-            if len(self._halves) >= MAX_HALVES:
-                # Drop the one furthest from the latest paired sample (junk far away first).
-                far = max(self._halves, key=lambda s: abs(s - self._last_pair))
-                del self._halves[far]
-                self._reject(f'stamp {far} ns: dropped, {MAX_HALVES} samples wait for their '
-                             'other message')
-            slot = self._halves[stamp] = {}
-        if part in slot:
-            self._reject(f'stamp {stamp} ns: a second {part} message for this sample (duplicate)')
-            return
-        slot[part] = value
-        if len(slot) < len(self._parts):
-            return
-        del self._halves[stamp]
-        self._last_pair = stamp
+        """Pair the messages of one sample by stamp (ilc_ros.core.trials.StampPairing)."""
+        self._pairing.add(part, stamp, value)
+
+    def _on_paired(self, stamp, slot):
+        """Make the complete pair a sample."""
         state, (quat, rate) = slot['state'], slot['imu']
         n = self._n
         pos, vel = state['position'], state['velocity']
         q_meas = np.concatenate((pos[:n], pos[n:], quat))
         dq_meas = np.concatenate((vel[:n], vel[n:], rate))
-        self._on_sample(stamp, (q_meas, dq_meas, state['effort'], slot.get('odom')))
+        self.on_sample(stamp, (q_meas, dq_meas, state['effort'], slot.get('odom')))
 
     def parse_reference(self, msg):
         """Parse the reference of the controlled coordinates (attitude, then the arm)."""

@@ -52,9 +52,6 @@ class SpaceArmPlantNode(TrialPlantNode):
     """The space manipulator simulator; see the module docstring for its interface."""
 
     SYSTEM = SYSTEM
-    STATE_TOPIC = 'joint_states'
-    COMMAND_TOPIC = 'joint_commands'
-    COMMAND_TYPE = JointState
 
     def cross_check(self, values):
         """Check the time slot and the per-joint values."""

@@ -63,9 +63,6 @@ class Tseng1991SceneNode(TrialPlantNode):
     """The laser-grid scene; see the module docstring."""
 
     SYSTEM = SYSTEM
-    STATE_TOPIC = 'laser/image_raw'
-    COMMAND_TOPIC = 'laser/faces'
-    COMMAND_TYPE = PoseArray
 
     def cross_check(self, values):
         """Check the settings that must agree (see :func:`scene_cross_check`)."""

@@ -1,6 +1,8 @@
-"""The learning controller of Kuc, Nam and Lee (1991): PD feedback plus learned feedforward.
+"""The joint-space learning controller: PD feedback plus a learned feedforward, for n joints.
 
-Per sample k of trial i (eq. 4 and 8 of the paper, discrete form)::
+The controller of Kuc, Nam and Lee (1991), the one every joint-space system of the package runs
+(``kuc1991``, ``arm``, ``spacearm``'s ILC). Per sample k of trial i (eq. 4 and 8 of the paper,
+discrete form)::
 
     T_e^i(k) = K (q_d(k) - q^i(k)) + L (dq_d(k) - dq^i(k))
     T^i(k)   = T_e^i(k) + H^i(k)
@@ -10,75 +12,21 @@ With the torque held over each sample, the command at sample k first shows in th
 k + 1, so ``shift = 1`` is the faithful sampled-data form of the continuous rule; ``shift = 0``
 is the literal same-sample update (its first sample never learns: q(0) = q_d(0) makes
 T_e(0) = 0). Near the end of the trial, where ``k + shift > N``, the last error T_e(N) is used.
-K, L and beta are diagonal (per-joint vectors).
+K, L and beta are diagonal (per-joint vectors). Another update law (norm-optimal, Q-filtered
+PD: :mod:`ilc_ros.core.joint_space.laws`) can take the paper's place; the feedback is the same.
 """
 
-import dataclasses
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
-from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
-from ilc_ros.core.params import check_value
+from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+from ilc_ros.core.ilc.q_filter import shift_rows
+from ilc_ros.core.joint_space.gains import JointGains
 from ilc_ros.core.trial import TrialBookkeeping
 
-
-def _table():
-    from ilc_ros.systems.kuc1991.params import CONTROLLER_PARAMS
-    return {s.name: s for s in CONTROLLER_PARAMS}
-
-
-def _vector(name, value, n):
-    """Return a gain vector of ``n`` joints, checked by its parameter-table row (one range)."""
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise IlcConfigError(f'{name} must be numbers; got {value!r}') from None
-    if arr.size == 1 and n > 1:
-        arr = np.full(n, float(arr[0]))
-    spec = dataclasses.replace(_table()[name], length=n)
-    reason = check_value(spec, arr.tolist())
-    if reason:
-        raise IlcConfigError(reason)
-    return arr
-
-
-@dataclass(frozen=True)
-class KucGains:
-    """Gains of the learning controller.
-
-    Attributes
-    ----------
-    K : ndarray, shape (n,)
-        Position gains (N m/rad), > 0.
-    L : ndarray, shape (n,)
-        Velocity gains (N m s/rad), > 0.
-    beta : ndarray, shape (n,)
-        Training factor per joint, in (0, 2) (Appendix A).
-    shift : int
-        Time shift of the update in samples (>= 0): 1 = sampled-data form, 0 = same sample.
-    """
-
-    K: np.ndarray
-    L: np.ndarray
-    beta: np.ndarray
-    shift: int = 1
-
-    @classmethod
-    def create(cls, K, L, beta, shift=1, n=3):
-        """Validate and build; raises :class:`IlcConfigError` naming the offending gain."""
-        K = _vector('K', K, n)
-        L = _vector('L', L, n)
-        beta = _vector('beta', beta, n)
-        if isinstance(shift, float) and math.isfinite(shift) and int(shift) == shift:
-            shift = int(shift)              # 1.0 is the integer meant
-        reason = check_value(_table()['shift'], shift)
-        if reason:
-            raise IlcConfigError(reason)
-        for arr in (K, L, beta):
-            arr.setflags(write=False)
-        return cls(K=K, L=L, beta=beta, shift=int(shift))
+__all__ = ['JointGains', 'JointLearningController', 'kuc_update', 'TrialRecord']
 
 
 def kuc_update(H, Te, beta, shift):
@@ -100,12 +48,7 @@ def kuc_update(H, Te, beta, shift):
     """
     if H.shape != Te.shape:
         raise IlcDimensionError(f'H and T_e must share a shape; got {H.shape} and {Te.shape}')
-    if shift == 0:
-        shifted = Te
-    else:
-        shifted = np.concatenate((Te[shift:], np.repeat(Te[-1:], min(shift, len(Te)), axis=0)))
-        shifted = shifted[:len(Te)]
-    return H + beta * shifted
+    return H + beta * shift_rows(Te, shift)
 
 
 @dataclass
@@ -118,11 +61,11 @@ class TrialRecord:
     H: np.ndarray        # feedforward used (N m)
     Te: np.ndarray       # feedback torque (N m)
     T: np.ndarray        # commanded torque T_e + H (N m)
-    gains: KucGains = None   # the gains the trial ran with (and that learn() uses)
+    gains: JointGains = None   # the gains the trial ran with (and that learn() uses)
 
 
-class KucLearningController(TrialBookkeeping):
-    """Sample-by-sample Kuc-Nam-Lee controller with its per-trial buffers.
+class JointLearningController(TrialBookkeeping):
+    """Sample-by-sample joint-space learning controller (Kuc-Nam-Lee) with its per-trial buffers.
 
     Drive it with :meth:`begin_trial`, then :meth:`command` for k = 0..N in order, then
     :meth:`finish_trial` (learn) or :meth:`abort_trial` (discard). Gains given to
@@ -132,7 +75,7 @@ class KucLearningController(TrialBookkeeping):
     ----------
     reference : Reference
         The desired trajectory, N + 1 samples.
-    gains : KucGains
+    gains : JointGains
     H : ndarray, shape (n_samples, n), optional
         Learned feedforward to start from (default 0, as H^1 = 0 in the paper).
     iteration : int
@@ -141,6 +84,11 @@ class KucLearningController(TrialBookkeeping):
         Another update law (:mod:`ilc_ros.core.ilc.laws`: ``law.update(H, record)``) in place
         of the paper's; None (default) is :func:`kuc_update`.
     """
+
+    reference: object        # the Reference it learns
+    iteration: int           # number of the next (or running) trial, 1-based
+    missing_samples: int     # samples skipped in the running trial (allow_gap)
+    H: np.ndarray            # the learned feedforward of the next trial (N m)
 
     def __init__(self, reference, gains, H=None, iteration=1, law=None):
         self.reference = reference
@@ -204,7 +152,7 @@ class KucLearningController(TrialBookkeeping):
         """``(c, K, L)`` of the running trial: ``T(k) = c[k] - K q - L dq`` is :meth:`command`.
 
         ``c`` has shape (n_samples, n). For running many controllers as one stack
-        (:func:`ilc_ros.systems.kuc1991.core.batch.run_trials`); read-only views.
+        (:func:`ilc_ros.core.joint_space.batch.run_trials`); read-only views.
         """
         if not self.in_trial:
             raise IlcValueError('no trial is running')

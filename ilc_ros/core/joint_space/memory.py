@@ -14,7 +14,7 @@ import numpy as np
 
 from ilc_ros.core.arrayfile import read_arrays_checked, write_arrays_atomic
 from ilc_ros.core.errors import MemoryFileError
-from ilc_ros.systems.kuc1991.core.metrics import METRIC_NAMES
+from ilc_ros.core.joint_space.metrics import METRIC_NAMES
 
 FORMAT_VERSION = 1
 _TRIAL_ARRAYS = ('H', 'e', 'de')
@@ -32,9 +32,12 @@ class LearningMemory:
         Number of the next trial to run (1-based).
     fingerprint, dt, joint_names
         Identify the experiment the memory belongs to.
+    identity : dict of str
+        Further keys of the experiment (e.g. ``robot``: a hash of the model, ``trajectory``:
+        its source): a memory is applied only where every key matches.
     history : dict of ndarray
         Completed trials: ``iterations`` (m,), ``H``, ``e``, ``de`` (m, n_samples, n), and each
-        metric of :data:`~ilc_ros.systems.kuc1991.core.metrics.METRIC_NAMES` (m, n).
+        metric of :data:`~ilc_ros.core.joint_space.metrics.METRIC_NAMES` (m, n).
     """
 
     H: np.ndarray
@@ -43,14 +46,16 @@ class LearningMemory:
     dt: float
     joint_names: tuple
     history: dict = field(default_factory=dict)
+    identity: dict = field(default_factory=dict)
 
     @classmethod
-    def empty(cls, reference, joint_names):
+    def empty(cls, reference, joint_names, identity=None):
         """Return a fresh memory: H = 0, iteration 1, no history."""
         shape = (reference.n_samples, reference.n_joints)
         return cls(H=np.zeros(shape), iteration=1, fingerprint=reference.fingerprint(),
                    dt=reference.dt, joint_names=tuple(joint_names),
-                   history=_empty_history(shape))
+                   history=_empty_history(shape),
+                   identity={str(k): str(v) for k, v in (identity or {}).items()})
 
     @property
     def n_completed(self):
@@ -74,9 +79,18 @@ class LearningMemory:
         self.H = np.array(H_next, dtype=float)
         self.iteration = int(record.iteration) + 1
 
-    def check_compatible(self, reference, joint_names):
-        """Raise :class:`MemoryFileError` unless the memory belongs to this experiment."""
+    def check_compatible(self, reference, joint_names, identity=None):
+        """Raise :class:`MemoryFileError` unless the memory belongs to this experiment.
+
+        ``identity``: the experiment's further keys (see the attribute); every key of either
+        side must match.
+        """
         problems = []
+        want = {str(k): str(v) for k, v in (identity or {}).items()}
+        for key in sorted(set(want) | set(self.identity)):
+            mine, theirs = self.identity.get(key), want.get(key)
+            if mine != theirs:
+                problems.append(f'{key} {mine or "(none)"}, experiment {theirs or "(none)"}')
         if abs(self.dt - reference.dt) > 1e-12:
             problems.append(f'sample time {self.dt} s, experiment {reference.dt} s')
         if self.H.shape != (reference.n_samples, reference.n_joints):
@@ -112,6 +126,8 @@ def _arrays_of(memory):
     }
     for name, arr in memory.history.items():
         arrays['history_' + name] = np.asarray(arr)
+    for key, value in memory.identity.items():
+        arrays['identity_' + key] = np.array(str(value))
     return arrays
 
 
@@ -131,7 +147,10 @@ def load_memory(path):
                                 fingerprint=str(arrays['fingerprint']),
                                 dt=float(arrays['dt']),
                                 joint_names=tuple(str(s) for s in arrays['joint_names']),
-                                history=history)
+                                history=history,
+                                identity={name[len('identity_'):]: str(arr)
+                                          for name, arr in arrays.items()
+                                          if name.startswith('identity_')})
     except KeyError as exc:
         raise MemoryFileError(f'memory file {path} lacks field {exc}') from None
     except (TypeError, ValueError) as exc:

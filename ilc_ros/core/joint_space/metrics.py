@@ -1,4 +1,4 @@
-"""Per-trial figures of merit, as plotted by Kuc, Nam and Lee (Figs. 4 and 6)."""
+"""Per-trial figures of the joint-space controller, as plotted by Kuc, Nam and Lee (Figs. 4, 6)."""
 
 import numpy as np
 
@@ -37,5 +37,5 @@ def trial_metrics(e, de, H, Te, T, torque_limits):
 
 
 def record_metrics(record, torque_limits):
-    """:func:`trial_metrics` of a :class:`~ilc_ros.systems.kuc1991.core.law.TrialRecord`."""
+    """:func:`trial_metrics` of a :class:`~ilc_ros.core.joint_space.controller.TrialRecord`."""
     return trial_metrics(record.e, record.de, record.H, record.Te, record.T, torque_limits)
