@@ -4,24 +4,86 @@ A :class:`ParamSpec` row becomes a declared ROS parameter with a descriptor (des
 read-only flag). Checks return a reason naming the parameter, used both at start-up (the node
 refuses to start) and for every later set (rclpy returns the reason, the old value stays).
 The tables themselves live with their systems (``ilc_ros/systems/<name>/params.py``); this
-module holds the row type, the one value check every table uses, and the timing rows every
-plant shares. It never imports rclpy (the ROS descriptors are built in
-:mod:`ilc_ros.ros.parameters`).
+module holds the row type, the one value check every table uses, the table type with its
+check across rows, and the timing rows every plant shares. It never imports rclpy (the ROS
+descriptors are built in :mod:`ilc_ros.ros.parameters`).
+
+The row's type is its default's: ``bool``, ``int``, ``float``, ``str`` or a non-empty list of
+one of them. Every field of a row is honoured for that type by :func:`check_value`, or the row
+is refused when it is built (``ValueError`` naming the row and the field):
+
+=====================  ===================================  ==============================
+field                  scalars                              lists (every element)
+=====================  ===================================  ==============================
+``low``, ``high``      int, float (int rows: integer ends)  int, float elements
+``open_low``           where ``low`` is given               where ``low`` is given
+``choices``            int, float, str                      int, float, str elements
+``length``             refused                              any list
+``positive_elements``  refused (use ``low=0, open_low``)    int, float elements
+``element_open_range`` refused (use ``low``/``high``)       float elements
+=====================  ===================================  ==============================
+
+A default must pass its own check. A :class:`ParamTable` adds a check across the rows (a
+length that depends on another row, two values that must agree), run by the nodes
+(:class:`ilc_ros.ros.parameters.ParameterTable`) and the batch path
+(:meth:`ilc_ros.systems.base.SystemSpec.settings`) alike.
 """
 
 from dataclasses import dataclass
 import math
 
+_KINDS = (bool, int, float, str)        # bool before int: a bool is an int in Python
+
+
+def _kind_of(value):
+    """Return the first of bool, int, float, str that ``value`` is an instance of (or None)."""
+    return next((k for k in _KINDS if isinstance(value, k)), None)
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: name, default (typed literal), description, constraints."""
+    """One parameter: name, default (typed literal), description, constraints.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name.
+    default : bool, int, float, str or list of one of them
+        The default; its type is the parameter's type.
+    description : str
+        What it is, with its unit.
+    read_only : bool
+        Set at start-up only (YAML or ``-p``).
+    low, high : int or float, optional
+        Inclusive bounds of a number, or of every element of a list of numbers (also put in
+        the ROS descriptor of a scalar).
+    open_low : bool
+        Exclude ``low`` itself.
+    choices : tuple, optional
+        The allowed values (of every element, for a list).
+    length : int, optional
+        Exact length of a list.
+    positive_elements : bool
+        Every element of a list of numbers > 0.
+    element_open_range : tuple of two floats, optional
+        Every element of a list of floats in the open interval ``(lo, hi)``.
+
+    Raises
+    ------
+    ValueError
+        A field that does not apply to the row's type, a malformed field, or a default that
+        fails its own check (the message names the row).
+    """
 
     name: str
     default: object
     description: str
     read_only: bool = False
-    low: float = None          # inclusive bounds for scalars (also put in the descriptor)
+    low: float = None          # inclusive bounds (also put in the descriptor of a scalar)
     high: float = None
     open_low: bool = False     # exclude ``low`` itself
     choices: tuple = None
@@ -29,31 +91,150 @@ class ParamSpec:
     positive_elements: bool = False
     element_open_range: tuple = None
 
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f'ParamSpec: name must be a non-empty string; got {self.name!r}')
+        if self.choices is not None and isinstance(self.choices, list):
+            object.__setattr__(self, 'choices', tuple(self.choices))
+        problem = self._problem()
+        if problem is None:
+            reason = check_value(self, self.default)
+            if reason:
+                problem = f'its default fails its own check: {reason}'
+        if problem is not None:
+            raise ValueError(f'ParamSpec {self.name!r}: {problem}')
 
-def check_value(spec, value):
-    """Return None if ``value`` is valid for ``spec``, else a reason naming the parameter."""
+    @property
+    def is_list(self):
+        """Whether the parameter is a list (its default is a list or tuple)."""
+        return isinstance(self.default, (list, tuple))
+
+    @property
+    def kind(self):
+        """Return the type of the value (of every element, for a list): bool, int, float, str."""
+        return _kind_of(self.default[0] if self.is_list else self.default)
+
+    def _problem(self):
+        """Return what is wrong with the row's fields for its type (None if nothing)."""
+        if not isinstance(self.description, str) or not self.description.strip():
+            return 'description must be a non-empty string'
+        for flag in ('read_only', 'open_low', 'positive_elements'):
+            if not isinstance(getattr(self, flag), bool):
+                return f'{flag} must be true or false; got {getattr(self, flag)!r}'
+        if self.is_list:
+            if not self.default:
+                return 'a list default must not be empty (its element type is the type)'
+            kinds = {_kind_of(v) for v in self.default}
+            if None in kinds or len(kinds) > 1:
+                return (f'a list default must hold values of one type (bool, int, float or '
+                        f'str); got {list(self.default)!r}')
+        elif _kind_of(self.default) is None:
+            return (f'default must be a bool, int, float, str or a list of one of them; got '
+                    f'{type(self.default).__name__} {self.default!r}')
+        kind = self.kind
+        numeric = kind in (int, float)
+        what = ('an int' if kind is int else f'a {kind.__name__}') + (
+            ' list' if self.is_list else '')
+        for bound in ('low', 'high'):
+            value = getattr(self, bound)
+            if value is None:
+                continue
+            if not numeric:
+                return f'{bound} does not apply to {what} parameter'
+            if not _is_number(value) or not math.isfinite(value):
+                return f'{bound} must be a finite number; got {value!r}'
+            if kind is int and not isinstance(value, int):
+                return f'{bound} of {what} parameter must be an integer; got {value!r}'
+        if self.open_low and self.low is None:
+            return 'open_low needs low'
+        if self.low is not None and self.high is not None and self.low > self.high:
+            return f'low ({self.low}) must not exceed high ({self.high})'
+        if self.choices is not None:
+            if kind is bool:
+                return f'choices do not apply to {what} parameter'
+            if not isinstance(self.choices, tuple) or not self.choices:
+                return f'choices must be a non-empty tuple; got {self.choices!r}'
+            wrong = [c for c in self.choices
+                     if not (_is_number(c) if kind is float else _kind_of(c) is kind)]
+            if wrong:
+                return (f"choices must match the default's type ({kind.__name__}); got "
+                        f'{wrong!r}')
+        if self.length is not None:
+            if not self.is_list:
+                return f'length applies to lists only, not to {what} parameter'
+            if isinstance(self.length, bool) or not isinstance(self.length, int) \
+                    or self.length < 1:
+                return f'length must be an integer >= 1; got {self.length!r}'
+        if self.positive_elements and not (self.is_list and numeric):
+            return (f'positive_elements applies to lists of numbers only, not to {what} '
+                    'parameter' + ('' if self.is_list else ' (use low=0, open_low=True)'))
+        if self.element_open_range is not None:
+            if not (self.is_list and kind is float):
+                return (f'element_open_range applies to lists of floats only, not to {what} '
+                        'parameter' + ('' if self.is_list else ' (use low and high)'))
+            r = self.element_open_range
+            if not isinstance(r, tuple) or len(r) != 2 or not all(
+                    _is_number(v) and math.isfinite(v) for v in r) or not r[0] < r[1]:
+                return f'element_open_range must be a pair (lo, hi) with lo < hi; got {r!r}'
+        return None
+
+
+def _element_reason(spec, values):
+    """Return why the elements of a list value break the row's rules (None if they do not)."""
+    name, kind = spec.name, spec.kind
+    if kind is float:
+        if not all(_is_number(v) and math.isfinite(v) for v in values):
+            return f'{name} must be finite numbers; got {values}'
+    elif kind is int:
+        if not all(_kind_of(v) is int for v in values):
+            return f'{name} must be integers; got {values!r}'
+    elif kind is bool:
+        if not all(isinstance(v, bool) for v in values):
+            return f'{name} must be true or false values; got {values!r}'
+    elif not all(isinstance(v, str) for v in values):
+        return f'{name} must be strings; got {values!r}'
+    if spec.positive_elements and any(v <= 0 for v in values):
+        return f'{name} must be positive (every element > 0); got {values}'
+    if spec.element_open_range is not None:
+        lo, hi = spec.element_open_range
+        if any(not lo < v < hi for v in values):
+            return f'{name} must lie in ({lo}, {hi}); got {values}'
+    if spec.low is not None:
+        if spec.open_low and any(v <= spec.low for v in values):
+            return f'{name} must be > {spec.low} (every element); got {values}'
+        if any(v < spec.low for v in values):
+            return f'{name} must be >= {spec.low}; got {values}'
+    if spec.high is not None and any(v > spec.high for v in values):
+        return f'{name} must be <= {spec.high}; got {values}'
+    if spec.choices is not None and any(v not in spec.choices for v in values):
+        return f'{name} must hold only values of {list(spec.choices)}; got {values!r}'
+    return None
+
+
+def check_value(spec, value, length=None):
+    """Return None if ``value`` is valid for ``spec``, else a reason naming the parameter.
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The row.
+    value : object
+        The value to check.
+    length : int, optional
+        For a list row: the length to require instead of the row's own (a per-joint row
+        reused for another number of joints); every other rule of the row still applies.
+    """
     name = spec.name
-    if isinstance(spec.default, (list, tuple)):
+    if spec.is_list:
         sequence = isinstance(value, (list, tuple)) or (
             hasattr(value, '__len__') and not isinstance(value, (str, bytes)))
         values = list(value) if sequence else None
         if values is None:
             return f'{name} must be a list; got {value!r}'
-        if spec.length is not None and len(values) != spec.length:
-            return (f'{name} must have {spec.length} values (one per joint); '
-                    f'got {len(values)}')
-        if values and isinstance(spec.default[0], float):
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-                return f'{name} must be finite numbers; got {list(values)}'
-            if spec.positive_elements and any(v <= 0 for v in values):
-                return f'{name} must be positive (every element > 0); got {list(values)}'
-            if spec.element_open_range is not None:
-                lo, hi = spec.element_open_range
-                if any(not lo < v < hi for v in values):
-                    return f'{name} must lie in ({lo}, {hi}); got {list(values)}'
-            if spec.low is not None and any(v < spec.low for v in values):
-                return f'{name} must be >= {spec.low}; got {list(values)}'
-        return None
+        length = spec.length if length is None else length
+        if length is not None and len(values) != length:
+            return f'{name} must have {length} values; got {len(values)}'
+        return _element_reason(spec, values)
     if isinstance(spec.default, bool):
         if not isinstance(value, bool):
             return f'{name} must be true or false; got {value!r}'
@@ -78,6 +259,126 @@ def check_value(spec, value):
     if spec.choices is not None and value not in spec.choices:
         return f'{name} must be one of {list(spec.choices)}; got {value!r}'
     return None
+
+
+def coerce_value(spec, value):
+    """Return ``value`` with integers widened to floats where the row holds floats.
+
+    ``-p payload_mass:=5`` or ``[1, 2, 3]`` for a list of floats is what a user means; any
+    other value is returned as it is (the check decides).
+    """
+    if spec.kind is not float:
+        return value
+    if not spec.is_list:
+        return float(value) if _is_number(value) and isinstance(value, int) else value
+    if isinstance(value, (list, tuple)) and value \
+            and all(_kind_of(v) is int for v in value):
+        return [float(v) for v in value]
+    return value
+
+
+class ParamTable(tuple):
+    """A node's parameter table: its rows (a tuple of :class:`ParamSpec`) and a check across them.
+
+    It is a tuple of the rows (iterate it, add rows to it), with unique names, plus
+    ``cross_check(values) -> reason or None``: a check of the combination of the values (a
+    list whose length depends on another row, values that must agree), called with a complete
+    ``{name: value}`` whose every value has passed its own row. The nodes run it at start-up
+    and on every set, the batch path (:meth:`ilc_ros.systems.base.SystemSpec.settings`) on
+    the settings it returns, so both accept exactly the same values.
+
+    Parameters
+    ----------
+    specs : iterable of ParamSpec
+        The rows.
+    cross_check : callable, optional
+        ``cross_check(values) -> str or None``.
+
+    Raises
+    ------
+    ValueError
+        A name declared twice, or defaults that fail the cross check.
+    TypeError
+        A row that is not a ParamSpec.
+    """
+
+    def __new__(cls, specs, cross_check=None):
+        specs = tuple(specs)
+        wrong = [s for s in specs if not isinstance(s, ParamSpec)]
+        if wrong:
+            raise TypeError(f'a parameter table holds ParamSpec rows; got {wrong[0]!r}')
+        names = [s.name for s in specs]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f'parameter table declares {twice} more than once')
+        self = super().__new__(cls, specs)
+        self.cross_check = cross_check
+        if cross_check is not None:
+            reason = cross_check(self.defaults())
+            if reason:
+                raise ValueError(f'the defaults of the parameter table fail its cross check: '
+                                 f'{reason}')
+        return self
+
+    def defaults(self):
+        """Return ``{name: default}`` (lists copied)."""
+        return table_defaults(self)
+
+    def check(self, values):
+        """Return why ``values`` (some or all names) are not acceptable, or None.
+
+        Each value is checked against its row (an unknown name is a reason too), then the
+        defaults updated with ``values`` against the cross check.
+        """
+        return check_values(self, values)
+
+
+def table_defaults(specs):
+    """Return ``{name: default}`` of a table (lists copied)."""
+    return {s.name: list(s.default) if s.is_list else s.default for s in specs}
+
+
+def cross_check_of(specs):
+    """Return the table's check across rows, or None (a plain tuple of rows has none)."""
+    return getattr(specs, 'cross_check', None)
+
+
+def check_values(specs, values):
+    """Return why ``values`` are not acceptable for the table ``specs``, or None.
+
+    Parameters
+    ----------
+    specs : ParamTable or tuple of ParamSpec
+        The table.
+    values : dict
+        ``{name: value}``, some or all of the table's names.
+
+    Returns
+    -------
+    str or None
+        The first reason: a name the table does not have, a value its row refuses, or (when
+        every value passes its row) the table's cross check of the defaults updated with
+        ``values``.
+    """
+    table = spec_table(specs)
+    for name, value in values.items():
+        spec = table.get(name)
+        if spec is None:
+            return f'no parameter {name!r}; known: {sorted(table)}'
+        reason = check_value(spec, value)
+        if reason:
+            return reason
+    cross = cross_check_of(specs)
+    if cross is None:
+        return None
+    return cross({**table_defaults(specs), **values})
+
+
+def choices_note(spec):
+    """Return the sentence naming a row's choices ('' if it has none)."""
+    if not spec.choices:
+        return ''
+    return f' {"Each one" if spec.is_list else "One"} of {list(spec.choices)}.'
 
 
 def trial_params(t_f, dt, n_trials, state_topic, command_topic):
@@ -180,7 +481,7 @@ def yaml_text(header, sections, width=99):
         lines += [f'{node}:', '  ros__parameters:']
         for spec in specs:
             entry = f'    {spec.name}: {_yaml_value(spec.default)}'
-            note = spec.description + (f' One of {list(spec.choices)}.' if spec.choices else '')
+            note = spec.description + choices_note(spec)
             pad = max(len(entry) + 2, 34)
             room = width - pad - 2
             wrapped = textwrap.wrap(note, max(room, 30))

@@ -3,8 +3,9 @@
 Each :class:`~ilc_ros.core.params.ParamSpec` row becomes a declared parameter whose descriptor
 shows its description and constraints where ROS tools show them (``ros2 param describe``):
 scalar ranges as ``integer_range`` / ``floating_point_range`` (rclpy enforces them), open bounds,
-choices and array constraints (length, element bounds) as ``additional_constraints``. Values
-are checked by the table's one check (:func:`~ilc_ros.core.params.check_value`) at start-up and
+choices and array constraints (length, every element's bounds and choices) as
+``additional_constraints``. Values are checked by the table's one check
+(:func:`~ilc_ros.core.params.check_value`, then the table's check across rows) at start-up and
 at every set.
 """
 
@@ -14,13 +15,29 @@ from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.params import check_value, spec_table
+from ilc_ros.core.params import (check_value, choices_note, coerce_value, cross_check_of,
+                                 spec_table)
+
+
+def _element_bounds(spec):
+    """``every element >= low`` (``> low``), ``<= high`` or ``in [low, high]`` ('' if none)."""
+    if spec.low is None and spec.high is None:
+        return ''
+    if spec.high is None:
+        return f'every element {">" if spec.open_low else ">="} {spec.low}'
+    if spec.low is None:
+        return f'every element <= {spec.high}'
+    return f'every element in {"(" if spec.open_low else "["}{spec.low}, {spec.high}]'
 
 
 def constraint_text(spec):
-    """Human-readable constraints of a spec ('' if none)."""
+    """Human-readable constraints of a spec ('' if none).
+
+    Lists show their length and every element rule (positive, open range, bounds, choices);
+    scalars their range (open ends shown) and choices.
+    """
     parts = []
-    if isinstance(spec.default, (list, tuple)):
+    if spec.is_list:
         if spec.length is not None:
             parts.append(f'exactly {spec.length} values')
         if spec.positive_elements:
@@ -28,8 +45,11 @@ def constraint_text(spec):
         if spec.element_open_range is not None:
             lo, hi = spec.element_open_range
             parts.append(f'every element in ({lo}, {hi})')
-        if spec.low is not None:
-            parts.append(f'every element >= {spec.low}')
+        bounds = _element_bounds(spec)
+        if bounds:
+            parts.append(bounds)
+        if spec.choices:
+            parts.append(f'every element one of {list(spec.choices)}')
     elif not isinstance(spec.default, bool):
         if spec.low is not None or spec.high is not None:
             lo = '(' if spec.open_low else '['
@@ -45,9 +65,7 @@ def constraint_text(spec):
 
 def descriptor(spec):
     """Build the ``ParameterDescriptor`` of a spec (description, ranges, constraints)."""
-    text = spec.description
-    if spec.choices:
-        text += f' One of {list(spec.choices)}.'
+    text = spec.description + choices_note(spec)
     d = ParameterDescriptor(description=text, read_only=spec.read_only,
                             additional_constraints=constraint_text(spec))
     scalar = not isinstance(spec.default, (bool, list, tuple, str))
@@ -60,18 +78,6 @@ def descriptor(spec):
             d.floating_point_range = [FloatingPointRange(
                 from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     return d
-
-
-def _coerce(spec, value):
-    """Accept integers for a double (``-p payload_mass:=5``), as a user expects."""
-    if isinstance(spec.default, float) and isinstance(value, int) \
-            and not isinstance(value, bool):
-        return float(value)
-    if isinstance(spec.default, (list, tuple)) and spec.default \
-            and isinstance(spec.default[0], float) and isinstance(value, (list, tuple)) \
-            and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-        return [float(v) for v in value]
-    return value
 
 
 def _type_name(value):
@@ -100,7 +106,9 @@ def _expected(spec):
 class ParameterTable:
     """Declares a node's parameters from a spec table and guards every later change.
 
-    ``cross_check(values) -> reason or None`` validates combinations; ``on_change(names)`` runs
+    The table's own check across rows (:class:`~ilc_ros.core.params.ParamTable`'s
+    ``cross_check``, the one the batch path runs too) and then the node's
+    ``cross_check(values) -> reason or None`` validate combinations; ``on_change(names)`` runs
     after an accepted set. Unknown names are never rejected (rclpy's advice). A start-up value
     of the wrong type or out of range raises :class:`IlcConfigError` naming the parameter, the
     value and what is expected (the node's ``main`` prints it and exits with code 1).
@@ -109,14 +117,14 @@ class ParameterTable:
     def __init__(self, node, specs, cross_check=None, on_change=None):
         self._node = node
         self._specs = spec_table(specs)
-        self._cross_check = cross_check
+        self._checks = tuple(c for c in (cross_check_of(specs), cross_check) if c is not None)
         self._on_change = on_change
         overrides = node._parameter_overrides
         values = {}
         for spec in specs:
             given = overrides.get(spec.name)
             if given is not None and given.type_ != Parameter.Type.NOT_SET:
-                value = _coerce(spec, given.value)
+                value = coerce_value(spec, given.value)
                 reason = check_value(spec, value)
                 if reason:
                     raise IlcConfigError(f'invalid parameter: {reason} (expected '
@@ -131,10 +139,9 @@ class ParameterTable:
             if reason:
                 raise IlcConfigError(f'invalid parameter: {reason}')
             values[spec.name] = value
-        if cross_check is not None:
-            reason = cross_check(values)
-            if reason:
-                raise IlcConfigError(f'invalid parameters: {reason}')
+        reason = self._cross_check(values)
+        if reason:
+            raise IlcConfigError(f'invalid parameters: {reason}')
         self.values = values
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._accepted)
@@ -152,11 +159,18 @@ class ParameterTable:
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             candidate[p.name] = p.value
-        if self._cross_check is not None:
-            reason = self._cross_check(candidate)
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
+        reason = self._cross_check(candidate)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
+
+    def _cross_check(self, values):
+        """Return the first reason of the table's and the node's checks across rows (or None)."""
+        for check in self._checks:
+            reason = check(values)
+            if reason:
+                return reason
+        return None
 
     def _accepted(self, params):
         changed = []

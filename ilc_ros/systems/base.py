@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import importlib
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.params import check_value, spec_table
+from ilc_ros.core.params import check_value, cross_check_of, spec_table, table_defaults
 
 
 def load(target):
@@ -69,7 +69,8 @@ class NodeSpec:
     entry : str
         ``'module:function'`` of its ``main``.
     params : str
-        ``'module:attr'`` of its parameter table (a tuple of ParamSpec).
+        ``'module:attr'`` of its parameter table (a :class:`~ilc_ros.core.params.ParamTable`,
+        or a plain tuple of ParamSpec when no check across rows is needed).
     in_experiment : bool
         Whether ``ilc_experiment`` starts it.
     description : str
@@ -167,15 +168,18 @@ class SystemSpec:
 
     def defaults(self):
         """Return ``{executable: {param: default}}`` of every node (the paper's settings)."""
-        return {n.executable: {s.name: s.default for s in n.table} for n in self.nodes}
+        return {n.executable: table_defaults(n.table) for n in self.nodes}
 
     def settings(self, overrides=None):
         """Defaults with ``overrides`` (``{role or executable: {param: value}}``) applied.
 
-        Every overridden value is checked against its table (IlcConfigError naming it), so a
-        batch run accepts exactly what the node would.
+        Every overridden value is checked against its row, and each overridden node's values
+        against its table's check across rows (:class:`~ilc_ros.core.params.ParamTable`), the
+        checks the node runs (IlcConfigError naming the node and the parameter), so a batch run
+        accepts exactly what the node would.
         """
         out = self.defaults()
+        touched = []
         for who, values in (overrides or {}).items():
             node = self._node_named(who)
             table = spec_table(node.table)
@@ -187,6 +191,13 @@ class SystemSpec:
                 if reason:
                     raise IlcConfigError(f'{node.executable}: {reason}')
                 out[node.executable][name] = value
+            if node not in touched:
+                touched.append(node)
+        for node in touched:
+            cross = cross_check_of(node.table)
+            reason = cross(out[node.executable]) if cross is not None else None
+            if reason:
+                raise IlcConfigError(f'{node.executable}: {reason}')
         return out
 
     def _node_named(self, who):

@@ -13,7 +13,6 @@ T_e(0) = 0). Near the end of the trial, where ``k + shift > N``, the last error 
 K, L and beta are diagonal (per-joint vectors).
 """
 
-import dataclasses
 from dataclasses import dataclass
 import math
 
@@ -37,8 +36,7 @@ def _vector(name, value, n):
         raise IlcConfigError(f'{name} must be numbers; got {value!r}') from None
     if arr.size == 1 and n > 1:
         arr = np.full(n, float(arr[0]))
-    spec = dataclasses.replace(_table()[name], length=n)
-    reason = check_value(spec, arr.tolist())
+    reason = check_value(_table()[name], arr.tolist(), length=n)
     if reason:
         raise IlcConfigError(reason)
     return arr

@@ -80,13 +80,14 @@ class LawSettings:
         for name in LAW_PARAMS:
             spec = table[name]
             value = values.get(name, spec.default)
+            length = None
             if isinstance(spec.default, list):
                 value = [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
-                spec = dataclasses.replace(spec, length=n)
+                length = n
             elif isinstance(spec.default, float) and isinstance(value, int) \
                     and not isinstance(value, bool):
                 value = float(value)
-            reason = check_value(spec, value)
+            reason = check_value(spec, value, length=length)
             if reason:
                 raise IlcConfigError(reason)
             out[name] = tuple(value) if isinstance(value, list) else value
