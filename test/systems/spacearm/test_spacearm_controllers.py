@@ -284,8 +284,8 @@ def test_the_session_reports_the_sampled_rate_for_both_formulations():
     rates = []
     for formulation in ('reduced', 'measured_base'):
         values = system.settings({'spacearm_controller': {
-            'n_links': 6, 'KD_arm': list(default_arm_kd(6)),
-            'formulation': formulation}})['spacearm_controller']
+            'n_links': 6, 'KD_arm': list(default_arm_kd(6)), 'K': [100.0], 'L': [30.0],
+            'beta': [0.6], 'formulation': formulation}})['spacearm_controller']
         rates.append(ControllerSession(values).sampled_rate(sample_reference(6)))
     assert rates[0] == pytest.approx(rates[1], rel=1e-12) and rates[0] > 20
     values = system.settings({'spacearm_controller': {'controller': 'ilc'}})

@@ -310,7 +310,7 @@ def test_cli_options_give_valid_settings():
     """--controller, --links 12, --payload: settings both tables accept, per-joint gains sized."""
     import argparse
     from ilc_ros.systems.spacearm import cli
-    from ilc_ros.systems.spacearm.params import CONTROLLER_PARAMS, PLANT_PARAMS, validate
+    from ilc_ros.systems.spacearm.params import CONTROLLER_PARAMS, PLANT_PARAMS
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
     args = parser.parse_args(['--controller', 'ilc', '--links', '12', '--payload', '5'])
@@ -318,7 +318,7 @@ def test_cli_options_give_valid_settings():
     plant, ctrl = s['spacearm_plant'], s['spacearm_controller']
     assert ctrl['controller'] == 'ilc' and plant['n_links'] == ctrl['n_links'] == 12
     assert plant['payload_mass'] == 5.0 and len(ctrl['KD_arm']) == 12 and len(ctrl['K']) == 15
-    assert validate(plant, PLANT_PARAMS) == [] and validate(ctrl, CONTROLLER_PARAMS) == []
+    assert PLANT_PARAMS.check(plant) is None and CONTROLLER_PARAMS.check(ctrl) is None
     text = cli.progress_text({'iteration': 3, 'rms_arm_error_total': 1e-3,
                               'rms_attitude_error': 2e-3, 'model_torque_error': 0.1})
     assert text == 'it 3: rms arm error 1.00e-03 rad, attitude 2.00e-03 rad, model torque ' \

@@ -4,19 +4,21 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.params import ParamSpec
+from ilc_ros.core.params import ParamSpec, ParamTable
 from ilc_ros.systems.spacearm.core import settings
 from ilc_ros.systems.spacearm.core.batch import SpaceArmExperiment
 from ilc_ros.systems.spacearm.core.model import SpaceArmParams
 
 
 def test_tables_are_param_spec_rows_with_unique_names():
-    """Both tables are ParamSpec rows; names are unique; defaults pass their own checks."""
+    """Both tables are ParamTables of ParamSpec rows; names are unique; defaults pass."""
     for table in (settings.PLANT_PARAMS, settings.CONTROLLER_PARAMS):
+        assert isinstance(table, ParamTable)
         assert all(isinstance(s, ParamSpec) for s in table)
         names = [s.name for s in table]
         assert len(names) == len(set(names))
-        assert settings.validate(settings.defaults(table), table) == []
+        assert table.check(table.defaults()) is None
+    assert settings.CONTROLLER_PARAMS.cross_check is settings.per_joint_lengths
 
 
 def test_table_defaults_are_the_core_defaults():
@@ -39,16 +41,34 @@ def test_table_defaults_are_the_core_defaults():
 
 def test_bad_values_get_reasons_naming_them():
     """Range, choice and per-joint length errors are reported with the parameter's name."""
-    reasons = settings.validate({'n_links': 5, 'KD_arm': [1.0, 2.0], 'gamma': [1.0, -1.0, 0, 0],
-                                 'controller': 'pid', 'Lambda': 0.0},
-                                settings.CONTROLLER_PARAMS)
-    text = '\n'.join(reasons)
-    assert 'KD_arm must have 1 or 5 values' in text
-    assert 'gamma must be >= 0.0' in text
-    assert "controller must be one of ['adaptive', 'computed_torque', 'ilc']" in text
-    assert 'Lambda must be > 0.0' in text
-    assert settings.validate({'n_links': 5, 'KD_arm': [100.0]}, settings.CONTROLLER_PARAMS) == []
-    assert any('n_links' in r for r in settings.validate({'n_links': 0}, settings.PLANT_PARAMS))
+    ctrl, plant = settings.CONTROLLER_PARAMS, settings.PLANT_PARAMS
+    assert ctrl.check({'gamma': [1.0, -1.0, 0, 0]}).startswith('gamma must be >= 0.0')
+    assert ctrl.check({'controller': 'pid'}).startswith(
+        "controller must be one of ['adaptive', 'computed_torque', 'ilc']")
+    assert ctrl.check({'Lambda': 0.0}).startswith('Lambda must be > 0.0')
+    assert 'n_links' in plant.check({'n_links': 0})
+    # The lengths follow n_links (the table's check across rows, on the defaults updated).
+    assert ctrl.check({'n_links': 5, 'KD_arm': [1.0, 2.0]}) == \
+        'KD_arm must have 1 or 5 values (one per arm joint for n_links = 5); got 2'
+    assert ctrl.check({'n_links': 5, 'KD_arm': [100.0]}) == \
+        'K must have 1 or 8 values (one per channel for n_links = 5); got 6'
+    assert ctrl.check({'n_links': 5, 'KD_arm': [100.0], 'K': [1.0] * 8, 'L': [1.0],
+                       'beta': [0.5]}) is None
+    assert ctrl.check({'beta': [0.5, 0.5]}) == \
+        'beta must have 1 or 6 values (one per channel for n_links = 3); got 2'
+    assert plant.check({'n_links': 5, 'arm_start': [0.1, 0.2]}) is None      # cycled
+
+
+def test_the_batch_path_refuses_what_the_node_refuses():
+    """SystemSpec.settings runs the controller table's length check: the reason names it."""
+    from ilc_ros.systems import get
+    system = get('spacearm')
+    with pytest.raises(IlcConfigError, match=r'spacearm_controller: L must have 1 or 11 '
+                                             r'values \(one per channel for n_links = 8\)'):
+        system.settings({'controller': {'n_links': 8, 'KD_arm': [50.0], 'K': [100.0]}})
+    s = system.settings({'controller': {'n_links': 8, 'KD_arm': [50.0], 'K': [100.0],
+                                        'L': [30.0], 'beta': [0.5]}})
+    assert s['spacearm_controller']['n_links'] == 8
 
 
 def test_twelve_links_from_parameters():

@@ -298,22 +298,20 @@ def run(settings, iterations=None, progress=None):
     figures. The memory starts empty and stays in RAM (``memory_path`` is the node's file; the
     batch run neither reads nor writes it, so it can run beside a ROS run of the same settings).
 
+    Every value, and each node's values together (the per-joint lengths), have been checked by
+    the tables (:meth:`~ilc_ros.systems.base.SystemSpec.settings`); this checks what involves
+    both nodes: they must agree on ``n_links``.
+
     Returns
     -------
     list of dict
         The iteration figures the controller node publishes, one per learned trial, with
         ``iteration``.
     """
-    from ilc_ros.systems.spacearm.core.settings import (CONTROLLER_PARAMS, PLANT_PARAMS,
-                                                        validate)
-
     plant_v, ctrl_v = settings['spacearm_plant'], settings['spacearm_controller']
-    reasons = validate(plant_v, PLANT_PARAMS) + validate(ctrl_v, CONTROLLER_PARAMS)
     if plant_v['n_links'] != ctrl_v['n_links']:
-        reasons.append(f'n_links differs: plant {plant_v["n_links"]}, controller '
-                       f'{ctrl_v["n_links"]}')
-    if reasons:
-        raise IlcConfigError('; '.join(reasons))
+        raise IlcConfigError(f'n_links differs: plant {plant_v["n_links"]}, controller '
+                             f'{ctrl_v["n_links"]}')
     plant, reference = sess.make_plant(plant_v)
     truth = sess.true_system(plant_v) if ctrl_v['monitor'] else None
     session = sess.ControllerSession(ctrl_v, truth=truth)

@@ -3,16 +3,20 @@
 One source of truth: every default here is read from the core (the example system's dataclass
 defaults, :class:`~.batch.SpaceArmExperiment`, the gain constants of :mod:`.controllers`), so
 the ROS parameters and YAML generated from these tables, the nodes' defaults and the batch run
-agree by construction. :func:`validate` adds the checks across parameters (per-joint list
-lengths depend on ``n_links``), :func:`experiment_from_values` turns accepted values into a
-:class:`~.batch.SpaceArmExperiment`.
+agree by construction. Both tables are :class:`~ilc_ros.core.params.ParamTable` objects; the
+controller's check across rows (:func:`per_joint_lengths`) holds the per-joint list lengths to
+``n_links``, for the node and for :meth:`ilc_ros.systems.base.SystemSpec.settings` alike.
+:func:`experiment_from_values` turns accepted values into a :class:`~.batch.SpaceArmExperiment`.
 
 Per-joint lists accept one value (used for every joint) or one per joint.
+
+This module imports :mod:`.batch` (for its defaults); :mod:`.batch` never imports it (its
+:func:`~.batch.run` takes settings already checked by the tables).
 """
 
 import inspect
 
-from ilc_ros.core.params import check_value, controller_params, ParamSpec, trial_params
+from ilc_ros.core.params import controller_params, ParamSpec, ParamTable, trial_params
 from ilc_ros.systems.kuc1991.core.law import KucGains
 from ilc_ros.systems.spacearm.core import session
 from ilc_ros.systems.spacearm.core.batch import CONTROLLERS, SpaceArmExperiment
@@ -41,7 +45,7 @@ REFERENCE_TOPIC = 'ilc/reference'
 _N_LINKS = ParamSpec('n_links', _N, f'Arm joints n (1..{MAX_LINKS}); joint names arm_joint1..n, '
                      'then wheel_x, wheel_y, wheel_z.', read_only=True, low=1, high=MAX_LINKS)
 
-PLANT_PARAMS = (
+PLANT_PARAMS = ParamTable((
     _N_LINKS,
     ParamSpec('trajectory', _EXP.trajectory,
               'Desired arm trajectory: quadratic q_0 + delta (t/t_f)^2 (the paper\'s "quadratic '
@@ -70,9 +74,31 @@ PLANT_PARAMS = (
     ParamSpec('wheel_speed_limit', float(_DEFAULT['wheel_speed_limit']),
               'Reaction wheel speed limit (rad/s): no torque that would spin a wheel faster.',
               read_only=True, low=0.0, open_low=True, high=1e5),
-)
+))
 
-CONTROLLER_PARAMS = (
+#: Per-joint lists of the controller whose length depends on ``n_links``: (name, extra
+#: channels beyond the arm joints, what one value is for).
+PER_JOINT = (('KD_arm', 0, 'arm joint'), ('K', 3, 'channel'), ('L', 3, 'channel'),
+             ('beta', 3, 'channel'))
+
+
+def per_joint_lengths(values):
+    """Return why the per-joint lists do not fit ``n_links`` (None if they do).
+
+    ``KD_arm`` holds one value or one per arm joint (``n_links``), ``K``, ``L`` and ``beta``
+    one value or one per channel (``n_links + 3``: yaw, pitch, roll, then the arm). The
+    controller table's check across rows (``values``: every row, each valid on its own).
+    """
+    n = values['n_links']
+    for name, extra, what in PER_JOINT:
+        size = n + extra
+        if len(values[name]) not in (1, size):
+            return (f'{name} must have 1 or {size} values (one per {what} for n_links = {n}); '
+                    f'got {len(values[name])}')
+    return None
+
+
+CONTROLLER_PARAMS = ParamTable((
     _N_LINKS,
     ParamSpec('controller', _EXP.controller,
               'adaptive (passivity-based, Walker-Wee), computed_torque (the same law, adaptation '
@@ -131,46 +157,19 @@ CONTROLLER_PARAMS = (
               low=0, high=1000000),
     *controller_params('Memory file (.npz): the parameter estimates (adaptive, computed_torque) '
                        'or H (ilc); empty: keep the memory in RAM only.'),
-)
-
-
-def defaults(specs):
-    """``{name: default}`` of a table."""
-    return {s.name: s.default for s in specs}
-
-
-def validate(values, specs):
-    """Reasons (empty if none) why ``values`` are not acceptable for the table ``specs``.
-
-    Checks each value against its row (:func:`ilc_ros.core.params.check_value`), then the
-    per-joint list lengths against ``n_links`` (one value, or one per joint / channel).
-    """
-    reasons = []
-    table = {s.name: s for s in specs}
-    for name, value in values.items():
-        if name in table:
-            reason = check_value(table[name], value)
-            if reason:
-                reasons.append(reason)
-    n = values.get('n_links', _N)
-    if isinstance(n, int) and not isinstance(n, bool):
-        for name, size, what in (('KD_arm', n, 'arm joint'), ('K', n + 3, 'channel'),
-                                 ('L', n + 3, 'channel'), ('beta', n + 3, 'channel')):
-            if name in values and name in table and len(values[name]) not in (1, size):
-                reasons.append(f'{name} must have 1 or {size} values (one per {what} for '
-                               f'n_links = {n}); got {len(values[name])}')
-    return reasons
+), cross_check=per_joint_lengths)
 
 
 def experiment_from_values(plant_values=None, controller_values=None, n_iterations=None):
     """Build the :class:`SpaceArmExperiment` for (partial) plant and controller parameter values.
 
     Missing names take the tables' defaults. Raises ``IlcConfigError`` on values the core
-    rejects (call :func:`validate` first for the reasons in table form).
+    rejects (check them with the tables first, ``PLANT_PARAMS.check(values)``, for the reason
+    naming the parameter).
     """
-    p = defaults(PLANT_PARAMS)
+    p = PLANT_PARAMS.defaults()
     p.update(plant_values or {})
-    c = defaults(CONTROLLER_PARAMS)
+    c = CONTROLLER_PARAMS.defaults()
     c.update(controller_values or {})
     n = int(p['n_links'])
     c['n_links'] = n

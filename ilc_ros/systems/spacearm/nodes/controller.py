@@ -56,7 +56,6 @@ from ilc_ros.ros.trial_controller import StopTrial, TrialControllerNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
 from ilc_ros.systems.spacearm.core.session import ControllerSession, true_system, TRUTH_PARAMS
-from ilc_ros.systems.spacearm.params import CONTROLLER_PARAMS, validate
 
 UNSTABLE_RATE = 2.0        # lambda_max(M^-1 K_D) dt above which the sampled feedback diverges
 TRUTH_WAIT = 1.0           # s (wall) a waiting trial waits for the plant's true parameters
@@ -88,10 +87,7 @@ class SpaceArmControllerNode(TrialControllerNode):
 
     # ---------------------------------------------------------------- scenario hooks
     def cross_check(self, values):
-        """Check the per-joint lengths and build the law's gains (reason, or None)."""
-        reasons = validate(values, CONTROLLER_PARAMS)
-        if reasons:
-            return '; '.join(reasons)
+        """Build the law's gains (reason, or None); the table checked the per-joint lengths."""
         try:
             ControllerSession(values)
         except IlcConfigError as exc:

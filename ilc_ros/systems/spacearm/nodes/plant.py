@@ -38,11 +38,9 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
-from ilc_ros.ros.trial_plant import slot_cross_check, TrialPlantNode
+from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.session import make_plant
-from ilc_ros.systems.spacearm.core.settings import validate
-from ilc_ros.systems.spacearm.params import PLANT_PARAMS
 
 WORLD_FRAME = 'world'
 BASE_FRAME = 'base_link'
@@ -55,11 +53,6 @@ class SpaceArmPlantNode(TrialPlantNode):
     STATE_TOPIC = 'joint_states'
     COMMAND_TOPIC = 'joint_commands'
     COMMAND_TYPE = JointState
-
-    def cross_check(self, values):
-        """Check the time slot and the per-joint values."""
-        reasons = validate(values, PLANT_PARAMS)
-        return '; '.join(reasons) if reasons else slot_cross_check(values)
 
     def create_publishers(self):
         """Create base/imu, base/odom and joint_states."""
