@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.params import ParamSpec, ParamTable
 from ilc_ros.systems.tseng1991.core.accuracy import format_summary, run_batch, summarize
-from ilc_ros.systems.tseng1991.core.settings import default_settings, merge_settings, SETTINGS
+from ilc_ros.systems.tseng1991.core.settings import (check_across, default_settings,
+                                                     merge_settings, SETTINGS)
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -48,11 +50,17 @@ def test_refined_estimator_meets_the_target_on_clean_images(batches):
 
 
 def test_settings_table():
-    """Every row has a unit and a description; bad values are refused by name."""
-    for name, row in SETTINGS.items():
-        assert 'unit' in row and row['description'], name
+    """The settings are ParamSpec rows checked by the one check; bad values refused by name."""
+    assert isinstance(SETTINGS, ParamTable) and SETTINGS.cross_check is check_across
+    for spec in SETTINGS:
+        assert isinstance(spec, ParamSpec) and spec.description.endswith('.'), spec.name
     d = default_settings()
     assert merge_settings(d) == merge_settings()
+    assert d['projector_position'] == (0.22, -0.18, 0.0)          # vectors as tuples
+    assert merge_settings({'projector_target': [0, 0, 1]})['projector_target'] == \
+        (0.0, 0.0, 1.0)
+    assert merge_settings({'gain': 200})['gain'] == 200.0 and \
+        isinstance(merge_settings({'gain': 200})['gain'], float)
     with pytest.raises(IlcConfigError, match='unknown tseng1991 setting'):
         merge_settings({'pitchh': 0.01})
     with pytest.raises(IlcConfigError, match='pitch must be >='):
@@ -65,6 +73,12 @@ def test_settings_table():
         merge_settings({'line_kernel': 8})
     with pytest.raises(IlcConfigError, match='finite'):
         merge_settings({'ambient': float('nan')})
+    with pytest.raises(IlcConfigError, match='projector_phase must have 2 values'):
+        merge_settings({'projector_phase': (0.0, 0.0, 0.0)})
+    with pytest.raises(IlcConfigError, match='supersample must be an integer'):
+        merge_settings({'supersample': 'two'})
+    with pytest.raises(IlcConfigError, match='distance_range must satisfy'):
+        merge_settings({'distance_range': (1.3, 1.0)})
 
 
 def test_core_imports_no_ros():

@@ -19,8 +19,9 @@ from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, camera_of, 
                                                      match_frame, noise_schedule,
                                                      projector_of, scene_settings)
 from ilc_ros.systems.tseng1991.core.scene import shape_by_name
-from ilc_ros.systems.tseng1991.nodes.laser_grid import laser_grid_cross_check
-from ilc_ros.systems.tseng1991.params import CONTROLLER_PARAMS, PLANT_PARAMS
+from ilc_ros.systems.tseng1991.core.settings import ROWS
+from ilc_ros.systems.tseng1991.params import (CONTROLLER_PARAMS, laser_grid_cross_check,
+                                              PLANT_PARAMS, scene_cross_check)
 
 PLANT = {s.name: s.default for s in PLANT_PARAMS}
 GRID = {s.name: s.default for s in CONTROLLER_PARAMS}
@@ -44,6 +45,10 @@ def test_default_axes_are_the_scenes_projector_and_settings_come_from_one_table(
     np.testing.assert_allclose(proj.R, GridProjector.from_settings().R)
     assert scene_settings(PLANT)['noise_sigma'] == 0.0
     assert estimator_settings(dict(GRID, pitch=0.001))['line_width'] < 0.001
+    for table in (PLANT_PARAMS, CONTROLLER_PARAMS):       # the core's rows, the same objects
+        assert all(s is ROWS[s.name] for s in table if s.name in ROWS
+                   and s.name not in ('shape', 'seed'))
+    assert ROWS['pitch'] in PLANT_PARAMS and ROWS['route'] in CONTROLLER_PARAMS
 
 
 def test_laser_grid_cross_check_names_the_problem():
@@ -56,6 +61,24 @@ def test_laser_grid_cross_check_names_the_problem():
     assert 'odd' in laser_grid_cross_check(dict(GRID, line_kernel=12))
     with pytest.raises(IlcConfigError, match='tseng1991_laser_grid has no parameter'):
         SYSTEM.settings({'controller': {'learning_enabled': False}})
+    assert CONTROLLER_PARAMS.cross_check is laser_grid_cross_check
+    assert PLANT_PARAMS.cross_check is scene_cross_check
+
+
+def test_the_batch_path_runs_the_tables_checks_across_rows():
+    """SystemSpec.settings refuses what the nodes refuse: an even kernel, no noise level."""
+    with pytest.raises(IlcConfigError, match='tseng1991_laser_grid: line_kernel and '
+                                             'reference_kernel must be odd'):
+        SYSTEM.settings({'controller': {'line_kernel': 12}})
+    with pytest.raises(IlcConfigError, match='tseng1991_laser_grid: projector_x_axis and '
+                                             'projector_y_axis must be orthogonal'):
+        SYSTEM.settings({'controller': {'projector_y_axis': [0.3, 1.0, 0.0]}})
+    with pytest.raises(IlcConfigError, match='tseng1991_scene: frame_noise must hold'):
+        SYSTEM.settings({'plant': {'frame_noise': []}})
+    with pytest.raises(IlcConfigError, match='tseng1991_scene: line_width'):
+        SYSTEM.settings({'plant': {'line_width': 0.01}})
+    assert 'distance_range' in scene_cross_check(dict(PLANT, distance_range=[1.2, 1.0]))
+    SYSTEM.settings({'plant': {'line_width': 0.001}, 'controller': {'line_kernel': 13}})
 
 
 def test_poses_repeat_per_trial_and_frames_cycle_the_noise(scenes):

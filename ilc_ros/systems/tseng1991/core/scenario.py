@@ -42,7 +42,7 @@ from ilc_ros.systems.tseng1991.core.pipeline import measure_report, ROUTES
 from ilc_ros.systems.tseng1991.core.projector import GridProjector, ProjectorCalibration
 from ilc_ros.systems.tseng1991.core.render import face_grid_points
 from ilc_ros.systems.tseng1991.core.scene import shape_by_name
-from ilc_ros.systems.tseng1991.core.settings import merge_settings, SETTINGS
+from ilc_ros.systems.tseng1991.core.settings import merge_settings
 
 #: Settings rows the scene (renderer, projector, pose draw) uses; the rest are the estimator's.
 SCENE_KEYS = ('pitch', 'line_width', 'projector_position', 'projector_target', 'projector_roll',
@@ -134,8 +134,7 @@ def scene_settings(values):
 
     Image noise is per frame (:func:`frame_image`), so the renderer's ``noise_sigma`` is 0.
     """
-    return merge_settings(dict({k: _setting(k, values[k]) for k in SCENE_KEYS},
-                               noise_sigma=0.0))
+    return merge_settings(dict({k: values[k] for k in SCENE_KEYS}, noise_sigma=0.0))
 
 
 def estimator_settings(values):
@@ -145,15 +144,9 @@ def estimator_settings(values):
     estimators), which is set to a quarter of ``pitch`` so that any valid pitch passes the
     settings' check ``line_width < pitch``.
     """
-    s = {k: _setting(k, values[k]) for k in ESTIMATOR_KEYS}
+    s = {k: values[k] for k in ESTIMATOR_KEYS}
     s['line_width'] = 0.25 * float(s['pitch'])
     return merge_settings(s)
-
-
-def _setting(name, value):
-    if isinstance(SETTINGS[name]['default'], tuple):
-        return tuple(value)
-    return value
 
 
 def camera_of(values):

@@ -59,7 +59,6 @@ from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
                                                      frame_figures, measure_frame, routes_of,
                                                      shape_of, trial_figures)
-from ilc_ros.systems.tseng1991.params import axes_are_orthonormal
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
 IMAGE = 'image'
@@ -67,20 +66,6 @@ MAX_FRAMES = 200          # answered frames kept for a trial whose reference is 
 MAX_REFERENCES = 100      # trials waiting for their frames
 COLOURS = ((0.9, 0.2, 0.1), (0.1, 0.6, 0.9), (0.2, 0.8, 0.2), (0.9, 0.7, 0.1),
            (0.7, 0.3, 0.9), (0.1, 0.8, 0.7))
-
-
-def laser_grid_cross_check(values):
-    """Check what the table's rows cannot: axes, object route, pipeline settings."""
-    reason = axes_are_orthonormal(values['projector_x_axis'], values['projector_y_axis'])
-    if reason:
-        return reason
-    if values['route'] == 'object' and values['shape'] == 'none':
-        return 'route object needs the polyhedron: set shape (vs_cube, truncated_pyramid)'
-    try:
-        estimator_settings(values)
-    except IlcError as exc:
-        return str(exc)
-    return None
 
 
 class Tseng1991LaserGridNode(Node):
@@ -93,8 +78,7 @@ class Tseng1991LaserGridNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
-        self.params = ParameterTable(self, spec.table, laser_grid_cross_check,
-                                     on_change=self._params_changed)
+        self.params = ParameterTable(self, spec.table, on_change=self._params_changed)
         self.done = False
         self.exit_code = 0
         self.camera = None

@@ -30,12 +30,12 @@ from geometry_msgs.msg import PoseArray
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
 
-from ilc_ros.core.errors import IlcError, IlcValueError
+from ilc_ros.core.errors import IlcValueError
 from ilc_ros.core.trajectory import Reference
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
-from ilc_ros.ros.trial_plant import slot_cross_check, TrialPlantNode
+from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (camera_of, draw_scene, frame_image,
                                                      noise_schedule, projector_of,
@@ -45,20 +45,6 @@ from ilc_ros.systems.tseng1991.core.scene import shape_by_name
 REFERENCE_NAMES = ('noise_sigma',)
 
 
-def scene_cross_check(values):
-    """Check the time slot, the noise schedule and the projector/renderer settings."""
-    reason = slot_cross_check(values)
-    if reason:
-        return reason
-    if not values['frame_noise']:
-        return 'frame_noise must hold at least one value (grey levels)'
-    try:
-        projector_of(values)
-    except IlcError as exc:
-        return str(exc)
-    return None
-
-
 class Tseng1991SceneNode(TrialPlantNode):
     """The laser-grid scene; see the module docstring."""
 
@@ -66,10 +52,6 @@ class Tseng1991SceneNode(TrialPlantNode):
     STATE_TOPIC = 'laser/image_raw'
     COMMAND_TOPIC = 'laser/faces'
     COMMAND_TYPE = PoseArray
-
-    def cross_check(self, values):
-        """Check the settings that must agree (see :func:`scene_cross_check`)."""
-        return scene_cross_check(values)
 
     def create_publishers(self):
         """Create the camera info, image and ground-truth publishers."""
