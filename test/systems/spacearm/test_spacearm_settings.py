@@ -81,3 +81,17 @@ def test_twelve_links_from_parameters():
     assert exp.ilc_gains.K.shape == (15,)
     with pytest.raises(IlcConfigError, match='KD must have 15'):
         settings.experiment_from_values({'n_links': 12}, {'KD_arm': [1.0, 2.0]})
+
+
+def test_batch_does_not_import_the_tables():
+    """The tables import batch (its defaults); batch never imports them, even lazily."""
+    import ast
+    from ilc_ros.systems.spacearm.core import batch
+    with open(batch.__file__, encoding='utf-8') as f:
+        tree = ast.parse(f.read())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert 'ilc_ros.systems.spacearm.core' in imported          # the probe sees imports
+    assert not any(m and m.endswith('settings') for m in imported), imported
+    assert not any(a.name == 'settings' for n in ast.walk(tree)
+                   if isinstance(n, ast.ImportFrom) for a in n.names)
