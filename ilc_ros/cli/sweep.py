@@ -37,6 +37,7 @@ from ilc_ros import systems
 from ilc_ros.cli.common import (find_params_file, main_wrapper, parse_set, read_params_file,
                                 split_system, UsageError)
 from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.params import check_value
 from ilc_ros.systems.base import load
 
 #: Errors a configuration may raise that make it a failed row (not a crashed sweep).
@@ -107,10 +108,9 @@ def parse_grid(system, items):
             if isinstance(spec.default, float) and isinstance(value, int) \
                     and not isinstance(value, bool):
                 value = float(value)
-            try:
-                system.settings({exe: {param: value}})
-            except IlcConfigError as exc:
-                raise UsageError(f'--grid {name}: {exc}') from None
+            reason = check_value(spec, value)     # its row; combinations: configurations()
+            if reason:
+                raise UsageError(f'--grid {name}: {exe}: {reason}')
             values.append(value)
         if len(values) != len({json.dumps(v) for v in values}):
             raise UsageError(f'--grid {name}: a value is repeated')

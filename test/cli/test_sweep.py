@@ -74,6 +74,19 @@ def test_grid_names_values_and_errors():
     assert len(configs) == 4 and len({c['key'] for c in configs}) == 4
 
 
+def test_grid_values_are_checked_with_the_base_settings_together():
+    """A value valid only with the base settings passes the grid; the combination is checked."""
+    tseng = get('tseng1991')
+    grid = sweep.parse_grid(tseng, ['plant.line_width=0.01,0.02'])      # > the default pitch
+    configs = sweep.configurations(tseng, {'tseng1991_scene': {'pitch': 0.03}}, grid, 1, 1)
+    assert [c['settings']['tseng1991_scene']['line_width'] for c in configs] == [0.01, 0.02]
+    with pytest.raises(UsageError, match='tseng1991_scene: line_width .* must be smaller than '
+                                         'the pitch'):
+        sweep.configurations(tseng, {}, grid, 1, 1)
+    with pytest.raises(UsageError, match='tseng1991_scene: line_width must be <= 0.5'):
+        sweep.parse_grid(tseng, ['plant.line_width=0.6'])
+
+
 def test_a_bad_grid_ends_with_one_line_and_code_2(capsys):
     """The command refuses an unknown parameter before starting Ray."""
     assert sweep.main(['kuc1991', '--grid', 'nope=1', '--out', '/nonexistent/x']) == 2
