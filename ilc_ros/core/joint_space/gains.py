@@ -6,7 +6,6 @@ its gains with :func:`gain_rows` in its parameter table, with its own defaults; 
 that one system refuses, every system refuses.
 """
 
-import dataclasses
 from dataclasses import dataclass
 import math
 
@@ -33,14 +32,17 @@ def gain_rows(K, L, beta, shift=1, length=None, auto=False):
     auto : bool
         Whether an empty default (sized from the model) is allowed.
     """
-    sized = ' Empty: sized from the model along the trajectory.' if auto else ''
+    sized = ' Unset: sized from the model along the trajectory.' if auto else ''
+
+    def kind(default):
+        return float if not default else None
     return (
         ParamSpec('K', list(K), 'Position gains K (N m/rad), diagonal, > 0.' + sized,
-                  length=length, positive_elements=True),
+                  length=length, positive_elements=True, element_kind=kind(K)),
         ParamSpec('L', list(L), 'Velocity gains L (N m s/rad), diagonal, > 0.' + sized,
-                  length=length, positive_elements=True),
+                  length=length, positive_elements=True, element_kind=kind(L)),
         ParamSpec('beta', list(beta), 'Training factor beta per joint, in (0, 2).',
-                  length=length, element_open_range=(0.0, 2.0)),
+                  length=length, element_open_range=(0.0, 2.0), element_kind=kind(beta)),
         ParamSpec('shift', int(shift),
                   'Update time shift (samples): H(k) += beta T_e(k + shift); 1 is the '
                   'sampled-data form, 0 the literal same-sample rule (its first sample never '
@@ -63,8 +65,7 @@ def gain_vector(name, value, n):
         raise IlcConfigError(f'{name} must be numbers; got {value!r}') from None
     if arr.size == 1 and n > 1:
         arr = np.full(n, float(arr[0]))
-    spec = dataclasses.replace(_ROWS[name], length=n)
-    reason = check_value(spec, arr.tolist())
+    reason = check_value(_ROWS[name], arr.tolist(), length=n)
     if reason:
         raise IlcConfigError(reason)
     return arr

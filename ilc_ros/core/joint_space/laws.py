@@ -52,7 +52,12 @@ def law_rows(defaults=None, length=None, model='the arm', model_note=''):
     """
     d = {'law': 'kuc', 'model_error': 0.0, 'pdq_cutoff': 10.0, 'pdq_order': 2,
          **{name: [] for name in _VECTORS}, **(defaults or {})}
-    derived = ' Empty: derived from the gains ({}).'
+    derived = ' Unset: derived from the gains ({}).'
+
+    def vector(name, text, note, **checks):
+        value = list(d[name])
+        return ParamSpec(name, value, text + derived.format(note), length=length,
+                         element_kind=None if value else float, **checks)
     return (
         ParamSpec('law', d['law'],
                   'Learning law: kuc (Kuc-Nam-Lee: H += beta T_e(k + shift)), norm_optimal '
@@ -66,25 +71,18 @@ def law_rows(defaults=None, length=None, model='the arm', model_note=''):
                   'every armature are scaled by (1 + model_error); kinematics, gravity and '
                   'limits stay exact. 0.2: the law assumes a 20 % heavier arm.' + model_note,
                   low=-0.5, high=1.0, read_only=True),
-        ParamSpec('noilc_q_e', list(d['noilc_q_e']),
-                  'norm_optimal: weight Q of the position error per joint (1/rad^2) at every '
-                  'sample 1..N in ||e||_Q^2 + ||dH||_R^2, >= 0. K^2: an error costs what the '
-                  'squared feedback torque K e would.' + derived.format('K^2'),
-                  length=length, low=0.0),
-        ParamSpec('noilc_q_de', list(d['noilc_q_de']),
-                  'norm_optimal: weight Q of the velocity error per joint (s^2/rad^2), >= 0.'
-                  + derived.format('L^2'), length=length, low=0.0),
-        ParamSpec('noilc_r', list(d['noilc_r']),
-                  'norm_optimal: weight R of the change of the feedforward between trials per '
-                  'joint (1/(N m)^2), > 0: the trade-off; smaller learns faster and trusts the '
-                  'model more.' + derived.format('0.01'), length=length,
-                  positive_elements=True),
-        ParamSpec('pdq_kp', list(d['pdq_kp']),
-                  'pd_q: learning gain on the position error e(k + shift) per joint (N m/rad), '
-                  '>= 0.' + derived.format('beta K'), length=length, low=0.0),
-        ParamSpec('pdq_kd', list(d['pdq_kd']),
-                  'pd_q: learning gain on the velocity error de(k + shift) per joint '
-                  '(N m s/rad), >= 0.' + derived.format('beta L'), length=length, low=0.0),
+        vector('noilc_q_e', 'norm_optimal: weight Q of the position error per joint (1/rad^2) '
+               'at every sample 1..N in ||e||_Q^2 + ||dH||_R^2, >= 0. K^2: an error costs what '
+               'the squared feedback torque K e would.', 'K^2', low=0.0),
+        vector('noilc_q_de', 'norm_optimal: weight Q of the velocity error per joint '
+               '(s^2/rad^2), >= 0.', 'L^2', low=0.0),
+        vector('noilc_r', 'norm_optimal: weight R of the change of the feedforward between '
+               'trials per joint (1/(N m)^2), > 0: the trade-off; smaller learns faster and '
+               'trusts the model more.', '0.01', positive_elements=True),
+        vector('pdq_kp', 'pd_q: learning gain on the position error e(k + shift) per joint '
+               '(N m/rad), >= 0.', 'beta K', low=0.0),
+        vector('pdq_kd', 'pd_q: learning gain on the velocity error de(k + shift) per joint '
+               '(N m s/rad), >= 0.', 'beta L', low=0.0),
         ParamSpec('pdq_cutoff', float(d['pdq_cutoff']),
                   'pd_q: cutoff of the Q-filter (Hz), a Butterworth low-pass run forward and '
                   'backward (zero phase, -6 dB here); below the Nyquist frequency 1/(2 dt).',
@@ -141,14 +139,14 @@ class LawSettings:
         for name in LAW_PARAMS:
             spec = _ROWS[name]
             value = values.get(name, spec.default)
+            length = None
             if isinstance(spec.default, list):
                 value = [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
-                if value:
-                    spec = dataclasses.replace(spec, length=n)
+                length = n if value else None
             elif isinstance(spec.default, float) and isinstance(value, int) \
                     and not isinstance(value, bool):
                 value = float(value)
-            reason = check_value(spec, value)
+            reason = check_value(spec, value, length=length)
             if reason:
                 raise IlcConfigError(reason)
             out[name] = tuple(value) if isinstance(value, list) else value
