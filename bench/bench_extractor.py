@@ -46,9 +46,8 @@ def main():
     """Measure and print."""
     import cv2
     from ilc_ros.core.models.camera import PinholeCamera
+    from ilc_ros.core.scenes.cube import render_cube, teacher_pose, TRUE_POINTS
     from ilc_ros.systems.jiang2002.core.features import MarkerExtractor
-    from ilc_ros.systems.jiang2002.core.render import render_cube
-    from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--frames', type=int, default=300)

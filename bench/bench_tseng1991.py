@@ -31,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def timing(rounds):
     """Best-of-rounds times (ms) of grid extraction and the refine route on the cube image."""
     from ilc_ros.core.models.camera import PinholeCamera
-    from ilc_ros.systems.jiang2002.core.batch import teacher_pose
+    from ilc_ros.core.scenes.cube import teacher_pose
     from ilc_ros.systems.tseng1991.core.pipeline import measure_report
     from ilc_ros.systems.tseng1991.core.projector import GridProjector
     from ilc_ros.systems.tseng1991.core.render import render

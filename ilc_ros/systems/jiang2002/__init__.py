@@ -3,11 +3,28 @@
 Teaching by showing: a static camera records three corner points of a cube moved by a teacher;
 the robot learns to replay them with a deadzone ILC law (positive-real kernel) and on-line
 learning of the feature points' depths (Theorem 2, bounded scheme (27)).
+
+The public face (``__all__``): another system uses this one only through these names (imported
+on first use, so reading the registry stays cheap), never through ``core/`` or ``nodes/``. The
+laser grid (tseng1991) takes the hand-set prior (28) of :class:`VisualIlcConfig` to compare its
+measured prior with, and runs :class:`MarkerExtractor` on the cube's marker image.
 """
 
+from ilc_ros.core.lazy import lazy_exports
 from ilc_ros.systems.base import NodeSpec, SystemSpec, TopicSpec
 
 _P = 'ilc_ros.systems.jiang2002'
+
+__all__ = ['FeatureError', 'MarkerExtractor', 'run_visual_batch', 'SYSTEM', 'VisualExperiment',
+           'VisualIlcConfig', 'VisualLearningController']
+__getattr__, __dir__ = lazy_exports(__name__, {
+    'FeatureError': f'{_P}.core.features',
+    'MarkerExtractor': f'{_P}.core.features',
+    'run_visual_batch': f'{_P}.core.batch',
+    'VisualExperiment': f'{_P}.core.batch',
+    'VisualIlcConfig': f'{_P}.core.law',
+    'VisualLearningController': f'{_P}.core.law',
+})
 
 SYSTEM = SystemSpec(
     name='jiang2002',

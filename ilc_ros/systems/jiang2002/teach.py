@@ -26,8 +26,8 @@ def laser_prior(camera, tool_pose, marker_pixels, noise=0.0, seed=0):
     ``(image, {'prior': [9 values, m], 'box': Delta, 'error_mm': [per point]})`` (errors
     against the true points, for the record; the controller never sees them).
     """
-    from ilc_ros.systems.jiang2002.core.batch import TRUE_POINTS
-    from ilc_ros.systems.tseng1991.core import measure_prior, render_laser_image
+    from ilc_ros.core.scenes.cube import TRUE_POINTS
+    from ilc_ros.systems.tseng1991 import measure_prior, render_laser_image
     image = render_laser_image(camera, tool_pose, noise_sigma=noise,
                                rng=np.random.default_rng([int(seed), 7]))
     prior = measure_prior(image, marker_pixels, camera, tool_pose)
@@ -45,12 +45,11 @@ def record(bag, t_f=5.0, dt=0.02, noise=0.0, images=False, exact=False, seed=0,
     lit image goes to /laser/image_raw (with /laser/camera_info) and the measured prior to the
     bag's custom data (``teach.laser_prior``), for ``ilc_experiment jiang2002 --prior laser``.
     """
-    from ilc_ros.ros import conversions as conv
-    from ilc_ros.core.models.camera import PinholeCamera
-    from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
-    from ilc_ros.systems.jiang2002.core.render import render_cube
-    from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
     from ilc_ros.bag import BagWriter
+    from ilc_ros.core.models.camera import PinholeCamera
+    from ilc_ros.core.scenes.cube import render_cube, teacher_pose, TRUE_POINTS
+    from ilc_ros.ros import conversions as conv
+    from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
 
     cam = PinholeCamera.from_lens()
     pts = np.asarray(TRUE_POINTS, dtype=float)

@@ -5,11 +5,26 @@ light sheets on a polyhedron; one camera image gives every lit face's plane (ori
 the grid lines, depth from the pitch). Over ROS the scene renders one random pose of the object
 per trial and the ``laser_grid`` node measures each image (it learns nothing: it has the
 controller role only so that the shared experiment starts it and waits for its answers).
+
+The public face (``__all__``): another system uses this one only through these names, the entry
+points of :mod:`.core` (imported on first use, so reading the registry stays cheap), never
+through ``core/`` or ``nodes/``. Teaching by showing (jiang2002's ``ilc_teach --laser-prior``)
+measures its cube's prior with :func:`render_laser_image` and :func:`measure_prior`.
 """
 
+from ilc_ros.core.lazy import lazy_exports
 from ilc_ros.systems.base import NodeSpec, SystemSpec, TopicSpec
 
 _P = 'ilc_ros.systems.tseng1991'
+
+__all__ = ['calibrate_known_plane', 'calibrate_parallel', 'default_settings', 'extract_grid',
+           'FaceEstimate', 'feature_point_prior', 'GridNotFound', 'GridProjector',
+           'measure', 'measure_prior', 'measure_report', 'MeasureReport', 'merge_settings',
+           'PointPrior', 'ProjectorCalibration', 'render_laser_image', 'ROUTES', 'run_batch',
+           'SETTINGS', 'summarize', 'SYSTEM']
+# Every name is the one :mod:`.core` exports (its ``__all__``), resolved through it.
+__getattr__, __dir__ = lazy_exports(__name__, {
+    name: f'{_P}.core' for name in __all__ if name != 'SYSTEM'})
 
 SYSTEM = SystemSpec(
     name='tseng1991',

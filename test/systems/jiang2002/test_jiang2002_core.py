@@ -6,11 +6,12 @@ import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.models.camera import (image_jacobian, PinholeCamera, point_jacobian,
                                         theta_inverse, theta_matrix)
+from ilc_ros.core.scenes.cube import rotation_exp
 from ilc_ros.systems.jiang2002.core.batch import (image_error_metrics, record_demonstration,
                                                   run_visual_batch, VisualExperiment)
 from ilc_ros.systems.jiang2002.core.law import (kernel_check, positive_real, SingularJacobian,
                                                 VisualIlcConfig, VisualLearningController)
-from ilc_ros.systems.jiang2002.core.tool_plant import rotation_exp, ToolPlant
+from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 
 
 def test_camera_projection_matches_pinhole_formula():
@@ -179,7 +180,7 @@ def test_bad_pose_and_exactly_singular_j_stop_cleanly():
 def test_puma_carrier_follows_twists_and_learning_still_works():
     """6-DOF PUMA carrier: IK reaches the start pose, twists are followed, learning converges."""
     from ilc_ros.systems.jiang2002.core.carrier import JOINT_LIMITS, RobotToolCarrier
-    from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
+    from ilc_ros.core.scenes.cube import teacher_pose, TRUE_POINTS
     R0, p0 = teacher_pose(0.0)
     rob, free = RobotToolCarrier(TRUE_POINTS, (R0, p0)), ToolPlant(TRUE_POINTS)
     start = p0 + np.array([0.03, -0.02, 0.04])

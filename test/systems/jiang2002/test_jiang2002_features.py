@@ -1,4 +1,6 @@
-"""Tests of jiang2002.core.render (synthetic cube images) and jiang2002.core.features (markers).
+"""Tests of jiang2002.core.features (markers) on the shared cube renderer's images.
+
+The renderer itself (:mod:`ilc_ros.core.scenes.cube`) is tested in ``test/core/test_cube.py``.
 
 Accuracy is measured against the exact projections ``camera.project`` of P1, P2, P3 on frames
 rendered along the teacher's demonstration (30 of the 251 samples, 5 s at 0.02 s). Measured
@@ -16,12 +18,10 @@ import pytest
 
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
-from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
+from ilc_ros.core.scenes.cube import (cube_corners, MARKER_COLORS, render_cube, rotation_exp,
+                                      teacher_pose, TRUE_POINTS)
 from ilc_ros.systems.jiang2002.core.features import (FeatureError, MARKER_CHANNELS, MARKER_NAMES,
                                                      MarkerExtractor, require_all)
-from ilc_ros.systems.jiang2002.core.render import (box_through_points, cube_corners, MARKER_COLORS,
-                                                   render_cube)
-from ilc_ros.systems.jiang2002.core.tool_plant import rotation_exp
 
 CAM = PinholeCamera.from_lens()
 POINTS = np.array(TRUE_POINTS)
@@ -54,67 +54,15 @@ def frame0():
     return render_cube(CAM, R, p, POINTS), truth(R, p), R, p
 
 
-# ----------------------------------------------------------------------------- renderer
+# ------------------------------------------------------- renderer (tests in test/core/test_cube)
 
 
-def test_box_has_the_points_as_corners():
-    """The drawn box is rectangular, has P1, P2, P3 as corners, is gripped near the origin."""
-    D, E = box_through_points(POINTS)
-    np.testing.assert_allclose(E @ E.T, np.diag(np.sum(E ** 2, axis=1)), atol=1e-12)
-    corners = cube_corners(POINTS)
-    for P in POINTS:
-        assert np.min(np.linalg.norm(corners - P, axis=1)) < 1e-12
-    n = np.cross(POINTS[1] - POINTS[0], POINTS[2] - POINTS[0])
-    mirror = D + 2.0 * ((POINTS[0] - D) @ n) * n / (n @ n)      # the other solution
-    Em = POINTS - mirror
-    np.testing.assert_allclose(Em @ Em.T, np.diag(np.sum(Em ** 2, axis=1)), atol=1e-12)
-    assert np.linalg.norm(D) < np.linalg.norm(mirror)
-
-
-def test_obtuse_triangle_falls_back_to_the_axis_cube():
-    """No box through an obtuse triangle: the cube [0, s]^3, s the largest coordinate."""
-    pts = [(0.0, 0.0, 0.05), (0.1, 0.0, 0.05), (0.05, 0.01, 0.05)]
-    assert box_through_points(pts) is None
-    corners = cube_corners(pts)
-    np.testing.assert_allclose(corners.min(axis=0), 0.0)
-    np.testing.assert_allclose(corners.max(axis=0), 0.1)
-    np.testing.assert_allclose(cube_corners(POINTS, cube_size=0.2).max(axis=0), 0.2)
-
-
-def test_render_image_and_colours():
-    """BGR uint8 at the camera size; markers pure-colour at their centres; the rest grey."""
+def test_marker_channels_are_the_renderers_colours():
+    """The extractor looks for each marker in the dominant channel the shared renderer draws."""
     img, px, _, _ = frame0()
-    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
     for (u, v), colour, c in zip(px, MARKER_COLORS, MARKER_CHANNELS):
-        assert tuple(img[int(round(v)), int(round(u))]) == colour
         assert int(np.argmax(colour)) == c
-    assert tuple(img[0, 0]) == (BACKGROUND,) * 3
-    mask = np.ones(img.shape[:2], bool)
-    for u, v in px:
-        cv2.circle(mask.view(np.uint8), (int(round(u)), int(round(v))), 9, 0, -1)
-    grey = img[mask]
-    assert np.all(grey.max(axis=1) == grey.min(axis=1))       # cube and background: grey
-    assert len(np.unique(grey[:, 0])) > 5                      # shaded faces and edges
-
-
-def test_render_noise_is_seeded():
-    """The same seed gives the same noisy image, another seed another one."""
-    R, p = teacher_pose(1.0)
-    a = render_cube(CAM, R, p, POINTS, noise_sigma=5.0, rng=np.random.default_rng(3))
-    b = render_cube(CAM, R, p, POINTS, noise_sigma=5.0, rng=3)
-    c = render_cube(CAM, R, p, POINTS, noise_sigma=5.0, rng=4)
-    np.testing.assert_array_equal(a, b)
-    assert np.any(a != c)
-    clean = render_cube(CAM, R, p, POINTS).astype(float)
-    assert 4.0 < np.std(a.astype(float) - clean) < 6.0
-
-
-def test_render_rejects_points_behind_the_camera():
-    """A pose with part of the cube behind the camera plane raises IlcValueError."""
-    with pytest.raises(IlcValueError, match='behind the camera'):
-        render_cube(CAM, np.eye(3), np.array([0.0, 0.0, -0.05]), POINTS)
-    with pytest.raises(IlcValueError):
-        render_cube(CAM, np.eye(3), np.array([0.0, 0.0, 1.0]), POINTS, noise_sigma=-1.0)
+        assert tuple(img[int(round(v)), int(round(u))]) == colour
 
 
 # ----------------------------------------------------------------------------- accuracy

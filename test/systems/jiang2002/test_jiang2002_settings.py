@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.scenes.cube import TRUE_POINTS
 from ilc_ros.systems.jiang2002 import SYSTEM
-from ilc_ros.systems.jiang2002.core.batch import TRUE_POINTS, VisualExperiment
+from ilc_ros.systems.jiang2002.core.batch import VisualExperiment
 from ilc_ros.systems.jiang2002.core.law import VisualIlcConfig
 
 

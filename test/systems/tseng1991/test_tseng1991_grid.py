@@ -7,7 +7,7 @@ from tseng1991_testlib import draw_plane, square
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
-from ilc_ros.systems.jiang2002.core.batch import teacher_pose
+from ilc_ros.core.scenes.cube import teacher_pose
 from ilc_ros.systems.tseng1991.core import grid as grid_mod
 from ilc_ros.systems.tseng1991.core.grid import extract_grid, GridNotFound
 from ilc_ros.systems.tseng1991.core.projector import GridProjector

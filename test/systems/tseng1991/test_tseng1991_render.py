@@ -6,8 +6,7 @@ import pytest
 
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
-from ilc_ros.systems.jiang2002.core.batch import teacher_pose
-from ilc_ros.systems.jiang2002.core.render import cube_corners
+from ilc_ros.core.scenes.cube import cube_corners, teacher_pose
 from ilc_ros.systems.tseng1991.core.projector import GridProjector
 from ilc_ros.systems.tseng1991.core.render import BACKGROUND, face_grid_points, render
 from ilc_ros.systems.tseng1991.core.scene import (box, Polyhedron, truncated_pyramid, vs_cube)

@@ -7,8 +7,8 @@ import pytest
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
-from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
-from ilc_ros.systems.jiang2002.core.law import VisualIlcConfig
+from ilc_ros.core.scenes.cube import teacher_pose, TRUE_POINTS
+from ilc_ros.systems.jiang2002 import VisualIlcConfig
 from ilc_ros.systems.tseng1991 import cli, SYSTEM
 from ilc_ros.systems.tseng1991.core.accuracy import _match
 from ilc_ros.systems.tseng1991.core.pipeline import measure_report

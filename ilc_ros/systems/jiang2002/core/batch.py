@@ -13,25 +13,10 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
+from ilc_ros.core.scenes.cube import teacher_pose, TRUE_POINTS
 from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfig,
                                                 VisualLearningController)
-from ilc_ros.systems.jiang2002.core.tool_plant import rotation_exp, ToolPlant
-
-# True positions of the cube corners in the tool frame (m): the prior (28) plus an offset the
-# controller does not know (inside the +-0.05 m box).
-TRUE_POINTS = ((0.12, 0.07, 0.01), (0.075, 0.02, 0.13), (0.03, 0.11, 0.08))
-R0 = rotation_exp(np.array([0.35, -0.25, 0.1]))
-P0 = np.array([-0.06, -0.05, 1.0])
-
-
-def teacher_pose(t, t_f=5.0):
-    """Return the teacher's tool pose ``(R, p)`` in the camera frame at time ``t`` (s)."""
-    w = 2.0 * np.pi / t_f
-    p = P0 + np.array([0.06 * np.sin(w * t), 0.04 * np.sin(2 * w * t),
-                       0.05 * (1.0 - np.cos(w * t))])
-    R = rotation_exp(np.array([0.25 * np.sin(w * t), 0.2 * np.sin(0.5 * w * t),
-                               0.3 * np.sin(w * t)])) @ R0
-    return R, p
+from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 
 
 def trial_offset(seed, trial, bound):

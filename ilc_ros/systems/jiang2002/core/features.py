@@ -2,7 +2,7 @@
 
 Per marker ``j`` of dominant BGR channel ``c`` the weight image is the colour difference
 ``w = max(0, I_c - max(I_other))`` (OpenCV's saturating ``subtract``): zero on anything grey
-(background, the cube's faces and edges, see :mod:`ilc_ros.systems.jiang2002.core.render`),
+(background, the cube's faces and edges, see :mod:`ilc_ros.core.scenes.cube`),
 255 inside a pure marker and ``255 alpha`` where the marker covers a fraction ``alpha`` of a
 pixel on its anti-aliased rim. The blobs are the connected components of ``w > threshold``; a
 blob's position is the ``w``-weighted centroid over the component grown by ``rim_px`` pixels (which
@@ -86,7 +86,7 @@ class MarkerExtractor:
         Reject a blob farther than this from the marker's previous position.
     channels : sequence of int
         Dominant BGR channel of each marker (default: red, green, blue as drawn by
-        :func:`ilc_ros.systems.jiang2002.core.render.render_cube`).
+        :func:`ilc_ros.core.scenes.cube.render_cube`).
     """
 
     def __init__(self, marker_radius_px=6.0, threshold=100, min_area_ratio=0.6,

@@ -7,16 +7,10 @@ and rotates the frame about its origin with angular velocity omega:
 on SE(3) exactly (``R <- exp([omega x] h) R``, ``p <- p + V h``) in ``substeps`` steps.
 """
 
-import cv2
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
-
-
-def rotation_exp(omega_h):
-    """Rotation matrix ``exp([omega_h x])`` (Rodrigues)."""
-    R, _ = cv2.Rodrigues(np.asarray(omega_h, dtype=float).reshape(3, 1))
-    return R
+from ilc_ros.core.scenes.cube import rotation_exp
 
 
 class ToolPlant:

@@ -27,6 +27,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
+from ilc_ros.core.scenes.cube import teacher_pose
 from ilc_ros.core.trajectory import Reference
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
@@ -35,7 +36,7 @@ from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record_demonstration,
-                                                  teacher_pose, trial_offset)
+                                                  trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
@@ -87,7 +88,7 @@ class Jiang2002PlantNode(TrialPlantNode):
         self.pub_info.publish(conv.camera_info_msg(0, self.frame, self.camera))
         self._render = None
         if p['publish_image']:
-            from ilc_ros.systems.jiang2002.core.render import render_cube
+            from ilc_ros.core.scenes.cube import render_cube
             self._render = render_cube
             self._rng = np.random.default_rng(p['seed'])
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
-from ilc_ros.systems.jiang2002.core.batch import teacher_pose, TRUE_POINTS
+from ilc_ros.core.scenes.cube import render_cube, teacher_pose, TRUE_POINTS
 from ilc_ros.systems.tseng1991.core.calibration import calibrate_known_plane, calibrate_parallel
 from ilc_ros.systems.tseng1991.core.grid import extract_grid, GridNotFound, perturb
 from ilc_ros.systems.tseng1991.core.pipeline import estimate_faces, measure, ROUTES
@@ -416,8 +416,7 @@ def prior_accuracy(n_seeds=5, seed=0, settings=None, route='object', noise_sigma
         coordinate lies inside the measured box; ``paper_delta``.
     """
     import pinocchio as pin
-    from ilc_ros.systems.jiang2002.core.features import MarkerExtractor
-    from ilc_ros.systems.jiang2002.core.render import render_cube
+    from ilc_ros.systems.jiang2002 import MarkerExtractor
     s = merge_settings(settings)
     camera = PinholeCamera.from_lens() if camera is None else camera
     projector = GridProjector.from_settings(s)

@@ -1,10 +1,10 @@
 """A measured prior for the visual servoing's feature points P1, P2, P3 (ours).
 
-The Jiang-Unbehauen controller (:mod:`ilc_ros.systems.jiang2002.core.law`) starts from a prior of
-the three feature points in the tool frame (eq. (28): 9 values) and a box ``+-Delta`` that the
-depth learning keeps them in. The laser grid measures the cube's visible faces (planes in the
-camera frame); the camera sees the markers at the points' pixels; the robot knows the tool's
-pose ``(c_R_t, c_p_t)``. Then:
+The Jiang-Unbehauen controller (jiang2002's ``VisualIlcConfig``, from its package face
+:mod:`ilc_ros.systems.jiang2002`) starts from a prior of the three feature points in the tool
+frame (eq. (28): 9 values) and a box ``+-Delta`` that the depth learning keeps them in. The
+laser grid measures the cube's visible faces (planes in the camera frame); the camera sees the
+markers at the points' pixels; the robot knows the tool's pose ``(c_R_t, c_p_t)``. Then:
 
 * each marker's ray ``X = t x`` (``x = (a/q, b/q, 1)``) meets the cube where it enters it: for a
   convex polyhedron, the entry is the largest ray parameter over the faces turned towards the
@@ -191,7 +191,7 @@ def feature_point_prior(faces, marker_pixels, camera, tool_pose, pixel_sigma=0.2
 
 def paper_prior():
     """Return the hand-set prior (28) and box of :class:`VisualIlcConfig` ((3, 3) m, m)."""
-    from ilc_ros.systems.jiang2002.core.law import VisualIlcConfig
+    from ilc_ros.systems.jiang2002 import VisualIlcConfig
     cfg = VisualIlcConfig()
     return np.array(cfg.prior, dtype=float), float(cfg.box)
 
@@ -224,7 +224,7 @@ def render_laser_image(camera, tool_pose, points_t=None, settings=None, noise_si
     numpy.ndarray, shape (H, W), uint8
         The mono8 image.
     """
-    from ilc_ros.systems.jiang2002.core.batch import TRUE_POINTS
+    from ilc_ros.core.scenes.cube import TRUE_POINTS
     from ilc_ros.systems.tseng1991.core.projector import GridProjector
     from ilc_ros.systems.tseng1991.core.render import render
     from ilc_ros.systems.tseng1991.core.scene import vs_cube

@@ -13,7 +13,7 @@ camera centre; a face turned towards the camera has ``h > 0``.
 
 Shapes: :func:`box` (any rectangular box), :func:`vs_cube` (the box the visual servoing's
 feature points P1, P2, P3 are corners of,
-:func:`ilc_ros.systems.jiang2002.core.render.cube_corners`, in the tool frame) and
+:func:`ilc_ros.core.scenes.cube.cube_corners`, in the tool frame) and
 :func:`truncated_pyramid`.
 """
 
@@ -24,8 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
-from ilc_ros.systems.jiang2002.core.batch import TRUE_POINTS
-from ilc_ros.systems.jiang2002.core.render import cube_corners, FACES as BOX_FACES
+from ilc_ros.core.scenes.cube import cube_corners, FACES as BOX_FACES, TRUE_POINTS
 
 
 def _as_finite(x, shape, name):
@@ -159,7 +158,7 @@ def box_from_corners(corners, name='box'):
     Parameters
     ----------
     corners : array_like, shape (8, 3)
-        Corners ordered as in :func:`ilc_ros.systems.jiang2002.core.render.cube_corners`
+        Corners ordered as in :func:`ilc_ros.core.scenes.cube.cube_corners`
         (``D + i e1 + j e2 + k e3``), m.
     name : str
         Label.
@@ -189,7 +188,7 @@ def vs_cube(points_t=TRUE_POINTS):
     ----------
     points_t : array_like, shape (3, 3)
         The feature points in the tool frame (m); default the true points of
-        :data:`ilc_ros.systems.jiang2002.core.batch.TRUE_POINTS`.
+        :data:`ilc_ros.core.scenes.cube.TRUE_POINTS`.
 
     Returns
     -------

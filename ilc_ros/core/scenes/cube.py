@@ -1,27 +1,64 @@
-"""Synthetic camera images of the marked cube of Jiang and Unbehauen's teaching by showing.
+"""The marked cube of teaching by showing: its geometry, the teacher's motion and its image.
 
-:func:`render_cube` draws, with OpenCV, what the static camera sees: a shaded box held by the
-tool and three coloured markers on its corners P1, P2, P3 (red, green, blue; identity comes
-from colour). Everything but the markers is neutral grey (equal B, G and R), so a marker's
-colour difference ``I_c - max(I_other)`` is zero off the markers and proportional to the
-marker's coverage of the pixel on its anti-aliased rim; the sub-pixel centroids of
-:class:`ilc_ros.systems.jiang2002.core.features.MarkerExtractor` rely on that.
+Shared by the visual servoing (jiang2002: the demonstration it learns to replay, the images its
+marker extractor reads) and the laser grid (tseng1991: the same cube as a polyhedron, measured
+for the servoing's feature-point prior), so it lives here and not in either paper's folder.
+
+Frames: the tool frame ``F_t`` holds the cube; a pose ``(R, p)`` is ``c_R_t``, ``c_p_t`` (m) of
+the tool in the camera frame of :class:`ilc_ros.core.models.camera.PinholeCamera` (x right,
+y down, z along the optical axis).
+
+- :data:`TRUE_POINTS`: the corners P1, P2, P3 in the tool frame (m); :func:`teacher_pose`: the
+  teacher's 5 s demonstration.
+- :func:`box_through_points`, :func:`cube_corners`, :data:`FACES`: the box the three points are
+  corners of.
+- :func:`render_cube` draws, with OpenCV, what the static camera sees: a shaded box held by the
+  tool and three coloured markers on its corners P1, P2, P3 (red, green, blue; identity comes
+  from colour). Everything but the markers is neutral grey (equal B, G and R), so a marker's
+  colour difference ``I_c - max(I_other)`` is zero off the markers and proportional to the
+  marker's coverage of the pixel on its anti-aliased rim; the sub-pixel centroids of jiang2002's
+  ``MarkerExtractor`` rely on that.
 
 The box: the three points are three corners of a rectangular box when the triangle they form
 is acute: they are then the neighbours of a fourth corner ``D`` with ``D P1``, ``D P2``, ``D P3``
 mutually orthogonal. Of the two mirror solutions (one each side of the plane P1 P2 P3) the one
 with ``D`` nearer the tool origin is drawn: the tool grips the box at ``D``, and the marked
-corners, D's neighbours, face away from it (for
-:data:`ilc_ros.systems.jiang2002.core.batch.TRUE_POINTS` all three stay visible throughout the
-teacher's demonstration). Otherwise (or with
-``cube_size``) the cube spanned by the tool-frame axes, ``[0, s]^3`` with ``s`` the largest
-coordinate of the points, is drawn; the markers then need not lie on its corners.
+corners, D's neighbours, face away from it (for :data:`TRUE_POINTS` all three stay visible
+throughout the teacher's demonstration). Otherwise (or with ``cube_size``) the cube spanned by
+the tool-frame axes, ``[0, s]^3`` with ``s`` the largest coordinate of the points, is drawn; the
+markers then need not lie on its corners.
 """
 
 import cv2
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+
+# True positions of the cube corners in the tool frame (m): jiang2002's prior (28) plus an offset
+# its controller does not know (inside the +-0.05 m box).
+TRUE_POINTS = ((0.12, 0.07, 0.01), (0.075, 0.02, 0.13), (0.03, 0.11, 0.08))
+
+
+def rotation_exp(omega_h):
+    """Rotation matrix ``exp([omega_h x])`` (Rodrigues) of a rotation vector (3,) (rad)."""
+    R, _ = cv2.Rodrigues(np.asarray(omega_h, dtype=float).reshape(3, 1))
+    return R
+
+
+# The teacher's pose at t = 0: ``teacher_pose(0.0) == (R0, P0)`` (m).
+R0 = rotation_exp(np.array([0.35, -0.25, 0.1]))
+P0 = np.array([-0.06, -0.05, 1.0])
+
+
+def teacher_pose(t, t_f=5.0):
+    """Return the teacher's tool pose ``(R, p)`` in the camera frame at time ``t`` (s)."""
+    w = 2.0 * np.pi / t_f
+    p = P0 + np.array([0.06 * np.sin(w * t), 0.04 * np.sin(2 * w * t),
+                       0.05 * (1.0 - np.cos(w * t))])
+    R = rotation_exp(np.array([0.25 * np.sin(w * t), 0.2 * np.sin(0.5 * w * t),
+                               0.3 * np.sin(w * t)])) @ R0
+    return R, p
+
 
 # Marker colours (BGR) of P1, P2, P3: pure red, green, blue.
 MARKER_COLORS = ((0, 0, 255), (0, 255, 0), (255, 0, 0))
