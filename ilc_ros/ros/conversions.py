@@ -1,4 +1,10 @@
-"""The one module that reads and writes message fields: ndarrays <-> ROS messages.
+"""Message conversions shared by the systems: ndarrays <-> ROS messages.
+
+Here is only what is generic or used by two or more systems: times and stamps, the trial
+protocol's messages (JointState samples, the JointTrajectory reference, DiagnosticArray status
+and metrics, Float64MultiArray), the camera (CameraInfo, bgr8 and mono8 Image) and the
+quaternion of a rotation. A message only one system publishes or reads is converted beside that
+system's nodes (``ilc_ros/systems/<name>/nodes/conversions.py``) with the helpers here.
 
 Times cross this boundary as integer nanoseconds. Every parser raises
 :class:`~ilc_ros.core.errors.IlcValueError` (or ``IlcDimensionError``) with a message that names
@@ -11,7 +17,6 @@ import math
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -43,11 +48,6 @@ def stamp_ns(stamp):
 def seconds_to_ns(seconds):
     """Round seconds to integer nanoseconds."""
     return int(round(float(seconds) * NS))
-
-
-def clock_msg(ns):
-    """rosgraph_msgs/Clock at ``ns``."""
-    return Clock(clock=to_time(ns))
 
 
 def _doubles(values):
@@ -203,84 +203,7 @@ def status_level(status):
     return lvl[0] if isinstance(lvl, (bytes, bytearray)) else int(lvl)
 
 
-# ----------------------------------------------------------------------------- visual servoing
-
-def polygon_msg(ns, frame_id, pixels):
-    """geometry_msgs/PolygonStamped of feature points (pixel u, v in x, y; z = 0)."""
-    from geometry_msgs.msg import Point32, PolygonStamped
-    msg = PolygonStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    msg.header.frame_id = frame_id
-    msg.polygon.points = [Point32(x=float(u), y=float(v), z=0.0)
-                          for u, v in np.asarray(pixels, dtype=float).reshape(-1, 2)]
-    return msg
-
-
-def parse_polygon(msg, n_points=3, what='features'):
-    """Return ``(stamp_ns, pixels (n, 2))``; checks count and finiteness."""
-    pts = msg.polygon.points
-    if len(pts) != n_points:
-        raise IlcDimensionError(f'{what}: {len(pts)} points, expected {n_points} (P1, P2, P3)')
-    px = np.array([[p.x, p.y] for p in pts], dtype=float)
-    if not np.all(np.isfinite(px)):
-        raise IlcValueError(f'{what}: a point is NaN or Inf: {px.tolist()}')
-    return stamp_ns(msg.header.stamp), px
-
-
-def pose_msg(ns, frame_id, R, p):
-    """geometry_msgs/PoseStamped from a rotation matrix and a position (m)."""
-    from geometry_msgs.msg import PoseStamped
-    import pinocchio as pin
-    msg = PoseStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    msg.header.frame_id = frame_id
-    q = pin.Quaternion(np.asarray(R, dtype=float))
-    q.normalize()
-    o = msg.pose.orientation
-    o.w, o.x, o.y, o.z = float(q.w), float(q.x), float(q.y), float(q.z)
-    pos = msg.pose.position
-    pos.x, pos.y, pos.z = (float(v) for v in p)
-    return msg
-
-
-def parse_pose(msg, what='tool pose'):
-    """Return ``(stamp_ns, R (3, 3), p (3,))`` of a PoseStamped; checks it is finite, unit."""
-    import pinocchio as pin
-    o, pos = msg.pose.orientation, msg.pose.position
-    q = np.array([o.x, o.y, o.z, o.w], dtype=float)
-    p = np.array([pos.x, pos.y, pos.z], dtype=float)
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))):
-        raise IlcValueError(f'{what}: NaN or Inf in the pose')
-    n = np.linalg.norm(q)
-    if abs(n - 1.0) > 1e-3:
-        raise IlcValueError(f'{what}: quaternion norm {n:.4g} is not 1')
-    R = pin.Quaternion(q / n).toRotationMatrix()     # coefficients (x, y, z, w)
-    return stamp_ns(msg.header.stamp), R, p
-
-
-def twist_msg(ns, frame_id, twist):
-    """geometry_msgs/TwistStamped [V, omega] (m/s, rad/s) in ``frame_id``."""
-    from geometry_msgs.msg import TwistStamped
-    msg = TwistStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    msg.header.frame_id = frame_id
-    t = np.asarray(twist, dtype=float)
-    lin, ang = msg.twist.linear, msg.twist.angular
-    lin.x, lin.y, lin.z = float(t[0]), float(t[1]), float(t[2])
-    ang.x, ang.y, ang.z = float(t[3]), float(t[4]), float(t[5])
-    return msg
-
-
-def parse_twist(msg, frame_id, what='twist'):
-    """Return ``(stamp_ns, twist (6,))``; the frame must be ``frame_id`` and values finite."""
-    if msg.header.frame_id != frame_id:
-        raise IlcValueError(f'{what}: frame_id {msg.header.frame_id!r}, expected {frame_id!r}')
-    lin, ang = msg.twist.linear, msg.twist.angular
-    t = np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=float)
-    if not np.all(np.isfinite(t)):
-        raise IlcValueError(f'{what}: NaN or Inf: {t.tolist()}')
-    return stamp_ns(msg.header.stamp), t
-
+# -------------------------------------------------------------------------------------- camera
 
 def camera_info_msg(ns, frame_id, camera):
     """sensor_msgs/CameraInfo of a :class:`~ilc_ros.core.models.camera.PinholeCamera`."""
@@ -334,7 +257,7 @@ def parse_image(msg):
     return stamp_ns(msg.header.stamp), img[:, :, ::-1] if msg.encoding == 'rgb8' else img
 
 
-# ------------------------------------------------------------------ mono8 images, poses, markers
+# -------------------------------------------------------------------------------- mono8 images
 
 def mono8_image_msg(ns, frame_id, image):
     """sensor_msgs/Image (mono8) of an (H, W) uint8 array."""
@@ -373,166 +296,27 @@ def parse_mono8_image(msg):
     return stamp_ns(msg.header.stamp), arr.reshape(h, step)[:, :w]
 
 
-def pose_array_msg(ns, frame_id, rotations, positions):
-    """geometry_msgs/PoseArray of rotation matrices (n, 3, 3) and positions (n, 3) (m)."""
-    from geometry_msgs.msg import Pose, PoseArray
+# ---------------------------------------------------------------------------------- rotations
+
+def quaternion_xyzw(R):
+    """Return the unit quaternion ``(x, y, z, w)`` (4,) of a rotation matrix ``R`` (3, 3)."""
     import pinocchio as pin
-    msg = PoseArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    msg.header.frame_id = frame_id
-    for R, p in zip(rotations, positions):
-        q = pin.Quaternion(np.asarray(R, dtype=float))
-        q.normalize()
-        pose = Pose()
-        o = pose.orientation
-        o.w, o.x, o.y, o.z = float(q.w), float(q.x), float(q.y), float(q.z)
-        pos = pose.position
-        pos.x, pos.y, pos.z = (float(v) for v in p)
-        msg.poses.append(pose)
-    return msg
+    q = pin.Quaternion(np.asarray(R, dtype=float))
+    q.normalize()
+    return np.array([q.x, q.y, q.z, q.w])
 
 
-def parse_pose_array(msg, what='pose array'):
-    """Return ``(stamp_ns, R (n, 3, 3), p (n, 3))``; checks every pose is finite and unit."""
+def rotation_from_xyzw(q, what='pose'):
+    """Return the rotation matrix (3, 3) of a quaternion ``(x, y, z, w)`` near unit length.
+
+    The quaternion is normalized first; IlcValueError (naming ``what``) when it is not finite
+    or its norm is off 1 by more than 1e-3.
+    """
     import pinocchio as pin
-    R = np.zeros((len(msg.poses), 3, 3))
-    p = np.zeros((len(msg.poses), 3))
-    for i, pose in enumerate(msg.poses):
-        o, pos = pose.orientation, pose.position
-        q = np.array([o.x, o.y, o.z, o.w], dtype=float)
-        p[i] = (pos.x, pos.y, pos.z)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p[i]))):
-            raise IlcValueError(f'{what}: NaN or Inf in pose {i}')
-        n = np.linalg.norm(q)
-        if abs(n - 1.0) > 1e-3:
-            raise IlcValueError(f'{what}: quaternion {i} has norm {n:.4g}, not 1')
-        R[i] = pin.Quaternion(q / n).toRotationMatrix()
-    return stamp_ns(msg.header.stamp), R, p
-
-
-def marker_array_msg(ns, frame_id, namespace, markers, lifetime_ns=0):
-    """visualization_msgs/MarkerArray: a DELETEALL, then one marker per entry of ``markers``.
-
-    Each entry is a dict: ``kind`` (``points``, ``arrow`` or ``text``), ``points`` ((n, 3) m;
-    an arrow's start and end), ``color`` (r, g, b, a in 0..1), ``scale`` (3 values, m, as the
-    Marker type defines them) and, for text, ``text`` (placed at the first point). Ids count
-    from 0 in the order given; the DELETEALL first clears the markers of the previous message.
-    """
-    from geometry_msgs.msg import Point
-    from visualization_msgs.msg import Marker, MarkerArray
-    kinds = {'points': Marker.POINTS, 'arrow': Marker.ARROW, 'text': Marker.TEXT_VIEW_FACING}
-    out = MarkerArray()
-    clear = Marker()
-    clear.header.stamp.sec, clear.header.stamp.nanosec = divmod(int(ns), NS)
-    clear.header.frame_id = frame_id
-    clear.ns = namespace
-    clear.action = Marker.DELETEALL
-    out.markers.append(clear)
-    for i, m in enumerate(markers):
-        mk = Marker()
-        mk.header = clear.header
-        mk.ns = namespace
-        mk.id = i
-        mk.type = kinds[m['kind']]
-        mk.action = Marker.ADD
-        mk.pose.orientation.w = 1.0
-        mk.scale.x, mk.scale.y, mk.scale.z = (float(v) for v in m.get('scale', (0.01,) * 3))
-        mk.color.r, mk.color.g, mk.color.b, mk.color.a = (float(v) for v in m['color'])
-        pts = np.asarray(m.get('points', np.zeros((0, 3))), dtype=float).reshape(-1, 3)
-        if m['kind'] == 'text':
-            mk.text = str(m.get('text', ''))
-            pos = mk.pose.position
-            pos.x, pos.y, pos.z = (float(v) for v in pts[0])
-        else:
-            mk.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
-        mk.lifetime = to_duration(lifetime_ns)
-        out.markers.append(mk)
-    return out
-
-
-# ----------------------------------------------------------------------- base state: Imu, Odometry
-
-def imu_msg(ns, frame_id, orientation, angular_velocity, msg=None):
-    """sensor_msgs/Imu with attitude and body rate only; no linear acceleration is measured.
-
-    ``orientation`` is a unit quaternion (x, y, z, w), ``angular_velocity`` the body rate in
-    ``frame_id`` (rad/s). Their covariances are all zero ("unknown"); the linear acceleration
-    is marked absent by ``linear_acceleration_covariance[0] = -1`` (the message's convention).
-    ``msg`` (an Imu built here before) is refilled instead of building a new one.
-    """
-    if msg is None:
-        from sensor_msgs.msg import Imu
-        msg = Imu()
-        msg.header.frame_id = frame_id
-        msg.linear_acceleration_covariance[0] = -1.0
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    o, w = msg.orientation, msg.angular_velocity
-    o.x, o.y, o.z, o.w = (float(v) for v in orientation)
-    w.x, w.y, w.z = (float(v) for v in angular_velocity)
-    return msg
-
-
-def parse_imu(msg, what='imu'):
-    """Return ``(stamp_ns, orientation (4,) x, y, z, w, angular_velocity (3,))`` of an Imu.
-
-    Raises IlcValueError when the orientation or the rate is marked absent (covariance[0] =
-    -1), is not finite, or the quaternion is not unit length (to 1e-6).
-    """
-    if msg.orientation_covariance[0] == -1.0 or msg.angular_velocity_covariance[0] == -1.0:
-        raise IlcValueError(f'{what}: orientation or angular velocity marked as not provided '
-                            '(covariance[0] = -1)')
-    o, w = msg.orientation, msg.angular_velocity
-    quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
-    rate = np.array([w.x, w.y, w.z], dtype=float)
-    if not (np.all(np.isfinite(quat)) and np.all(np.isfinite(rate))):
-        raise IlcValueError(f'{what}: NaN or Inf: orientation {quat.tolist()}, angular '
-                            f'velocity {rate.tolist()}')
-    norm = float(np.linalg.norm(quat))
-    if abs(norm - 1.0) > 1e-6:
-        raise IlcValueError(f'{what}: orientation quaternion norm {norm:.9g} is not 1')
-    return stamp_ns(msg.header.stamp), quat, rate
-
-
-def odometry_msg(ns, frame_id, child_frame_id, position, orientation, linear_velocity,
-                 angular_velocity, msg=None):
-    """nav_msgs/Odometry: pose in ``frame_id``, twist in ``child_frame_id``.
-
-    The pose is a position (m) and a unit quaternion (x, y, z, w); the twist (m/s, rad/s) is in
-    the child frame, as the message defines it. Covariances are zero ("unknown").
-
-    ``msg`` (an Odometry built here before) is refilled instead of building a new one.
-    """
-    if msg is None:
-        from nav_msgs.msg import Odometry
-        msg = Odometry()
-        msg.header.frame_id = frame_id
-        msg.child_frame_id = child_frame_id
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), NS)
-    p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    v, w = msg.twist.twist.linear, msg.twist.twist.angular
-    p.x, p.y, p.z = (float(x) for x in position)
-    o.x, o.y, o.z, o.w = (float(x) for x in orientation)
-    v.x, v.y, v.z = (float(x) for x in linear_velocity)
-    w.x, w.y, w.z = (float(x) for x in angular_velocity)
-    return msg
-
-
-def parse_odometry(msg, what='odometry'):
-    """Return ``(stamp_ns, {position, orientation, linear_velocity, angular_velocity})``.
-
-    Arrays of shape (3,), (4,) x, y, z, w, (3,), (3,); raises IlcValueError when a value is not
-    finite or the quaternion is not unit length (to 1e-6).
-    """
-    p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    v, w = msg.twist.twist.linear, msg.twist.twist.angular
-    out = {'position': np.array([p.x, p.y, p.z], dtype=float),
-           'orientation': np.array([o.x, o.y, o.z, o.w], dtype=float),
-           'linear_velocity': np.array([v.x, v.y, v.z], dtype=float),
-           'angular_velocity': np.array([w.x, w.y, w.z], dtype=float)}
-    for name, arr in out.items():
-        if not np.all(np.isfinite(arr)):
-            raise IlcValueError(f'{what}: {name} contains NaN or Inf: {arr.tolist()}')
-    norm = float(np.linalg.norm(out['orientation']))
-    if abs(norm - 1.0) > 1e-6:
-        raise IlcValueError(f'{what}: orientation quaternion norm {norm:.9g} is not 1')
-    return stamp_ns(msg.header.stamp), out
+    q = np.asarray(q, dtype=float).reshape(4)
+    if not np.all(np.isfinite(q)):
+        raise IlcValueError(f'{what}: NaN or Inf in the quaternion {q.tolist()}')
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > 1e-3:
+        raise IlcValueError(f'{what}: quaternion norm {n:.4g} is not 1')
+    return pin.Quaternion(q / n).toRotationMatrix()     # coefficients (x, y, z, w)

@@ -50,6 +50,7 @@ def record(bag, t_f=5.0, dt=0.02, noise=0.0, images=False, exact=False, seed=0,
     from ilc_ros.core.scenes.cube import render_cube, teacher_pose, TRUE_POINTS
     from ilc_ros.ros import conversions as conv
     from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
+    from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg, pose_msg
 
     cam = PinholeCamera.from_lens()
     pts = np.asarray(TRUE_POINTS, dtype=float)
@@ -83,8 +84,8 @@ def record(bag, t_f=5.0, dt=0.02, noise=0.0, images=False, exact=False, seed=0,
                 errors.append(np.linalg.norm(px - truth, axis=1))
                 if images:
                     w.write_message('/camera/image_raw', conv.image_msg(ns, 'camera', img), ns)
-            w.write_message('/camera/features', conv.polygon_msg(ns, 'camera', px), ns)
-            w.write_message('/tool_pose', conv.pose_msg(ns, 'camera', R, p), ns)
+            w.write_message('/camera/features', polygon_msg(ns, 'camera', px), ns)
+            w.write_message('/tool_pose', pose_msg(ns, 'camera', R, p), ns)
             if k == 0:
                 first_px = px
         if laser:

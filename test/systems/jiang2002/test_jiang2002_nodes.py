@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.systems.jiang2002.core.batch import (image_error_metrics, run_visual_batch,
                                                   VisualExperiment)
 from ilc_ros.systems.jiang2002.core.memory import load_visual_memory
 from ilc_ros.systems.jiang2002.nodes.controller import Jiang2002ControllerNode
+from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg, twist_msg
 from ilc_ros.systems.jiang2002.nodes.plant import Jiang2002PlantNode
 
 
@@ -44,11 +44,11 @@ def test_bad_twists_abort_and_are_not_learned(ros):
     probe = ros.add(__import__('rclpy').create_node('probe', context=ros.context))
     pub = probe.create_publisher(TwistStamped, '/servo_node/delta_twist_cmds', qos.STREAM)
     assert ros.spin_until(lambda: plant.k == 0, timeout=10)
-    pub.publish(conv.twist_msg(plant.start_ns, 'camera', [0.0, math.nan, 0, 0, 0, 0]))
+    pub.publish(twist_msg(plant.start_ns, 'camera', [0.0, math.nan, 0, 0, 0, 0]))
     assert ros.spin_until(lambda: plant.n_aborted == 1, timeout=5)
     assert 'NaN' in plant.last_abort_reason
     assert ros.spin_until(lambda: plant.k == 0, timeout=5)
-    pub.publish(conv.twist_msg(plant.start_ns, 'world', [0.0] * 6))
+    pub.publish(twist_msg(plant.start_ns, 'world', [0.0] * 6))
     assert ros.spin_until(lambda: plant.n_aborted == 2, timeout=5)
     assert "frame_id 'world'" in plant.last_abort_reason
 
@@ -65,8 +65,8 @@ def test_point_leaving_the_image_aborts(ros):
         assert ros.spin_until(lambda: plant.k is not None or plant.n_aborted, timeout=5)
         if plant.k is None:
             break
-        pub.publish(conv.twist_msg(plant.start_ns + plant.k * plant.dt_ns, 'camera',
-                                   [2.0, 0, 0, 0, 0, 0]))
+        pub.publish(twist_msg(plant.start_ns + plant.k * plant.dt_ns, 'camera',
+                              [2.0, 0, 0, 0, 0, 0]))
         k = plant.k
         ros.spin_until(lambda: plant.k != k, timeout=5)
     assert plant.n_aborted == 1 and 'left the image' in plant.last_abort_reason
@@ -84,7 +84,7 @@ def test_controller_rejects_bad_features(ros):
     for px, why in (([[1.0, 2.0], [math.nan, 3.0], [4.0, 5.0]], 'NaN'),
                     ([[1.0, 2.0], [3.0, 4.0]], '2 points')):
         n = ctrl.stats['rejected_samples']
-        pub.publish(conv.polygon_msg(10**9, 'camera', px))
+        pub.publish(polygon_msg(10**9, 'camera', px))
         assert ros.spin_until(lambda: ctrl.stats['rejected_samples'] > n, timeout=5)
         assert why in ctrl.last_rejection
     ros.spin_for(0.1)

@@ -16,6 +16,7 @@ from ilc_ros.systems.spacearm.core import memory as adaptive_memory
 from ilc_ros.systems.spacearm.core.batch import run
 from ilc_ros.systems.spacearm.core.trajectory import sample_reference
 from ilc_ros.systems.spacearm.nodes.controller import SpaceArmControllerNode
+from ilc_ros.systems.spacearm.nodes.conversions import imu_msg
 from ilc_ros.systems.spacearm.nodes.plant import SpaceArmPlantNode
 
 NAMES = ['arm_joint1', 'arm_joint2', 'arm_joint3', 'wheel_x', 'wheel_y', 'wheel_z']
@@ -192,7 +193,7 @@ def test_controller_rejects_bad_samples(ros):
         return conv.joint_state_msg(stamp, names, q, dq, np.zeros(len(q)))
 
     def imu(stamp, quat=unit):
-        return conv.imu_msg(stamp, 'base_link', quat, rate)
+        return imu_msg(stamp, 'base_link', quat, rate)
 
     def pair(stamp):
         probe.pub_state.publish(state(stamp))
@@ -262,9 +263,9 @@ def test_junk_flood_changes_nothing(ros):
             pubs['state'].publish(conv.joint_state_msg(grid, NAMES, q, q, q))
         elif kind == 1:                                     # valid but far in the future
             pubs['state'].publish(conv.joint_state_msg(10**6 * conv.NS + i, NAMES, q, q, q))
-            pubs['imu'].publish(conv.imu_msg(10**6 * conv.NS + i, 'b', [0, 0, 0, 1], q[:3]))
+            pubs['imu'].publish(imu_msg(10**6 * conv.NS + i, 'b', [0, 0, 0, 1], q[:3]))
         elif kind == 2:                                     # a bad quaternion on the grid
-            pubs['imu'].publish(conv.imu_msg(grid, 'b', [0.0, 0.0, 2.0, 1.0], q[:3]))
+            pubs['imu'].publish(imu_msg(grid, 'b', [0.0, 0.0, 2.0, 1.0], q[:3]))
         elif kind == 3:                                     # wrong names and lengths
             pubs['state'].publish(conv.joint_state_msg(grid, NAMES[:4], q[:4], q[:4]))
         else:                                               # off-grid command, a short ref

@@ -20,6 +20,7 @@ from ilc_ros.systems.tseng1991.core.batch import run as run_batch
 from ilc_ros.systems.tseng1991.core.projector import GridProjector
 from ilc_ros.systems.tseng1991.core.scenario import (accuracy_rows, faces_of_figures,
                                                      summarize_rows, truths_from_values)
+from ilc_ros.systems.tseng1991.nodes.conversions import parse_pose_array, pose_array_msg
 from ilc_ros.systems.tseng1991.nodes.laser_grid import Tseng1991LaserGridNode
 from ilc_ros.systems.tseng1991.nodes.scene import Tseng1991SceneNode
 
@@ -168,7 +169,7 @@ def test_independent_renderer_images_over_ros(ros):
     assert ros.spin_until(lambda: len(probe.faces) == 3, timeout=15)
     for msg, (n_true, h_true) in zip(probe.faces, cases):
         assert len(msg.poses) == 1
-        _, R, p = conv.parse_pose_array(msg)
+        _, R, p = parse_pose_array(msg)
         n = _normal(R[0])
         ang = math.degrees(math.acos(min(1.0, float(n @ n_true))))
         assert ang < 0.3, ang
@@ -232,9 +233,9 @@ def test_scene_aborts_on_bad_faces_and_ignores_stray_stamps(ros):
     probe.create_subscription(PoseArray, '/laser/ground_truth', truths.append, qos.STREAM)
     assert ros.spin_until(lambda: scene.k == 0 and truths, timeout=10)
     assert truths[0].header.frame_id == FRAME and len(truths[0].poses) >= 1
-    _, R, p = conv.parse_pose_array(truths[0])
+    _, R, p = parse_pose_array(truths[0])
     assert all(_normal(R[i]) @ p[i] < 0 for i in range(len(p)))     # towards the camera
-    pub.publish(conv.pose_array_msg(scene.start_ns + 7, FRAME, [], []))     # off the grid
+    pub.publish(pose_array_msg(scene.start_ns + 7, FRAME, [], []))     # off the grid
     ros.spin_for(0.2)
     assert scene.n_ignored == 1 and scene.k == 0
     bad = PoseArray()
@@ -247,6 +248,6 @@ def test_scene_aborts_on_bad_faces_and_ignores_stray_stamps(ros):
     assert ros.spin_until(lambda: scene.n_aborted == 1, timeout=5)
     assert 'NaN' in scene.last_abort_reason
     assert ros.spin_until(lambda: scene.k == 0, timeout=10)
-    pub.publish(conv.pose_array_msg(scene.start_ns, 'world', [], []))
+    pub.publish(pose_array_msg(scene.start_ns, 'world', [], []))
     assert ros.spin_until(lambda: scene.n_aborted == 2, timeout=5)
     assert "frame_id 'world'" in scene.last_abort_reason

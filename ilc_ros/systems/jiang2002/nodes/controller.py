@@ -33,6 +33,7 @@ from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfi
                                                 VisualLearningController)
 from ilc_ros.systems.jiang2002.core.memory import (load_visual_memory, save_visual_memory,
                                                    VisualMemory)
+from ilc_ros.systems.jiang2002.nodes.conversions import parse_polygon, parse_pose, twist_msg
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
@@ -82,7 +83,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
     def _on_features(self, msg):
         try:
-            stamp, px = conv.parse_polygon(msg)
+            stamp, px = parse_polygon(msg)
         except IlcError as exc:
             self._reject(str(exc))
             return
@@ -90,7 +91,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
     def _on_pose(self, msg):
         try:
-            stamp, R, p = conv.parse_pose(msg)
+            stamp, R, p = parse_pose(msg)
         except IlcError as exc:
             self._reject(str(exc))
             return
@@ -168,7 +169,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
     def publish_command(self, stamp, twist):
         """Publish the twist in the camera frame."""
-        self.pub_twist.publish(conv.twist_msg(stamp, self.frame, twist))
+        self.pub_twist.publish(twist_msg(stamp, self.frame, twist))
 
     def learn(self, record, start_ns):
         """Take over the trial's learning, update the memory; return the figures."""

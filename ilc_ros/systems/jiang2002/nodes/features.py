@@ -21,6 +21,7 @@ from ilc_ros.ros.node import run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
+from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg
 
 ERROR = DiagnosticStatus.ERROR[0]
 
@@ -63,7 +64,7 @@ class Jiang2002FeaturesNode(Node):
             self.pub_diag.publish(conv.diagnostic_msg(stamp, [
                 (ERROR, self.get_name(), str(exc), self.SYSTEM.name, {'stamp_ns': stamp})]))
             return
-        self.pub.publish(conv.polygon_msg(stamp, msg.header.frame_id, pixels))
+        self.pub.publish(polygon_msg(stamp, msg.header.frame_id, pixels))
         self.n_published += 1
 
 

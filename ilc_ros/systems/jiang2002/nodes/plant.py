@@ -38,6 +38,7 @@ from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record_demonstration,
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
+from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist, polygon_msg, pose_msg
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
@@ -118,8 +119,8 @@ class Jiang2002PlantNode(TrialPlantNode):
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
         if self._config['publish_features']:
-            self.pub_features.publish(conv.polygon_msg(ns, self.frame, self._pixels))
-        self.pub_pose.publish(conv.pose_msg(ns, self.frame, self.tool.R, self.tool.p))
+            self.pub_features.publish(polygon_msg(ns, self.frame, self._pixels))
+        self.pub_pose.publish(pose_msg(ns, self.frame, self.tool.R, self.tool.p))
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
@@ -129,7 +130,7 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def parse_command(self, msg):
         """Check a twist (frame, finite); return [V, omega]."""
-        return conv.parse_twist(msg, self.frame, 'twist command')[1]
+        return parse_twist(msg, self.frame, 'twist command')[1]
 
     def apply_command(self, twist):
         """Move the tool with the twist over one servo period; abort if a point leaves."""

@@ -56,6 +56,7 @@ from ilc_ros.ros.trial_controller import StopTrial, TrialControllerNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
 from ilc_ros.systems.spacearm.core.session import ControllerSession, true_system, TRUTH_PARAMS
+from ilc_ros.systems.spacearm.nodes.conversions import parse_imu, parse_odometry
 from ilc_ros.systems.spacearm.params import CONTROLLER_PARAMS, validate
 
 UNSTABLE_RATE = 2.0        # lambda_max(M^-1 K_D) dt above which the sampled feedback diverges
@@ -192,7 +193,7 @@ class SpaceArmControllerNode(TrialControllerNode):
 
     def _on_imu(self, msg):
         try:
-            stamp, quat, rate = conv.parse_imu(msg, 'base/imu')
+            stamp, quat, rate = parse_imu(msg, 'base/imu')
         except IlcError as exc:
             self._reject(str(exc))
             return
@@ -200,7 +201,7 @@ class SpaceArmControllerNode(TrialControllerNode):
 
     def _on_odom(self, msg):
         try:
-            stamp, odom = conv.parse_odometry(msg, 'base/odom')
+            stamp, odom = parse_odometry(msg, 'base/odom')
         except IlcError as exc:
             self._reject(str(exc))
             return

@@ -42,6 +42,7 @@ from ilc_ros.ros.trial_plant import slot_cross_check, TrialPlantNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.session import make_plant
 from ilc_ros.systems.spacearm.core.settings import validate
+from ilc_ros.systems.spacearm.nodes.conversions import imu_msg, odometry_msg
 from ilc_ros.systems.spacearm.params import PLANT_PARAMS
 
 WORLD_FRAME = 'world'
@@ -98,13 +99,13 @@ class SpaceArmPlantNode(TrialPlantNode):
         """Publish base/imu, base/odom and joint_states of the current state."""
         plant = self.plant
         imu = plant.imu()
-        self._imu_msg = conv.imu_msg(ns, BASE_FRAME, imu['orientation'],
-                                     imu['angular_velocity'], msg=self._imu_msg)
+        self._imu_msg = imu_msg(ns, BASE_FRAME, imu['orientation'],
+                                imu['angular_velocity'], msg=self._imu_msg)
         self.pub_imu.publish(self._imu_msg)
         odom = plant.odometry()
-        self._odom_msg = conv.odometry_msg(ns, WORLD_FRAME, BASE_FRAME, odom['position'],
-                                           odom['orientation'], odom['linear_velocity'],
-                                           odom['angular_velocity'], msg=self._odom_msg)
+        self._odom_msg = odometry_msg(ns, WORLD_FRAME, BASE_FRAME, odom['position'],
+                                      odom['orientation'], odom['linear_velocity'],
+                                      odom['angular_velocity'], msg=self._odom_msg)
         self.pub_odom.publish(self._odom_msg)
         js = plant.joint_state()
         self.pub_state.publish(self._state_msg(ns, js['position'], js['velocity'],

@@ -59,6 +59,7 @@ from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
                                                      frame_figures, measure_frame, routes_of,
                                                      shape_of, trial_figures)
+from ilc_ros.systems.tseng1991.nodes.conversions import marker_array_msg, pose_array_msg
 from ilc_ros.systems.tseng1991.params import axes_are_orthonormal
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -210,9 +211,9 @@ class Tseng1991LaserGridNode(Node):
         cpu = (time.thread_time() - c0) * 1e3
         stamp = conv.stamp_ns(msg.header.stamp)
         frames = [f.frame() for f in faces]
-        self.pub_faces.publish(conv.pose_array_msg(stamp, msg.header.frame_id,
-                                                   [f[0] for f in frames],
-                                                   [f[1] for f in frames]))
+        self.pub_faces.publish(pose_array_msg(stamp, msg.header.frame_id,
+                                              [f[0] for f in frames],
+                                              [f[1] for f in frames]))
         self.pub_markers.publish(self._markers(msg.header, faces))
         self.stats['images'] += 1
         self.stats['faces'] += len(faces)
@@ -234,7 +235,7 @@ class Tseng1991LaserGridNode(Node):
     def _answer_failure(self, msg, failure, t0):
         """Answer an image that cannot be measured: an empty array, an ERROR status."""
         stamp = conv.stamp_ns(msg.header.stamp)
-        self.pub_faces.publish(conv.pose_array_msg(stamp, msg.header.frame_id, [], []))
+        self.pub_faces.publish(pose_array_msg(stamp, msg.header.frame_id, [], []))
         self.pub_markers.publish(self._markers(msg.header, []))
         elapsed = (time.perf_counter() - t0) * 1e3
         self.stats['images'] += 1
@@ -267,8 +268,8 @@ class Tseng1991LaserGridNode(Node):
             markers.append({'kind': 'text', 'points': [f.centroid + 0.06 * f.normal],
                             'color': (1.0, 1.0, 1.0, 1.0), 'scale': (0.0, 0.0, 0.015),
                             'text': f'{i}: {f.n_points} pts'})
-        return conv.marker_array_msg(conv.stamp_ns(header.stamp), header.frame_id,
-                                     'laser_grid', markers, self._cfg['lifetime_ns'])
+        return marker_array_msg(conv.stamp_ns(header.stamp), header.frame_id,
+                                'laser_grid', markers, self._cfg['lifetime_ns'])
 
     # ---------------------------------------------------------------- reporting
     def _publish_image_status(self, stamp, status, values, figures):

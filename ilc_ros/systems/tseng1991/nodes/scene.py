@@ -41,6 +41,7 @@ from ilc_ros.systems.tseng1991.core.scenario import (camera_of, draw_scene, fram
                                                      noise_schedule, projector_of,
                                                      scene_settings, truth_values)
 from ilc_ros.systems.tseng1991.core.scene import shape_by_name
+from ilc_ros.systems.tseng1991.nodes.conversions import parse_pose_array, pose_array_msg
 
 REFERENCE_NAMES = ('noise_sigma',)
 
@@ -102,8 +103,8 @@ class Tseng1991SceneNode(TrialPlantNode):
                                 self.settings)
         truths = self.scene.truths
         frames = [t.frame() for t in truths]
-        self.truth_msg = conv.pose_array_msg(0, self.frame, [f[0] for f in frames],
-                                             [f[1] for f in frames])
+        self.truth_msg = pose_array_msg(0, self.frame, [f[0] for f in frames],
+                                        [f[1] for f in frames])
 
     def reference_msg(self, start_ns):
         """Return the (cached) frame schedule stamped ``start_ns``."""
@@ -124,7 +125,7 @@ class Tseng1991SceneNode(TrialPlantNode):
         if msg.header.frame_id != self.frame:
             raise IlcValueError(f'faces: frame_id {msg.header.frame_id!r}, expected '
                                 f'{self.frame!r}')
-        positions = conv.parse_pose_array(msg, 'faces')[2]
+        positions = parse_pose_array(msg, 'faces')[2]
         self.n_answers.append(int(len(positions)))
         return positions
 
