@@ -223,3 +223,20 @@ def test_fig5_less_prior_knowledge_is_caught_by_the_monitor():
         stops += [r.stop_reason for r in recs if not r.completed]
         assert all(r.completed == (r.stop_reason == '') for r in recs)
     assert any('det J-hat' in why for why in stops)
+
+
+def test_teach_laser_prior_through_tseng1991s_face():
+    """ilc_teach's laser prior (tseng1991 used through its package face) holds the true points.
+
+    Measured on the clean image at the demonstration's start: errors 0.09, 0.04, 0.07 mm, box
+    5 mm (its floor); the bounds leave a factor of more than 10.
+    """
+    from ilc_ros.core.scenes.cube import teacher_pose, TRUE_POINTS
+    from ilc_ros.systems.jiang2002.teach import laser_prior
+    cam = PinholeCamera.from_lens()
+    R, p = teacher_pose(0.0)
+    true = np.asarray(TRUE_POINTS)
+    image, values = laser_prior(cam, (R, p), cam.project(true @ R.T + p))
+    assert image.shape == (cam.height, cam.width) and image.dtype == np.uint8
+    assert max(values['error_mm']) < 1.0
+    assert np.all(np.abs(np.reshape(values['prior'], (3, 3)) - true) < values['box'])
