@@ -232,21 +232,26 @@ def test_the_cross_system_check_sees_every_way_in(tmp_path):
     ]
 
 
-def test_every_face_name_resolves_and_reading_the_faces_stays_cheap():
-    """Each name of a system's ``__all__`` imports; importing the faces loads no core or nodes."""
+def test_every_face_name_resolves_and_importing_a_face_stays_cheap():
+    """Each name of a system's ``__all__`` imports; importing its package loads no module of it.
+
+    The face's heavy names load on first use (PEP 562), so ``import ilc_ros.systems.<name>``
+    (what reading a spec starts with) imports no ``core``, ``nodes`` or other module of a system.
+    """
     from ilc_ros.systems import names
     code = textwrap.dedent("""
+        import importlib
         import json
         import sys
-        from ilc_ros.systems import all_systems
-        all_systems()
+        for name in sys.argv[1].split(','):
+            importlib.import_module('ilc_ros.systems.' + name)
         print(json.dumps(sorted(m for m in sys.modules if m.startswith('ilc_ros.systems.')
                                 and m.count('.') > 2)))
     """)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
-    out = subprocess.run([sys.executable, '-c', code], env=env, cwd=str(ROOT),
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, '-c', code, ','.join(names())], env=env,
+                         cwd=str(ROOT), capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
     for name in names():
