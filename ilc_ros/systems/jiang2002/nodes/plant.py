@@ -27,6 +27,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.core.models.camera import PinholeCamera
+from ilc_ros.core.scenes.cube import teacher_pose
 from ilc_ros.core.trajectory import Reference
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
@@ -35,8 +36,9 @@ from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record_demonstration,
-                                                  teacher_pose, trial_offset)
+                                                  trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
+from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist, polygon_msg, pose_msg
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
@@ -84,7 +86,7 @@ class Jiang2002PlantNode(TrialPlantNode):
         self.pub_info.publish(conv.camera_info_msg(0, self.frame, self.camera))
         self._render = None
         if p['publish_image']:
-            from ilc_ros.systems.jiang2002.core.render import render_cube
+            from ilc_ros.core.scenes.cube import render_cube
             self._render = render_cube
             self._rng = np.random.default_rng(p['seed'])
 
@@ -114,8 +116,8 @@ class Jiang2002PlantNode(TrialPlantNode):
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
         if self._config['publish_features']:
-            self.pub_features.publish(conv.polygon_msg(ns, self.frame, self._pixels))
-        self.pub_pose.publish(conv.pose_msg(ns, self.frame, self.tool.R, self.tool.p))
+            self.pub_features.publish(polygon_msg(ns, self.frame, self._pixels))
+        self.pub_pose.publish(pose_msg(ns, self.frame, self.tool.R, self.tool.p))
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
@@ -125,7 +127,7 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def parse_command(self, msg):
         """Check a twist (frame, finite); return [V, omega]."""
-        return conv.parse_twist(msg, self.frame, 'twist command')[1]
+        return parse_twist(msg, self.frame, 'twist command')[1]
 
     def apply_command(self, twist):
         """Move the tool with the twist over one servo period; abort if a point leaves."""

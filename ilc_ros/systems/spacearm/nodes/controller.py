@@ -57,6 +57,7 @@ from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
 from ilc_ros.systems.spacearm.core.session import ControllerSession, true_system, TRUTH_PARAMS
+from ilc_ros.systems.spacearm.nodes.conversions import parse_imu, parse_odometry
 
 UNSTABLE_RATE = 2.0        # lambda_max(M^-1 K_D) dt above which the sampled feedback diverges
 TRUTH_WAIT = 1.0           # s (wall) a waiting trial waits for the plant's true parameters
@@ -187,7 +188,7 @@ class SpaceArmControllerNode(TrialControllerNode):
 
     def _on_imu(self, msg):
         try:
-            stamp, quat, rate = conv.parse_imu(msg, 'base/imu')
+            stamp, quat, rate = parse_imu(msg, 'base/imu')
         except IlcError as exc:
             self.reject_sample(str(exc))
             return
@@ -195,7 +196,7 @@ class SpaceArmControllerNode(TrialControllerNode):
 
     def _on_odom(self, msg):
         try:
-            stamp, odom = conv.parse_odometry(msg, 'base/odom')
+            stamp, odom = parse_odometry(msg, 'base/odom')
         except IlcError as exc:
             self.reject_sample(str(exc))
             return

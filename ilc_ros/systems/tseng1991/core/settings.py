@@ -8,7 +8,7 @@ line width, odd kernels, the depth range). The ROS tables
 (:mod:`ilc_ros.systems.tseng1991.params`) are made of its rows, each node taking the rows it
 uses. Only the camera model (``a = q x / z``) and the projector's structure (two orthogonal
 families of parallel sheets of pitch ``d``) are the paper's; the numbers are ours, chosen for
-the visual servoing's scene of :mod:`ilc_ros.systems.jiang2002.core.batch` (16 mm lens,
+the visual servoing's scene of :mod:`ilc_ros.core.scenes.cube` (16 mm lens,
 10 um pixels, 640x480, the cube about 1.1 m away) and explained in the descriptions.
 
 The core takes vectors as tuples: :func:`default_settings` and :func:`merge_settings` return
