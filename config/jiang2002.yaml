@@ -1,5 +1,5 @@
 # Jiang, Unbehauen (2002): visual servoing with iterative learning control.
-# Generated from the parameter tables (ilc_ros/systems/jiang2002/params.py) by
+# Generated from the parameter tables of system jiang2002 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
 # Use with:  jiang2002_plant --ros-args --params-file config/jiang2002.yaml  (and the other nodes)
 #            ilc_experiment jiang2002 --params config/jiang2002.yaml

@@ -1,5 +1,5 @@
 # Kuc, Nam, Lee (1991): iterative learning control of a PUMA 560 (joints 1-3).
-# Generated from the parameter tables (ilc_ros/systems/kuc1991/params.py) by
+# Generated from the parameter tables of system kuc1991 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
 # Use with:  kuc1991_plant --ros-args --params-file config/kuc1991.yaml  (and the other nodes)
 #            ilc_experiment kuc1991 --params config/kuc1991.yaml
@@ -52,31 +52,34 @@ kuc1991_controller:
                                   # and on gain changes (kuc: the Theorem; pd_q: the Q-filter's
                                   # monotone-convergence condition; norm_optimal: the predicted
                                   # cost of each update is reported instead).
-    law: kuc                      # Learning law: kuc (the paper: H += beta T_e(k + shift)),
+    law: kuc                      # Learning law: kuc (Kuc-Nam-Lee: H += beta T_e(k + shift)),
                                   # norm_optimal (Amann-Owens-Rogers norm-optimal ILC on the lifted
                                   # closed loop linearised along the reference) or pd_q (Q-filtered
                                   # PD-type ILC). The feedback T_e = K e + L de is the same for all
                                   # three. One of ['kuc', 'norm_optimal', 'pd_q'].
-    model_error: 0.0              # Relative error of the PUMA 560 model the law uses
-                                  # (norm_optimal's lifted model, pd_q's convergence check; the kuc
+    model_error: 0.0              # Relative error of the model of the PUMA 560 the law uses
+                                  # (norm_optimal"s lifted model, pd_q's convergence check; the kuc
                                   # law uses none): every link mass and rotational inertia (about
                                   # the centre of mass, which stays where it is) and every armature
-                                  # are scaled by (1 + model_error); kinematics, gravity and torque
-                                  # limits stay exact, and the payload is never in the model. 0.2:
-                                  # the law assumes a 20 % heavier arm.
+                                  # are scaled by (1 + model_error); kinematics, gravity and limits
+                                  # stay exact. 0.2: the law assumes a 20 % heavier arm. The
+                                  # payload is never in the model.
     noilc_q_e: [10000.0, 40000.0, 10000.0]  # norm_optimal: weight Q of the position error per
                                             # joint (1/rad^2) at every sample 1..N in ||e||_Q^2 +
-                                            # ||dH||_R^2, >= 0. Default K^2: an error costs what
-                                            # the squared feedback torque K e would.
+                                            # ||dH||_R^2, >= 0. K^2: an error costs what the
+                                            # squared feedback torque K e would. Unset: derived
+                                            # from the gains (K^2).
     noilc_q_de: [900.0, 4900.0, 900.0]  # norm_optimal: weight Q of the velocity error per joint
-                                        # (s^2/rad^2), >= 0. Default L^2.
+                                        # (s^2/rad^2), >= 0. Unset: derived from the gains (L^2).
     noilc_r: [0.01, 0.01, 0.01]   # norm_optimal: weight R of the change of the feedforward between
                                   # trials per joint (1/(N m)^2), > 0: the trade-off; smaller
-                                  # learns faster and trusts the model more.
+                                  # learns faster and trusts the model more. Unset: derived from
+                                  # the gains (0.01).
     pdq_kp: [60.0, 120.0, 60.0]   # pd_q: learning gain on the position error e(k + shift) per
-                                  # joint (N m/rad), >= 0. Default beta K of the paper.
+                                  # joint (N m/rad), >= 0. Unset: derived from the gains (beta K).
     pdq_kd: [18.0, 42.0, 18.0]    # pd_q: learning gain on the velocity error de(k + shift) per
-                                  # joint (N m s/rad), >= 0. Default beta L of the paper.
+                                  # joint (N m s/rad), >= 0. Unset: derived from the gains (beta
+                                  # L).
     pdq_cutoff: 10.0              # pd_q: cutoff of the Q-filter (Hz), a Butterworth low-pass run
                                   # forward and backward (zero phase, -6 dB here); below the
                                   # Nyquist frequency 1/(2 dt).

@@ -1,5 +1,5 @@
 # Walker, Wee (1991): space manipulator with reaction wheels, passivity-based adaptive control vs computed torque vs ILC.
-# Generated from the parameter tables (ilc_ros/systems/spacearm/params.py) by
+# Generated from the parameter tables of system spacearm by
 # scripts/make_config.py; a test checks that the values equal the defaults.
 # Use with:  spacearm_plant --ros-args --params-file config/spacearm.yaml  (and the other nodes)
 #            ilc_experiment spacearm --params config/spacearm.yaml

@@ -1,5 +1,5 @@
 # Tseng, Chen (1991): laser-grid vision system, plane of every lit face.
-# Generated from the parameter tables (ilc_ros/systems/tseng1991/params.py) by
+# Generated from the parameter tables of system tseng1991 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
 # Use with:  tseng1991_scene --ros-args --params-file config/tseng1991.yaml  (and the other nodes)
 #            ilc_experiment tseng1991 --params config/tseng1991.yaml

@@ -1,16 +1,13 @@
-"""Launch the jiang2002 experiment on a full ROS 2 install (colcon build; ros2 launch).
+"""Launch the jiang2002 experiment: ``system.launch.py system:=jiang2002`` (see there).
 
 Usage::
 
     ros2 launch ilc_ros jiang2002.launch.py [params_file:=...] [bag_path:=...] [namespace:=...]
-
-The system's experiment nodes and a trial_recorder, each with the same parameter file (default:
-the installed config/jiang2002.yaml); see :mod:`ilc_ros.ros.launching`.
 """
 
 from ilc_ros.ros.launching import system_launch_description
 
 
 def generate_launch_description():
-    """Describe the recorder and the system's nodes."""
+    """Describe the recorder and the jiang2002 nodes."""
     return system_launch_description('jiang2002')

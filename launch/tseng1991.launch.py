@@ -1,16 +1,13 @@
-"""Launch the tseng1991 experiment on a full ROS 2 install (colcon build; ros2 launch).
+"""Launch the tseng1991 experiment: ``system.launch.py system:=tseng1991`` (see there).
 
 Usage::
 
     ros2 launch ilc_ros tseng1991.launch.py [params_file:=...] [bag_path:=...] [namespace:=...]
-
-The system's experiment nodes and a trial_recorder, each with the same parameter file (default:
-the installed config/tseng1991.yaml); see :mod:`ilc_ros.ros.launching`.
 """
 
 from ilc_ros.ros.launching import system_launch_description
 
 
 def generate_launch_description():
-    """Describe the recorder and the system's nodes."""
+    """Describe the recorder and the tseng1991 nodes."""
     return system_launch_description('tseng1991')

@@ -6,31 +6,18 @@ Each line carries the parameter's description as a comment. test/test_registry.p
 every YAML in config/ equals its tables' defaults, so run this after changing a table.
 """
 
-import dataclasses
 import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from ilc_ros.core.params import RECORDER_PARAMS, yaml_text  # noqa: E402
 from ilc_ros.systems import get, names  # noqa: E402
 
 
 def config_text(name):
     """Return the YAML text of one system's config file."""
-    system = get(name)
-    plant = system.node('plant').executable
-    head = (f'{system.title}.\n'
-            f'Generated from the parameter tables (ilc_ros/systems/{name}/params.py) by\n'
-            'scripts/make_config.py; a test checks that the values equal the defaults.\n'
-            f'Use with:  {plant} --ros-args --params-file config/{name}.yaml  (and the other '
-            'nodes)\n'
-            f'           ilc_experiment {name} --params config/{name}.yaml')
-    text = yaml_text(head, [(n.executable, n.table) for n in system.nodes])
-    recorder = tuple(dataclasses.replace(s, default=name) if s.name == 'system' else s
-                     for s in RECORDER_PARAMS)
-    return text + yaml_text('', [('trial_recorder', recorder)]).lstrip('#\n')
+    return get(name).config_text()
 
 
 def main(argv=None):

@@ -188,3 +188,81 @@ def test_launch_file_launches_the_system(name):
     assert [ast.literal_eval(c.args[0]) for c in calls] == [name]
     import ilc_ros.ros.launching as launching    # importable without launch installed
     assert callable(launching.system_launch_description)
+
+
+class _FakeLaunch:
+    """Just enough of launch / launch_ros to evaluate our launch descriptions (not installable).
+
+    Records what the description declares and the nodes its OpaqueFunction builds.
+    """
+
+    def __init__(self, share):
+        import types
+        self.modules = {}
+        self.share = share
+
+        class Described(list):
+            pass
+
+        class Declare:
+            def __init__(self, name, default_value='', description='', choices=None):
+                self.name, self.default, self.choices = name, default_value, choices
+
+        class Opaque:
+            def __init__(self, function):
+                self.function = function
+
+        class Config:
+            def __init__(self, name):
+                self.name = name
+
+            def perform(self, context):
+                return context[self.name]
+
+        class Node:
+            def __init__(self, **kwargs):
+                self.kwargs = kwargs
+
+        def module(name, **attrs):
+            mod = types.ModuleType(name)
+            mod.__dict__.update(attrs)
+            self.modules[name] = mod
+        module('launch', LaunchDescription=Described)
+        module('launch.actions', DeclareLaunchArgument=Declare, OpaqueFunction=Opaque)
+        module('launch.substitutions', LaunchConfiguration=Config)
+        module('launch_ros', actions=None)
+        module('launch_ros.actions', Node=Node)
+        module('ament_index_python.packages',
+               get_package_share_directory=lambda pkg: str(self.share))
+
+
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_generic_launch_starts_each_systems_nodes(name, tmp_path, monkeypatch):
+    """system.launch.py system:=NAME: the recorder and the experiment nodes, one params file.
+
+    Evaluated with a stand-in for launch/launch_ros (not installable here); a system without
+    an installed config gets one generated from its tables.
+    """
+    import runpy
+    import sys
+    fake = _FakeLaunch(tmp_path)
+    for mod, obj in fake.modules.items():
+        monkeypatch.setitem(sys.modules, mod, obj)
+    description = runpy.run_path(str(ROOT / 'launch' / 'system.launch.py'))[
+        'generate_launch_description']()
+    declared = {a.name: a for a in description if hasattr(a, 'name')}
+    assert set(declared) == {'system', 'params_file', 'bag_path', 'namespace'}
+    assert name in declared['system'].choices
+    opaque = [a for a in description if hasattr(a, 'function')]
+    nodes = opaque[0].function({'system': name, 'params_file': '', 'bag_path': '',
+                                'namespace': ''})
+    system = get(name)
+    want = ['trial_recorder'] + [n.executable for n in system.experiment_nodes]
+    assert [n.kwargs['executable'] for n in nodes] == want
+    params = {n.kwargs['parameters'][0] for n in nodes}
+    assert len(params) == 1
+    text = open(params.pop(), encoding='utf-8').read()      # generated: no installed config
+    assert text == system.config_text()
+    wrapper = runpy.run_path(str(ROOT / 'launch' / f'{name}.launch.py'))[
+        'generate_launch_description']()
+    assert 'system' not in {a.name for a in wrapper if hasattr(a, 'name')}

@@ -23,7 +23,7 @@ def system_of_bag(path, allow_truncated=False):
     if not name:
         raise UsageError(f'{path} does not say which system it records (no ilc_ros.system in '
                          f'its metadata); name it with --system ({", ".join(systems.names())})')
-    if name not in systems.REGISTRY:
+    if name not in systems.names():
         raise UsageError(f'{path} records system {name!r}, which this version does not know '
                          f'(known: {", ".join(systems.names())})')
     return name

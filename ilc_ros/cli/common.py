@@ -69,7 +69,7 @@ def split_system(argv):
     """Return ``(system name, remaining argv)``: the first argument if it names a system."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and not argv[0].startswith('-'):
-        if argv[0] not in systems.REGISTRY:
+        if argv[0] not in systems.names():
             raise UsageError(f'unknown system {argv[0]!r}; known: {", ".join(systems.names())}')
         return argv[0], argv[1:]
     return systems.DEFAULT, argv
@@ -93,14 +93,24 @@ def parse_set(items):
     return out
 
 
-def find_params_file(name):
-    """``config/<name>`` in the working directory, else the installed share/ilc_ros copy."""
+def find_params_file(name, system=None):
+    """``config/<name>`` in the working directory, else the installed share/ilc_ros copy.
+
+    With ``system`` (a SystemSpec) and no such file, the file is generated from the system's
+    tables into a fresh temporary folder (a new system needs no config file of its own).
+    """
     local = os.path.join('config', name)
     if os.path.exists(local):
         return local
     share = os.path.join(sys.prefix, 'share', 'ilc_ros', 'config', name)
     if os.path.exists(share):
         return share
+    if system is not None:
+        import tempfile
+        path = os.path.join(tempfile.mkdtemp(prefix=f'ilc_ros-{system.name}-'), name)
+        with open(path, 'w', encoding='utf-8') as f:
+            f.write(system.config_text())
+        return path
     raise UsageError(f'parameter file {name} not found in ./config or {share}')
 
 

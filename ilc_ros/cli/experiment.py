@@ -267,7 +267,7 @@ def _main(argv):
     args = build_parser(system).parse_args(rest)
     from ilc_ros.ros.recorder import default_bag_path
 
-    params_file = args.params or find_params_file(system.config_file)
+    params_file = args.params or find_params_file(system.config_file, system)
     file_params = read_params_file(params_file)
     overrides = overrides_from(system, args, file_params)
     bag = args.bag or default_bag_path(system.name)

@@ -171,7 +171,7 @@ def qos_for(topic, msgtype, system=None, namespace='/'):
     """
     from ilc_ros import systems
     msgtype = normalize_msgtype(msgtype)
-    names = [system] if system in systems.REGISTRY else list(systems.names())
+    names = [system] if system in systems.names() else list(systems.names())
     ns = namespace.rstrip('/')
     for name in names:
         for spec in systems.get(name).topics:

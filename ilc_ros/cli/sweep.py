@@ -532,7 +532,7 @@ def _main(argv):
         raise UsageError(f'--seeds must be >= 1; got {args.seeds}')
     if args.stack is not None and args.stack < 1:
         raise UsageError(f'--stack must be >= 1; got {args.stack}')
-    params_file = args.params or find_params_file(system.config_file)
+    params_file = args.params or find_params_file(system.config_file, system)
     file_params = read_params_file(params_file)
     known = {n.executable for n in system.nodes}
     base = {exe: {k: v for k, v in values.items() if k != 'use_sim_time'}

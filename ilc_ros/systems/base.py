@@ -279,13 +279,17 @@ class SystemSpec:
     def __post_init__(self):
         if not self.protocol:
             return
-        names = {t.name for t in self.topics}
-        clash = sorted(names & {t.name for t in protocol_topics(self)})
+        protocol = protocol_topics(self)
+        # The protocol's own entries (a spec copied with dataclasses.replace) are dropped and
+        # added again; a system's own entry under a protocol name is an error.
+        same = {(t.name, t.msgtype, t.qos, t.publisher) for t in protocol}
+        own = tuple(t for t in self.topics
+                    if (t.name, t.msgtype, t.qos, t.publisher) not in same)
+        clash = sorted({t.name for t in own} & {t.name for t in protocol})
         if clash:
             raise IlcConfigError(f'system {self.name} declares the protocol topics {clash} '
                                  'itself; the spec adds them (declare only its own topics)')
-        own = tuple(self.topics)
-        clock, rest = protocol_topics(self)[0], protocol_topics(self)[1:]
+        clock, rest = protocol[0], protocol[1:]
         object.__setattr__(self, 'topics', (clock,) + own + rest)
 
     def check(self):
@@ -295,18 +299,18 @@ class SystemSpec:
         is read as source for its ``__main__`` guard.
         """
         problems = []
-        for target in self.cores:
-            lack = missing_members(load(target), LearningCore)
+        members = ([('learning core', t, LearningCore) for t in self.cores]
+                   + [('memory', t, Memory) for t in self.memories]
+                   + [('module', self.analysis, AnalysisModule), ('module', self.cli, CliModule)])
+        for what, target, protocol in members:
+            try:
+                obj = load(target)
+            except (ImportError, AttributeError) as exc:
+                problems.append(f'{what} {target} cannot be loaded ({exc})')
+                continue
+            lack = missing_members(obj, protocol)
             if lack:
-                problems.append(f'learning core {target} lacks {", ".join(lack)}')
-        for target in self.memories:
-            lack = missing_members(load(target), Memory)
-            if lack:
-                problems.append(f'memory {target} lacks {", ".join(lack)}')
-        for target, protocol in ((self.analysis, AnalysisModule), (self.cli, CliModule)):
-            lack = missing_members(load(target), protocol)
-            if lack:
-                problems.append(f'module {target} lacks {", ".join(lack)}')
+                problems.append(f'{what} {target} lacks {", ".join(lack)}')
         for node in self.nodes:
             module, _, func = node.entry.partition(':')
             if not _has_main_guard(module):
@@ -330,6 +334,28 @@ class SystemSpec:
     def config_file(self):
         """Name of its parameter file in ``config/``."""
         return f'{self.name}.yaml'
+
+    def config_text(self):
+        """Return the parameter YAML of the tables' defaults (``config/<name>.yaml``).
+
+        Every node's section and the recorder's, each line commented with its description;
+        what ``scripts/make_config.py`` writes and what the tools generate when a system has
+        no file in ``config/``.
+        """
+        import dataclasses
+
+        from ilc_ros.core.params import RECORDER_PARAMS, yaml_text
+        plant = self.node('plant').executable
+        head = (f'{self.title}.\n'
+                f'Generated from the parameter tables of system {self.name} by\n'
+                'scripts/make_config.py; a test checks that the values equal the defaults.\n'
+                f'Use with:  {plant} --ros-args --params-file config/{self.name}.yaml  (and '
+                'the other nodes)\n'
+                f'           ilc_experiment {self.name} --params config/{self.name}.yaml')
+        text = yaml_text(head, [(n.executable, n.table) for n in self.nodes])
+        recorder = tuple(dataclasses.replace(s, default=self.name) if s.name == 'system' else s
+                         for s in RECORDER_PARAMS)
+        return text + yaml_text('', [('trial_recorder', recorder)]).lstrip('#\n')
 
     def node(self, role):
         """Return the :class:`NodeSpec` of ``role``."""
