@@ -214,6 +214,9 @@ class TrialControllerNode(Node):
     def trial_confirmed(self, record, start_ns):
         """Learn, save the memory, publish the iteration's figures."""
         figures = self.learn(record, start_ns)
+        if figures is not None and not isinstance(figures, dict):
+            raise TypeError(f'{type(self).__name__}.learn must return a dict of figures (or '
+                            f'None); got {type(figures).__name__}')
         try:
             self.store.save(self.memory)
         except OSError as exc:
