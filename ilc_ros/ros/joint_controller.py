@@ -61,10 +61,11 @@ class JointControllerNode(TrialControllerNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         start = 1 if self.memory is None else self.memory.iteration
-        self.get_logger().info(
-            f'controller ready: law {self.law_settings.law}, K {self.gains.K.tolist()}, L '
-            f'{self.gains.L.tolist()}, beta {self.gains.beta.tolist()}, shift '
-            f'{self.gains.shift}; next iteration {start}')
+        gains = ('gains sized at the first trial' if self.gains is None else
+                 f'K {self.gains.K.tolist()}, L {self.gains.L.tolist()}, beta '
+                 f'{self.gains.beta.tolist()}, shift {self.gains.shift}')
+        self.get_logger().info(f'controller ready: law {self.law_settings.law}, {gains}; next '
+                               f'iteration {start}')
 
     # ---------------------------------------------------------------- what a system says
     def joint_names(self, values):
@@ -84,8 +85,15 @@ class JointControllerNode(TrialControllerNode):
         return {}
 
     def gains_of(self, values):
-        """Build the gains from parameter values (IlcConfigError names the bad one)."""
+        """Build the gains from parameter values (IlcConfigError names the bad one).
+
+        None: the gains depend on the trajectory (:meth:`gains_for_reference` sizes them).
+        """
         return JointGains.from_params(values, n=len(self.joint_names(values)))
+
+    def gains_for_reference(self, reference):
+        """Return the gains of the first trial's reference (the given ones by default)."""
+        return self.gains
 
     def law_of(self, values):
         """Build the law settings from parameter values (IlcConfigError names the bad one)."""
@@ -151,6 +159,8 @@ class JointControllerNode(TrialControllerNode):
     def make_controller(self, reference, memory):
         """Build the joint-space controller, resuming from the memory."""
         memory.check_compatible(reference, self.names, self.memory_identity())
+        if self.gains is None:
+            self.gains = self.gains_for_reference(reference)
         H = memory.H if memory.n_completed else None
         law = build_law(self.law_settings, reference, self.gains, self.nominal_model())
         return JointLearningController(reference, self.gains, H=H, iteration=memory.iteration,
@@ -210,13 +220,17 @@ class JointControllerNode(TrialControllerNode):
         if law_changed or any(n in ('K', 'L', 'shift') for n in names):
             self.law_settings = self.law_of(self.params.values)
             if self.ctrl is not None:
-                self._pending_law = (self.law_settings, self.gains_of(self.params.values))
+                gains = self.gains_of(self.params.values) or self.gains
+                self._pending_law = (self.law_settings, gains)
                 if not self.ctrl.in_trial:
                     self._swap_law()
         if law_changed and not any(n in GAIN_NAMES for n in names):
             self._check_convergence()
         if any(n in GAIN_NAMES for n in names):
-            self.gains = self.gains_of(self.params.values)
+            gains = self.gains_of(self.params.values)
+            if gains is None and self.ctrl is not None:
+                gains = self.gains_for_reference(self.ctrl.reference)
+            self.gains = gains
             if self.ctrl is not None:
                 self.ctrl.set_gains(self.gains)
                 when = 'at the next trial' if self.ctrl.in_trial else 'now'

@@ -121,3 +121,91 @@ class JointGains:
         """Return the gains as plain values (lists for vectors)."""
         return {'K': self.K.tolist(), 'L': self.L.tolist(), 'beta': self.beta.tolist(),
                 'shift': self.shift}
+
+
+#: Default closed-loop bandwidth (Hz) and damping ratio of sized gains, and the bound on the
+#: fastest sampled mode ``lambda_max(M^-1 L) dt`` they keep (a discrete mode near
+#: ``1 - lambda dt``: stable below 2; 1 leaves a margin for model error).
+SIZED_BANDWIDTH = 2.0
+SIZED_DAMPING = 1.0
+SAMPLED_RATE_LIMIT = 1.0
+
+
+def mass_diagonals(model, q, stride=1):
+    """Return ``M(q_k)`` (with armature) at every ``stride``-th row of ``q`` (list of arrays)."""
+    import pinocchio as pin
+    data = model.createData()
+    out = []
+    for k in range(0, len(q), max(1, int(stride))):
+        M = pin.crba(model, data, np.asarray(q[k], dtype=float))
+        out.append(np.triu(M) + np.triu(M, 1).T)
+    return out
+
+
+def sampled_rate(masses, L, dt):
+    """Return ``max_k lambda_max(M_k^-1 diag(L)) dt``: the fastest mode of the velocity loop."""
+    L = np.asarray(L, dtype=float)
+    return max(float(np.linalg.eigvals(np.linalg.solve(M, np.diag(L))).real.max())
+               for M in masses) * dt
+
+
+def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPING, beta=0.5,
+               shift=1, rate_limit=SAMPLED_RATE_LIMIT, stride=None):
+    """Return PD gains sized from the model along the trajectory, and how they were sized.
+
+    For each joint j, with ``m_j`` the largest diagonal entry of the mass matrix (armature
+    included) along the reference and ``w = 2 pi bandwidth``: ``K_j = m_j w^2`` and
+    ``L_j = 2 damping m_j w`` (a second-order loop of that bandwidth and damping ratio on the
+    joint's largest inertia). Then, while the sampled velocity loop's fastest mode
+    ``lambda_max(M^-1 L) dt`` along the reference exceeds ``rate_limit``, the bandwidth of the
+    joint with the largest ``L_j (M^-1)_jj`` is lowered by 20 % (its K and L recomputed).
+    Deterministic.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The arm (armature set).
+    reference : Reference
+        The trajectory (positions used).
+    bandwidth : float
+        Closed-loop bandwidth (Hz), > 0.
+    damping : float
+        Damping ratio, > 0.
+    beta, shift
+        The learning factor (every joint) and the update shift of the gains.
+    rate_limit : float
+        Bound on ``lambda_max(M^-1 L) dt``.
+    stride : int, optional
+        Evaluate every ``stride``-th sample (default: about 100 points along the trial).
+
+    Returns
+    -------
+    (JointGains, dict)
+        The gains, and the sizing figures: ``bandwidth_hz`` per joint, ``damping``, ``m_max``
+        (kg m^2), ``sampled_rate``.
+    """
+    if not (np.isfinite(bandwidth) and bandwidth > 0 and np.isfinite(damping) and damping > 0):
+        raise IlcConfigError(f'bandwidth and damping ratio must be > 0; got {bandwidth}, '
+                             f'{damping}')
+    n = reference.n_joints
+    stride = stride or max(1, reference.n_samples // 100)
+    masses = mass_diagonals(model, reference.q, stride)
+    m = np.max([np.diag(M) for M in masses], axis=0)
+    inv_diag = np.max([np.diag(np.linalg.inv(M)) for M in masses], axis=0)
+    f = np.full(n, float(bandwidth))
+
+    def gains(freq):
+        w = 2.0 * np.pi * freq
+        return m * w * w, 2.0 * damping * m * w
+    K, L = gains(f)
+    rate = sampled_rate(masses, L, reference.dt)
+    for _ in range(1000):
+        if rate <= rate_limit:
+            break
+        j = int(np.argmax(L * inv_diag))
+        f[j] *= 0.8
+        K, L = gains(f)
+        rate = sampled_rate(masses, L, reference.dt)
+    return (JointGains.create(K, L, np.full(n, float(beta)), shift, n=n),
+            {'bandwidth_hz': f.tolist(), 'damping': float(damping), 'm_max': m.tolist(),
+             'sampled_rate': rate})

@@ -1,0 +1,1 @@
+"""The arm system's core (ROS-free): the robot, trajectory and gains from the settings; batch."""

@@ -1,0 +1,73 @@
+"""The arm experiment run in-process, without ROS: the reference for the ROS run.
+
+The same core objects the nodes use (the robot and trajectory of :mod:`.setup`, a plant of
+:func:`ilc_ros.core.engines.make_plant`, the joint-space controller), in the same order, so a
+lockstep ROS run reproduces these figures to rounding.
+"""
+
+from dataclasses import dataclass
+
+from ilc_ros.core.joint_space import (JointLearningController, law_figures, LawSettings,
+                                      record_metrics, run_trial)
+from ilc_ros.systems.arm.core.setup import gains_for, reference_from, robot_from
+
+
+@dataclass(frozen=True)
+class ArmExperiment:
+    """One learning experiment on a robot (built from the nodes' settings)."""
+
+    arm: object                      # ArmModel
+    reference: object                # Reference
+    engine: str
+    substeps: int
+    gains: object                    # JointGains
+    law: LawSettings
+    n_iterations: int
+    learning: bool = True
+    sizing: dict = None              # how unset gains were sized (None: given)
+
+    @classmethod
+    def from_settings(cls, settings, n_iterations=None):
+        """Build the experiment the nodes run with ``settings`` (``{executable: {param: v}}``)."""
+        plant, ctrl = settings['arm_plant'], settings['arm_controller']
+        arm = robot_from(plant)
+        reference, _ = reference_from(plant, arm)
+        gains, sizing = gains_for(ctrl, arm, reference)
+        law = LawSettings.from_params(ctrl, n=len(arm.joint_names))
+        return cls(arm=arm, reference=reference, engine=plant['engine'],
+                   substeps=plant['substeps'], gains=gains, law=law,
+                   n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
+                   learning=ctrl['learning_enabled'], sizing=sizing)
+
+    def make_plant(self):
+        """Return a fresh plant of the experiment's engine."""
+        from ilc_ros.core.engines import make_plant
+        return make_plant(self.arm, self.engine, self.reference.dt, self.substeps)
+
+
+def run_batch(exp, progress=None):
+    """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts."""
+    law = exp.law.build(exp.reference, exp.gains, exp.arm.model)
+    controller = JointLearningController(exp.reference, exp.gains, law=law)
+    plant = exp.make_plant()
+    results = []
+    for trial in range(1, exp.n_iterations + 1):
+        record = run_trial(plant, controller, learn=exp.learning)
+        metrics = record_metrics(record, exp.arm.effort_limits)
+        metrics['iteration'] = record.iteration
+        if exp.learning:
+            metrics.update(law_figures(law))
+        results.append(metrics)
+        if progress is not None:
+            progress(trial, metrics)
+    return results
+
+
+def run(settings, iterations=None, progress=None):
+    """Run the system in-process with ``settings`` as the nodes would run them."""
+    return run_batch(ArmExperiment.from_settings(settings, iterations), progress=progress)
+
+
+def run_many(settings_list, iterations=None):
+    """Run several settings (one after another); one figure list per settings."""
+    return [run(s, iterations) for s in settings_list]

@@ -1,0 +1,99 @@
+"""The arm system's robot, trajectory and gains from its parameter values (ROS-free).
+
+The plant node, the controller node and the batch run build them the same way from the same
+rows (:mod:`ilc_ros.systems.arm.params`), so a lockstep run over ROS equals the batch run.
+"""
+
+import os
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.joint_space.gains import JointGains, size_gains
+
+
+def robot_from(values):
+    """Return the :class:`~ilc_ros.core.models.robot.ArmModel` the parameter values name.
+
+    ``robot_description`` (URDF text) if given, else ``urdf_path``, else the bundled
+    ``robot``; the joints, locked positions, armature and effort limits as given (unset:
+    the robot's own).
+    """
+    from ilc_ros.core.models.robot import load_arm
+    source = {}
+    if values.get('robot_description'):
+        source['urdf'] = values['robot_description']
+    elif values.get('urdf_path'):
+        source['path'] = values['urdf_path']
+    else:
+        source['robot'] = values.get('robot') or 'puma560'
+    joints = list(values.get('joints') or []) or None
+    return load_arm(**source, joints=joints,
+                    locked_positions=list(values.get('locked_positions') or []) or None,
+                    armature=list(values.get('armature') or []) or None,
+                    effort_limits=list(values.get('effort_limits') or []) or None)
+
+
+def trajectory_source(value):
+    """Return ``(kind, what)``: ``('named', name)``, ``('yaml', path)`` or ``('bag', path)``."""
+    if os.path.isdir(value):
+        return 'bag', value
+    if value.endswith(('.yaml', '.yml')) or os.sep in value or os.path.isfile(value):
+        if not os.path.isfile(value):
+            raise IlcConfigError(f'trajectory file {value} does not exist')
+        return 'yaml', value
+    return 'named', value
+
+
+def reference_from(values, arm):
+    """Return the sampled desired trajectory of the controlled joints, checked against limits.
+
+    ``values``: the plant's (``trajectory``, ``dt``, ``t_f``). Refuses (IlcConfigError naming
+    joint, time and value) a trajectory outside the position, velocity or effort limits.
+    """
+    from ilc_ros.core import trajectories as tr
+    kind, what = trajectory_source(values['trajectory'])
+    names = list(arm.joint_names)
+    if kind == 'bag':
+        waypoints = tr.read_trajectory_bag(what, names)
+    elif kind == 'yaml':
+        waypoints = tr.read_trajectory_yaml(what)
+    else:
+        waypoints = tr.named_trajectory(what, names, arm=arm)
+    reference = tr.sample(waypoints, values['dt'], names)
+    t_f = float(values.get('t_f') or 0.0)
+    if t_f > 0.0:
+        n = int(round(t_f / values['dt']))
+        if n + 1 > reference.n_samples:
+            raise IlcConfigError(f't_f {t_f} s is longer than the trajectory '
+                                 f'({reference.t_f:g} s)')
+        from ilc_ros.core.trajectory import Reference
+        reference = Reference(dt=reference.dt, q=reference.q[:n + 1], dq=reference.dq[:n + 1],
+                              ddq=reference.ddq[:n + 1])
+    tr.check_limits(reference, arm)
+    return reference, waypoints.source
+
+
+def gains_for(values, arm, reference):
+    """Return ``(JointGains, sizing)``: the given gains, or unset ones sized from the model.
+
+    ``sizing`` is None when K and L were given, else the figures of
+    :func:`~ilc_ros.core.joint_space.gains.size_gains`.
+    """
+    n = len(arm.joint_names)
+    beta = list(values.get('beta') or []) or [0.5]
+    if values.get('K') and values.get('L'):
+        return JointGains.create(values['K'], values['L'], beta, values['shift'], n=n), None
+    if values.get('K') or values.get('L'):
+        raise IlcConfigError('give both K and L, or neither (then both are sized from the '
+                             'model)')
+    sized, info = size_gains(arm.model, reference, values['bandwidth'], values['damping_ratio'],
+                             shift=values['shift'])
+    gains = JointGains.create(sized.K, sized.L, np.broadcast_to(beta, (n,)).tolist()
+                              if len(beta) == 1 else beta, values['shift'], n=n)
+    return gains, info
+
+
+def memory_identity(arm):
+    """Return the keys a memory of this robot must match (the model's digest)."""
+    return {'robot': arm.digest}

@@ -1,0 +1,1 @@
+"""The arm system's nodes."""

@@ -1,0 +1,101 @@
+"""Parameter tables of the arm system: any fixed-base serial arm from a URDF.
+
+Both nodes load the same robot from the same rows (:data:`ROBOT_ROWS`): ``robot_description``
+(the URDF text, as robot_state_publisher takes it) if given, else ``urdf_path`` if given, else
+the bundled ``robot``. Lists left unset are filled in by the node: every actuated joint,
+zero locked positions, the robot's own armature and effort limits, gains sized from the model
+along the trajectory, the law's weights from the gains.
+"""
+
+import dataclasses
+
+from ilc_ros.core.joint_space.gains import gain_rows, SIZED_BANDWIDTH, SIZED_DAMPING
+from ilc_ros.core.joint_space.laws import law_rows
+from ilc_ros.core.params import controller_params, ParamSpec, ParamTable, trial_params
+
+ENGINES = ('pinocchio', 'mujoco')
+
+
+def _unset(name, text, kind=float, **checks):
+    return ParamSpec(name, [], text, read_only=True, element_kind=kind, **checks)
+
+
+ROBOT_ROWS = (
+    ParamSpec('robot', 'puma560',
+              'Bundled robot (puma560, puma560_6dof, planar3; with pip install ".[robots]" '
+              'also ur5, panda, kinova, z1, so101, ...), used when urdf_path and '
+              'robot_description are empty.', read_only=True),
+    ParamSpec('urdf_path', '', 'URDF file of the robot (overrides robot).', read_only=True),
+    ParamSpec('robot_description', '',
+              'URDF text of the robot, as robot_state_publisher takes it (overrides urdf_path '
+              'and robot).', read_only=True),
+    _unset('joints', 'Controlled joints, in URDF order. Unset: every actuated joint.', str),
+    _unset('locked_positions',
+           'Positions (rad or m) of the actuated joints that are not controlled, in URDF order '
+           '(they are locked there: the reduced model). Unset: 0, or the middle of the range '
+           'when 0 is outside it.'),
+    _unset('armature', 'Rotor inertia per controlled joint (kg m^2; URDF has none), applied '
+           "by both engines. Unset: the bundled robot's (puma560: Kuc-Nam-Lee's), else 0.",
+           low=0.0),
+    _unset('effort_limits', "Effort limit per controlled joint (N m or N). Unset: the "
+           "URDF's.", positive_elements=True),
+)
+
+
+def _per_joint(values):
+    """Lengths of the per-joint lists once the joints are known (checked by the nodes)."""
+    joints = values.get('joints') or []
+    if not joints:
+        return None
+    n = len(joints)
+    for name in ('armature', 'effort_limits', 'K', 'L', 'beta', 'noilc_q_e', 'noilc_q_de',
+                 'noilc_r', 'pdq_kp', 'pdq_kd'):
+        value = values.get(name) or []
+        allowed = (1, n) if name == 'beta' else (n,)
+        if value and len(value) not in allowed:
+            return (f'{name} must have one value per controlled joint ({n}: '
+                    f'{", ".join(joints)}); got {len(value)}')
+    return None
+
+
+_TRIAL = {s.name: s for s in trial_params(6.0, 0.005, 30, 'joint_states', 'joint_commands')}
+
+PLANT_PARAMS = ParamTable((
+    *ROBOT_ROWS,
+    ParamSpec('trajectory', 'default',
+              'Desired trajectory: a named one (default: a smooth excitation within the '
+              "robot's limits; kuc1991: the Kuc-Nam-Lee cosines, for joints 1-3), a "
+              'trajectory_msgs/JointTrajectory YAML file (as ros2 topic pub takes it), or a bag '
+              "folder whose joint_states are a demonstration.", read_only=True),
+    ParamSpec('engine', 'pinocchio',
+              'Physics: pinocchio (ABA, RK4) or mujoco (the same URDF, its RK4 integrator at '
+              'the same substeps).', choices=ENGINES, read_only=True),
+    dataclasses.replace(_TRIAL['t_f'], default=0.0, low=0.0, open_low=False,
+                        description='Trial duration (s); 0: the trajectory\'s own duration; '
+                        'else a whole number of samples dt, at most the trajectory\'s.'),
+    *(_TRIAL[name] for name in _TRIAL if name != 't_f'),
+    ParamSpec('substeps', 1, 'RK4 steps per sample period.', low=1, high=10000),
+), cross_check=_per_joint)
+
+CONTROLLER_PARAMS = ParamTable((
+    *ROBOT_ROWS,
+    *gain_rows([], [], [], 1, auto=True),
+    ParamSpec('bandwidth', SIZED_BANDWIDTH,
+              'Closed-loop bandwidth (Hz) the unset gains are sized for (K = m w^2, L = 2 z m w '
+              'on each joint\'s largest inertia along the trajectory), lowered per joint where '
+              'the sampled loop needs it.', low=0.0, open_low=True, high=1000.0,
+              read_only=True),
+    ParamSpec('damping_ratio', SIZED_DAMPING, 'Damping ratio z of the sized gains.', low=0.0,
+              open_low=True, high=10.0, read_only=True),
+    ParamSpec('learning_enabled', True, 'Learn after each trial (false: PD feedback only).'),
+    ParamSpec('memory_keep_trials', 0,
+              'Keep per-sample arrays of only the last N trials in the memory (0: all).',
+              low=0, high=1000000),
+    ParamSpec('publish_effort_controller', False,
+              'Also publish std_msgs/Float64MultiArray on effort_controller/commands.'),
+    ParamSpec('check_convergence', True,
+              "Evaluate the law's sufficient convergence conditions on the robot's model at "
+              'start and on gain changes.'),
+    *law_rows(model='the robot'),
+    *controller_params(),
+), cross_check=_per_joint)
