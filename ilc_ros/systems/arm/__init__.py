@@ -14,7 +14,7 @@ _P = 'ilc_ros.systems.arm'
 
 SYSTEM = SystemSpec(
     name='arm',
-    title="Any arm: joint-space ILC on a URDF robot (Pinocchio or MuJoCo)",
+    title='Any arm: joint-space ILC on a URDF robot (Pinocchio or MuJoCo)',
     nodes=(
         NodeSpec('plant', 'arm_plant', f'{_P}.nodes.plant:main', f'{_P}.params:PLANT_PARAMS',
                  description='the robot of a URDF simulated with Pinocchio or MuJoCo (RK4, '
@@ -28,7 +28,7 @@ SYSTEM = SystemSpec(
         TopicSpec('robot_description', 'std_msgs/msg/String', 'latched', 'plant',
                   'the URDF of the robot, as robot_state_publisher publishes it'),
         TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
-                  "the controlled joints (URDF names): position, velocity, effort = the "
+                  'the controlled joints (URDF names): position, velocity, effort = the '
                   'torque applied over the previous sample, after limits; stamp = sim time'),
         TopicSpec('joint_commands', 'sensor_msgs/msg/JointState', 'stream', 'controller',
                   'effort = commanded torque T_e + H, stamped with the sample it answers'),

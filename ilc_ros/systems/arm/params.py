@@ -37,8 +37,8 @@ ROBOT_ROWS = (
     _unset('armature', 'Rotor inertia per controlled joint (kg m^2; URDF has none), applied '
            "by both engines. Unset: the bundled robot's (puma560: Kuc-Nam-Lee's), else 0.",
            low=0.0),
-    _unset('effort_limits', "Effort limit per controlled joint (N m or N). Unset: the "
-           "URDF's.", positive_elements=True),
+    _unset('effort_limits', 'Effort limit per controlled joint (N m or N). Unset: the '
+           'limits of the URDF.', positive_elements=True),
 )
 
 
@@ -66,13 +66,13 @@ PLANT_PARAMS = ParamTable((
               'Desired trajectory: a named one (default: a smooth excitation within the '
               "robot's limits; kuc1991: the Kuc-Nam-Lee cosines, for joints 1-3), a "
               'trajectory_msgs/JointTrajectory YAML file (as ros2 topic pub takes it), or a bag '
-              "folder whose joint_states are a demonstration.", read_only=True),
+              'folder whose joint_states are a demonstration.', read_only=True),
     ParamSpec('engine', 'pinocchio',
               'Physics: pinocchio (ABA, RK4) or mujoco (the same URDF, its RK4 integrator at '
               'the same substeps).', choices=ENGINES, read_only=True),
     dataclasses.replace(_TRIAL['t_f'], default=0.0, low=0.0, open_low=False,
-                        description='Trial duration (s); 0: the trajectory\'s own duration; '
-                        'else a whole number of samples dt, at most the trajectory\'s.'),
+                        description='Trial duration (s); 0: the duration of the trajectory; '
+                        'else a whole number of samples dt, at most that duration.'),
     *(_TRIAL[name] for name in _TRIAL if name != 't_f'),
     ParamSpec('substeps', 1, 'RK4 steps per sample period.', low=1, high=10000),
 ), cross_check=_per_joint)
@@ -82,8 +82,8 @@ CONTROLLER_PARAMS = ParamTable((
     *gain_rows([], [], [], 1, auto=True),
     ParamSpec('bandwidth', SIZED_BANDWIDTH,
               'Closed-loop bandwidth (Hz) the unset gains are sized for (K = m w^2, L = 2 z m w '
-              'on each joint\'s largest inertia along the trajectory), lowered per joint where '
-              'the sampled loop needs it.', low=0.0, open_low=True, high=1000.0,
+              'on the largest inertia of each joint along the trajectory), lowered per joint '
+              'where the sampled loop needs it.', low=0.0, open_low=True, high=1000.0,
               read_only=True),
     ParamSpec('damping_ratio', SIZED_DAMPING, 'Damping ratio z of the sized gains.', low=0.0,
               open_low=True, high=10.0, read_only=True),
