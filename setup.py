@@ -74,6 +74,8 @@ setup(
     name=PACKAGE,
     version='0.2.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    # Robot descriptions read with importlib.resources (ilc_ros/core/models/robot.py).
+    package_data={'ilc_ros.core.models.bundled': ['*.urdf']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

@@ -21,6 +21,10 @@ class IlcConfigError(IlcError, ValueError):
     """A parameter (or a combination of parameters) is invalid."""
 
 
+class RobotModelError(IlcConfigError):
+    """A URDF or a robot-model request is invalid (one line naming the file, link or joint)."""
+
+
 class MemoryFileError(IlcError):
     """A learning-memory file is missing, corrupt, or belongs to another experiment."""
 
