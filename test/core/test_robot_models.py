@@ -607,6 +607,8 @@ def test_panda_fingers_locked_by_mimic():
     assert arm.locked == {'panda_finger_joint1': 0.0, 'panda_finger_joint2': 0.0}
     opened = load_arm(robot='panda', locked_positions={'panda_finger_joint1': 0.04})
     assert opened.locked['panda_finger_joint2'] == 0.04 and opened.digest != arm.digest
+    as_list = load_arm(robot='panda', locked_positions=[0.04])     # finger 2 takes no value
+    assert as_list.digest == opened.digest
     with pytest.raises(RobotModelError, match='panda_finger_joint2.*mimics the controlled'):
         load_arm(path=robot_mod.example_robot_data_dir() / robot_mod.ROBOTS['panda'].extra_file)
 
@@ -674,6 +676,21 @@ def test_armature_and_effort_limits_from_the_caller():
             ({'effort_limits': [1, 2, 3, 'x']}, "effort_limits 'wrist': 'x' is not a number")):
         with pytest.raises(RobotModelError, match=match):
             lab_arm(**kwargs)
+
+
+def test_lists_follow_the_callers_joint_order():
+    """Armature, effort limits (the given joints' order) and locked positions (URDF order)."""
+    arm = lab_arm(joints=['elbow', 'slide'], armature=[0.3, 0.1], effort_limits=[33.0, 111.0],
+                  locked_positions=[0.7, -1.2])
+    assert arm.joint_names == ('slide', 'elbow')
+    np.testing.assert_array_equal(arm.armature, [0.1, 0.3])
+    np.testing.assert_array_equal(arm.effort_limits, [111.0, 33.0])
+    assert arm.locked == {'shoulder': 0.7, 'wrist': -1.2}
+    assert robot_mod.lockable_joints(parse_urdf(LAB_ARM), ('slide', 'elbow')) == [
+        'shoulder', 'wrist']
+    six = load_arm(robot='puma560_6dof', joints=['joint1', 'joint2', 'joint3'],
+                   locked_positions=[0.1, 0.2, 0.3])
+    assert six.locked == {'joint4': 0.1, 'joint5': 0.2, 'joint6': 0.3}
 
 
 def test_digest_is_the_dynamics_not_the_source():
@@ -840,7 +857,9 @@ BAD_REQUESTS = [
     ({'joints': ['j1'], 'locked_positions': {'j1': 0.0}}, "'j1' is both controlled"),
     ({'joints': ['j1'], 'locked_positions': {'j2': np.nan}}, 'is not a finite number'),
     ({'joints': ['j1'], 'locked_positions': {'j2': 3.0}}, "'j2' locked at 3.0, outside"),
-    ({'joints': ['j1'], 'locked_positions': [0.0]}, 'locked_positions must be a mapping'),
+    ({'joints': ['j1'], 'locked_positions': [0.0, 1.0]},
+     r'locked_positions: 2 values for the 1 joints not controlled \(j2, in URDF order\)'),
+    ({'joints': ['j1'], 'locked_positions': 'abc'}, 'locked_positions must be a mapping'),
 ]
 
 
@@ -861,8 +880,8 @@ def test_more_refusals():
     with pytest.raises(RobotModelError, match="locked_positions: joint 'f' is fixed already"):
         load_arm(urdf=text, joints=['j1'], locked_positions={'f': 0.0})
     shifted = text.replace('lower="-1" upper="1"', 'lower="0.5" upper="1"')
-    with pytest.raises(RobotModelError, match="'j2' is locked .* default position 0 is outside"):
-        load_arm(urdf=shifted, joints=['j1'])
+    # Unset, a locked joint sits at 0, or mid-range when 0 is outside its limits.
+    assert load_arm(urdf=shifted, joints=['j1']).locked == {'j2': 0.75}
     assert load_arm(urdf=shifted, joints=['j1'], locked_positions={'j2': 0.7}).locked == {
         'j2': 0.7}
     with pytest.raises(RobotModelError, match='give exactly one of urdf'):

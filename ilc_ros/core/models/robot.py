@@ -2,14 +2,17 @@
 
 :func:`load_arm` takes a URDF (text, a file, or a bundled robot's name), checks it
 (:mod:`ilc_ros.core.models.urdf`: safe XML, one tree, fixed base, finite numbers) and reduces it
-to the joints the user controls:
+to the joints the user controls (per-joint lists, ``armature`` and ``effort_limits``, follow the
+order of ``joints`` as given; the arm's arrays follow ``joint_names``):
 
 - ``joints`` (default: every movable joint that is not a ``<mimic>``) must lie on one serial
   chain: each controlled joint below the previous one. They are kept in chain order, root
   first, which is Pinocchio's joint order (so ``joint_names`` may reorder the given list).
 - Every other movable joint is locked: turned into a fixed joint whose origin is composed with
-  the joint's motion at its locked position (``locked_positions``, by name; a joint not given is
-  locked at 0, refused when 0 is outside its limits). A ``<mimic>`` joint is locked at
+  the joint's motion at its locked position (``locked_positions``: by name, or a list for
+  :func:`lockable_joints` in URDF file order; a joint not given is locked at 0, or at the middle
+  of its range when 0 is outside it; a given position outside the limits is refused). A
+  ``<mimic>`` joint is locked at
   ``multiplier * leader + offset`` when its leader is locked; a controlled mimic joint, or a mimic
   joint whose leader is controlled, is refused (neither engine here couples the two).
 - Continuous joints become revolute joints without position limits (one angle, not Pinocchio's
@@ -43,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from ilc_ros.core.errors import RobotModelError
+from ilc_ros.core.models.bundled import puma
 from ilc_ros.core.models.urdf import (Joint, MOVABLE, origin_from_placement, parse_urdf,
                                       read_urdf_file, write_urdf)
 
@@ -127,15 +131,32 @@ def _controlled(urdf, joints):
                     f'{urdf.source}: joint {name!r} mimics {urdf.joint[name].mimic.joint!r} '
                     '(<mimic>): it cannot be controlled; leave it out of `joints` and it is '
                     'locked with its leader')
-    return _chain_order(urdf, names)
+    chain = _chain_order(urdf, names)
+    return chain, (chain if joints is None else names)
+
+
+def lockable_joints(urdf, controlled):
+    """Name the joints ``locked_positions`` gives as a list: movable, not controlled, no mimic.
+
+    In URDF file order (a mimic joint follows its leader, so it takes no value of its own).
+    """
+    return [j.name for j in urdf.joints
+            if j.kind in MOVABLE and j.name not in controlled and j.mimic is None]
 
 
 def _locked(urdf, controlled, locked_positions):
     """``{joint: position}`` of every movable joint not controlled, refused when inconsistent."""
     given = {} if locked_positions is None else locked_positions
     if not isinstance(given, dict):
-        raise RobotModelError(f'locked_positions must be a mapping joint -> position, got '
-                              f'{given!r}')
+        if isinstance(given, (str, bytes)) or not hasattr(given, '__len__'):
+            raise RobotModelError('locked_positions must be a mapping joint -> position or a '
+                                  f'list of positions, got {given!r}')
+        free = lockable_joints(urdf, controlled)
+        if len(given) != len(free):
+            raise RobotModelError(
+                f'locked_positions: {len(given)} values for the {len(free)} joints not '
+                f'controlled ({", ".join(free) or "none"}, in URDF order)')
+        given = dict(zip(free, given))
     for name, value in given.items():
         if name not in urdf.joint:
             raise RobotModelError(f'{urdf.source}: locked_positions names no joint {name!r}')
@@ -180,13 +201,8 @@ def _locked(urdf, controlled, locked_positions):
         elif name in given:
             value = float(given[name])
         else:
-            value = 0.0
             lower, upper = joint.bounds
-            if not lower <= 0.0 <= upper:
-                raise RobotModelError(
-                    f'{urdf.source}: joint {name!r} is locked (not in `joints`) but its '
-                    f'default position 0 is outside its limits [{lower!r}, {upper!r}]: give '
-                    'it in locked_positions')
+            value = 0.0 if lower <= 0.0 <= upper else 0.5 * (lower + upper)
         lower, upper = joint.bounds
         if not lower <= value <= upper:
             raise RobotModelError(f'{urdf.source}: joint {name!r} locked at {value!r}, outside '
@@ -211,9 +227,11 @@ def _lock(joint, value):
     return Joint(joint.name, 'fixed', joint.parent, joint.child, xyz, rpy)
 
 
-def _per_joint(value, names, default, what, positive=False):
+def _per_joint(value, names, default, what, positive=False, order=None):
     """Return an ``(n,)`` array from None (``default``), a sequence (n,) or a mapping by name.
 
+    ``names``: the controlled joints (chain order, that of the result and ``default``);
+    ``order``: the same joints in the order a sequence lists them (the caller's ``joints``).
     Only the values the caller gives are checked (finite, >= 0, or > 0 when ``positive``).
     """
     out = np.array(default, dtype=float)
@@ -229,10 +247,11 @@ def _per_joint(value, names, default, what, positive=False):
         if isinstance(value, (str, bytes)) or not hasattr(value, '__len__'):
             raise RobotModelError(f'{what} must be {len(names)} numbers or a mapping by joint '
                                   f'name, got {value!r}')
-        if len(value) != len(names):
-            raise RobotModelError(f'{what}: {len(value)} values for {len(names)} joints '
-                                  f'({", ".join(names)})')
-        pairs = list(zip(names, value))
+        order = list(names if order is None else order)
+        if len(value) != len(order):
+            raise RobotModelError(f'{what}: {len(value)} values for {len(order)} joints '
+                                  f'({", ".join(order)})')
+        pairs = list(zip(order, value))
     for name, v in pairs:
         v = _finite(v, f'{what} {name!r}')
         if v < 0.0 or (positive and v == 0.0):
@@ -275,15 +294,17 @@ def _moving_masses(reduced, controlled):
 def reduce_urdf(urdf, joints=None, locked_positions=None, effort_limits=None):
     """Reduce a parsed :class:`~ilc_ros.core.models.urdf.Urdf` (see the module doc).
 
-    Returns ``(reduced, joint_names, locked, continuous)``: the reduced tree (controlled joints
-    revolute or prismatic with the effective effort limits, every other joint fixed, no mimic),
-    the controlled joints in chain order, ``{locked joint: position}`` and, per controlled
-    joint, whether it was continuous.
+    Returns ``(reduced, joint_names, locked, continuous, order)``: the reduced tree
+    (controlled joints revolute or prismatic with the effective effort limits, every other joint
+    fixed, no mimic), the controlled joints in chain order, ``{locked joint: position}``, per
+    controlled joint whether it was continuous, and the joints in the caller's order (that of
+    per-joint lists).
     """
-    names = _controlled(urdf, joints)
+    names, order = _controlled(urdf, joints)
     locked = _locked(urdf, names, locked_positions)
     urdf_effort = [urdf.joint[n].effort or 0.0 for n in names]
-    effort = _per_joint(effort_limits, names, urdf_effort, 'effort_limits', positive=True)
+    effort = _per_joint(effort_limits, names, urdf_effort, 'effort_limits', positive=True,
+                        order=order)
     out = []
     for joint in urdf.joints:
         if joint.name in locked:
@@ -311,7 +332,7 @@ def reduce_urdf(urdf, joints=None, locked_positions=None, effort_limits=None):
     reduced = urdf.with_joints(out)
     _moving_masses(reduced, names)
     continuous = tuple(urdf.joint[n].kind == 'continuous' for n in names)
-    return reduced, tuple(names), locked, continuous
+    return reduced, tuple(names), locked, continuous, order
 
 
 def _check_mass_matrix(model, names, lower, upper):
@@ -350,8 +371,8 @@ def _readonly(array):
 def arm_from_urdf(urdf, joints=None, locked_positions=None, armature=None, effort_limits=None,
                   name=None, source=None, default_armature=None, payload_frame=None):
     """Build the :class:`ArmModel` of a parsed :class:`~ilc_ros.core.models.urdf.Urdf`."""
-    reduced, names, locked, continuous = reduce_urdf(urdf, joints, locked_positions,
-                                                     effort_limits)
+    reduced, names, locked, continuous, order = reduce_urdf(urdf, joints, locked_positions,
+                                                            effort_limits)
     name = name or urdf.name
     reduced = type(reduced)(name, reduced.links, reduced.joints, reduced.source)
     comment = ('written by ilc_ros (core/models/robot.py): the dynamics of '
@@ -372,7 +393,7 @@ def arm_from_urdf(urdf, joints=None, locked_positions=None, armature=None, effor
     damping = np.array([j.damping for j in joints_out])
     friction = np.array([j.friction for j in joints_out])
     arm_default = np.zeros(len(names)) if default_armature is None else default_armature
-    armature_arr = _per_joint(armature, list(names), arm_default, 'armature')
+    armature_arr = _per_joint(armature, list(names), arm_default, 'armature', order=order)
     big = np.finfo(float).max
     model.name = name
     model.armature = armature_arr.copy()
@@ -460,7 +481,7 @@ class BundledRobot:
     extra_file: str = None          # a file under example-robot-data's robots/ directory
     joints: tuple = None
     locked: dict = field(default_factory=dict)
-    armature: tuple = None
+    armature: tuple = None          # per movable joint, URDF order (default: 0)
     payload_frame: str = None
 
 
@@ -468,28 +489,16 @@ def _package_file(name):
     return lambda: resources.files('ilc_ros.core.models.bundled').joinpath(name).read_text()
 
 
-def _puma(kind):
-    def text():
-        from ilc_ros.core.models.bundled import puma
-        return puma.puma560_urdf() if kind == 3 else puma.puma560_6dof_urdf()
-    return text
-
-
-def _puma_armature(kind):
-    from ilc_ros.core.models.bundled import puma
-    return puma.ARMATURE_3 if kind == 3 else puma.ARMATURE_6
-
-
 _UR_JOINTS = ('shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
               'wrist_2_joint', 'wrist_3_joint')
 _SO_JOINTS = ('shoulder_pan', 'shoulder_lift', 'elbow_flex', 'wrist_flex', 'wrist_roll')
 ROBOTS = {r.name: r for r in (
     BundledRobot('puma560', 'PUMA 560 joints 1-3 as Kuc, Nam and Lee (1991) simulate it (Table I, '
-                 'Armstrong-Khatib-Burdick inertias, their rotor inertias)', text=_puma(3),
-                 payload_frame='wrist_centre'),
+                 'Armstrong-Khatib-Burdick inertias, their rotor inertias)',
+                 text=puma.puma560_urdf, armature=puma.ARMATURE_3, payload_frame='wrist_centre'),
     BundledRobot('puma560_6dof', 'PUMA 560, all six joints (Table I with the wrist, '
-                 'Armstrong-Khatib-Burdick inertias and torque limits)', text=_puma(6),
-                 payload_frame='tool'),
+                 'Armstrong-Khatib-Burdick inertias and torque limits)',
+                 text=puma.puma560_6dof_urdf, armature=puma.ARMATURE_6, payload_frame='tool'),
     BundledRobot('planar3', 'a small 3-link arm in a vertical plane (hand-written, for fast '
                  'tests)', text=_package_file('planar3.urdf'), payload_frame='tip'),
     BundledRobot('ur3', 'Universal Robots UR3, 6 joints (example-robot-data)',
@@ -578,22 +587,20 @@ def _load_bundled(name, joints, locked_positions, armature, effort_limits):
     else:
         parsed = parse_urdf(entry.text(), f'bundled:{name}')
         source = f'bundled:{name}'
-    locked = dict(entry.locked)
-    if locked_positions is not None:
-        if not isinstance(locked_positions, dict):
-            raise RobotModelError(f'locked_positions must be a mapping joint -> position, got '
-                                  f'{locked_positions!r}')
-        locked.update(locked_positions)
     chosen = entry.joints if joints is None else joints
-    if joints is not None:                   # a joint now controlled is no longer locked
-        locked = {k: v for k, v in locked.items()
-                  if k not in joints or k in (locked_positions or {})}
+    if locked_positions is not None and not isinstance(locked_positions, dict):
+        locked = locked_positions            # a list: every joint not controlled, in order
+    else:
+        locked = dict(entry.locked)
+        if joints is not None:               # a joint now controlled is no longer locked
+            locked = {k: v for k, v in locked.items()
+                      if isinstance(joints, (str, bytes)) or k not in joints}
+        locked.update(locked_positions or {})
     default_armature = None
-    if name in ('puma560', 'puma560_6dof'):
-        full = _puma_armature(3 if name == 'puma560' else 6)
-        names = _controlled(parsed, chosen)
-        order = [j.name for j in parsed.joints if j.kind in MOVABLE]
-        default_armature = [full[order.index(n)] for n in names]
+    if entry.armature is not None:           # per movable joint, in URDF order
+        movable = [j.name for j in parsed.joints if j.kind in MOVABLE]
+        default_armature = [entry.armature[movable.index(n)]
+                            for n in _controlled(parsed, chosen)[0]]
     return arm_from_urdf(parsed, chosen, locked, armature, effort_limits, name=name,
                          source=source, default_armature=default_armature,
                          payload_frame=entry.payload_frame)
