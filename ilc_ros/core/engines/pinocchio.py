@@ -1,0 +1,177 @@
+"""The Pinocchio engine: :class:`ManipulatorPlant`'s RK4 with joint damping and friction.
+
+The arm is ``M(q) ddq + C(q, dq) dq + g(q) = tau - D dq - f(dq)`` with ``M`` including the
+armature (``model.armature``, rotor inertia on the diagonal), ``D`` the URDF's viscous
+``<dynamics damping>`` and ``f`` its Coulomb ``<dynamics friction>``. Both joint torques are
+evaluated inside every RK4 stage (they depend on the stage's velocity), the command is clipped
+to the effort limits and held over the sample, exactly as :class:`ManipulatorPlant` does; with
+no damping and no friction the plant *is* a :class:`ManipulatorPlant` (the same operations, bit
+for bit).
+
+Friction's discontinuity
+------------------------
+Coulomb friction ``F sign(v)`` is discontinuous at ``v = 0``: an explicit RK4 step across a
+velocity reversal, or at rest under a torque below ``F``, would chatter. This plant uses the
+smooth model ``f(v) = F tanh(v / v_s)``: the Coulomb torque for ``|v| >> v_s``, a steep
+viscous friction ``(F / v_s) v`` near rest (so an arm under a small torque creeps at
+``v ~ v_s tau / F`` instead of sticking). Its slope ``F / v_s`` is a stiffness for the explicit
+integrator: the linearised velocity dynamics ``-M(q)^-1 (D + diag(F) / v_s)`` must keep
+``h lambda`` inside RK4's stability interval (about 2.785 on the negative real axis). By
+default ``v_s`` is sized from the model so that the friction's share of ``h lambda`` is
+``FRICTION_STIFFNESS`` (0.5) at the worst of 65 seeded configurations inside the position
+limits (``_common.velocity_eigenvalue``). ``v_s`` is proportional to the RK4 step
+``h = dt / substeps``: more substeps (or armature) give a sharper friction. A plant whose
+damping plus friction share exceeds ``h lambda = 2.0`` (``_common.RK4_BOUND``) is refused with
+the substeps that would do: light links with URDF damping (the Z1's gripper: lambda ~ 3.5e3
+1/s without armature) cannot be stepped explicitly at 5 ms. The same check guards the MuJoCo
+plant (its RK4 steps the same damping explicitly).
+
+MuJoCo's ``frictionloss`` (what the MuJoCo engine uses for the same URDF number) is a
+different model: a dry friction solved as a soft constraint. The engines agree only with
+friction off.
+"""
+
+import numpy as np
+import pinocchio as pin
+
+from ilc_ros.core.engines._common import (as_torque, check_damping_step, check_dt,
+                                          check_mass, clip, effort_limits, first_violation,
+                                          limit_arrays, payload_point, per_joint, RK4_BOUND,
+                                          velocity_eigenvalue)
+from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
+from ilc_ros.core.models.manipulator import ManipulatorPlant
+
+_aba = pin.aba
+
+FRICTION_STIFFNESS = 0.5    # the friction slope's share of h * lambda by default
+
+
+class PinocchioPlant(ManipulatorPlant):
+    """An :class:`ArmModel` integrated by Pinocchio's ABA and RK4, damping and friction inside.
+
+    Parameters
+    ----------
+    arm : ilc_ros.core.models.robot.ArmModel
+        The arm (``model`` with nq == nv, ``joint_names`` its joints in model order).
+    dt : float
+        Sample period (s) over which each command is held.
+    substeps : int
+        RK4 steps per sample (>= 1); the RK4 step is ``h = dt / substeps``.
+    friction_velocity : float or None
+        ``v_s`` (rad/s, or m/s for a prismatic joint) of the smooth Coulomb friction
+        ``F tanh(v / v_s)``; None sizes it from the model (module docstring). Unused without
+        friction.
+
+    Attributes
+    ----------
+    q, dq : ndarray, shape (n,)
+        State after the last step (rad, rad/s).
+    damping, friction, armature : ndarray, shape (n,)
+        N m s/rad, N m, kg m^2 (N s/m, N, kg for prismatic joints).
+    friction_velocity : float
+        The ``v_s`` in use (inf when there is no friction).
+    """
+
+    engine = 'pinocchio'
+
+    def __init__(self, arm, dt, substeps=1, friction_velocity=None):
+        dt, substeps = check_dt(dt, substeps)
+        self.arm = arm
+        self.joint_names = tuple(arm.joint_names)
+        model = pin.Model(arm.model)        # own copy: a payload edits it
+        names = tuple(model.names)[1:]
+        if model.nq != model.nv or names != self.joint_names:
+            raise IlcConfigError(f'{arm.name}: the Pinocchio model must have exactly the joints '
+                                 f'{list(self.joint_names)} with nq == nv; it has {list(names)}'
+                                 f' (nq {model.nq}, nv {model.nv})')
+        self.damping = per_joint(arm, 'damping')
+        self.friction = per_joint(arm, 'friction')
+        self.armature = per_joint(arm, 'armature')
+        model.armature = self.armature.copy()
+        self._base_model = model
+        super().__init__(pin.Model(model), effort_limits(arm), dt, substeps)
+        self.lower, self.upper, self.velocity_limits = limit_arrays(arm)
+        self.payload = (0.0, None)
+        h = self._h
+        lam_f = velocity_eigenvalue(model, self.friction, self.lower, self.upper)
+        if lam_f == 0.0:
+            self.friction_velocity = float('inf')
+        elif friction_velocity is None:
+            self.friction_velocity = h * lam_f / FRICTION_STIFFNESS
+        else:
+            v_s = float(friction_velocity)
+            if not (np.isfinite(v_s) and v_s > 0.0):
+                raise IlcConfigError(f'{arm.name}: friction_velocity must be finite and > 0 '
+                                     f'rad/s; got {friction_velocity!r}')
+            self.friction_velocity = v_s
+        share = h * lam_f / self.friction_velocity
+        if share > RK4_BOUND:
+            raise IlcConfigError(
+                f'{arm.name}: friction_velocity {self.friction_velocity:.3g} rad/s makes the '
+                f'RK4 step of {h:g} s unstable; use >= {h * lam_f / RK4_BOUND:.3g} rad/s')
+        check_damping_step(arm, self.armature, self.damping, self.lower, self.upper, dt, substeps,
+                           extra=share)
+        self._inv_vs = 1.0 / self.friction_velocity
+        if np.any(self.friction):
+            self._accel = self._accel_friction
+        elif np.any(self.damping):
+            self._accel = self._accel_damped
+        # else: ManipulatorPlant._accel, the bare ABA (bit for bit the old plant)
+
+    def friction_torque(self, dq):
+        """Return the friction torque ``F tanh(dq / v_s)`` (N m) applied at velocity ``dq``."""
+        return self.friction * np.tanh(np.asarray(dq, dtype=float) * self._inv_vs)
+
+    def _accel_damped(self, q, v, tau):
+        return _aba(self.model, self.data, q, v, tau - self.damping * v)
+
+    def _accel_friction(self, q, v, tau):
+        return _aba(self.model, self.data, q, v,
+                    tau - self.damping * v - self.friction * np.tanh(v * self._inv_vs))
+
+    def reset(self, q0, dq0):
+        """Put the arm at ``(q0, dq0)`` (rad, rad/s, shape (n,)) and the trial clock at 0."""
+        try:
+            super().reset(q0, dq0)
+        except (IlcDimensionError, IlcValueError) as exc:
+            raise type(exc)(f'{self.arm.name}: {exc} ({list(self.joint_names)})') from None
+
+    def step(self, tau_cmd):
+        """Hold ``tau_cmd`` (N m, shape (n,)), clipped to the effort limits, over one sample.
+
+        Returns
+        -------
+        applied : ndarray, shape (n,)
+            The torque that acted over the sample (after the effort limits).
+        saturated : ndarray of bool, shape (n,)
+            Joints whose command exceeded its limit.
+
+        Raises
+        ------
+        TorqueCommandError, TorqueShapeError
+            NaN/Inf or a wrong length, naming the joint; the state is not changed.
+        """
+        tau = as_torque(tau_cmd, self.joint_names)
+        applied, saturated = clip(tau, self.torque_limits, self._neg_limits)
+        self._hold(applied)
+        return applied, saturated
+
+    def limit_violation(self):
+        """Return the first joint outside its position or velocity limit now, or None."""
+        return first_violation(self.q, self.dq, self.joint_names, self.lower, self.upper,
+                               self.velocity_limits)
+
+    def set_payload(self, mass, frame=None):
+        """Attach a point mass (kg) at ``frame`` (None: the tip link); 0 removes it.
+
+        The mass is added to the inertia of the joint body carrying the frame (between trials
+        only; the friction scale is kept: a payload only makes the arm heavier).
+        """
+        mass = check_mass(mass)
+        model = pin.Model(self._base_model)
+        jid, point = payload_point(model, frame, self.joint_names)
+        if mass > 0.0:
+            model.inertias[jid] = model.inertias[jid] + pin.Inertia(mass, point,
+                                                                    np.zeros((3, 3)))
+        self.set_model(model)
+        self.payload = (mass, frame)
