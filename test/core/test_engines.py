@@ -24,6 +24,7 @@ import pytest
 from ilc_ros.core.engines import (ENGINES, LimitViolation, make_plant, mujoco_model, Plant,
                                   TorqueCommandError, TorqueShapeError)
 from ilc_ros.core.engines._common import velocity_eigenvalue
+from ilc_ros.core.engines.pinocchio import PinocchioStack
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
 from ilc_ros.core.models.manipulator import ManipulatorPlant
 from ilc_ros.core.models.puma560 import build_model, PUMA560_KUC
@@ -159,6 +160,34 @@ ARM3 = """<?xml version="1.0"?>
 </robot>
 """
 
+SLIDER2 = """<?xml version="1.0"?>
+<robot name="slider2">
+  <link name="base_link"/>
+  <joint name="turn" type="revolute">
+    <parent link="base_link"/><child link="carriage"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="80" velocity="3"/>
+    <dynamics damping="0.4"/>
+  </joint>
+  <link name="carriage">
+    <inertial><origin xyz="0 0 0.1" rpy="0 0 0"/><mass value="2.0"/>
+      <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/>
+    </inertial>
+  </link>
+  <joint name="slide" type="prismatic">
+    <parent link="carriage"/><child link="ram"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-0.3" upper="0.3" effort="100" velocity="1"/>
+    <dynamics damping="5.0"/>
+  </joint>
+  <link name="ram">
+    <inertial><origin xyz="0.1 0 0" rpy="0 0 0"/><mass value="1.5"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
+    </inertial>
+  </link>
+</robot>
+"""
+
 
 def _erd_robots():
     """Find the example-robot-data wheel's robots folder (URDF files only), or None."""
@@ -186,6 +215,8 @@ def make_arm(name, friction_off=True):
         arm = standin_arm(ARM3, armature=[0.02, 0.01, 0.005])
     elif name == 'puma560':
         arm = standin_arm(puma_urdf(), armature=PUMA560_KUC.armature)
+    elif name == 'slider2':
+        arm = standin_arm(SLIDER2, armature=[0.01, 0.2])
     else:
         if ERD is None:
             pytest.skip(ERD_REASON)
@@ -197,7 +228,7 @@ def make_arm(name, friction_off=True):
     return arm
 
 
-ROBOTS = ['arm3', 'puma560', 'ur5', 'panda', 'z1']
+ROBOTS = ['arm3', 'slider2', 'puma560', 'ur5', 'panda', 'z1']
 
 
 @pytest.fixture(params=ROBOTS)
@@ -501,15 +532,15 @@ def energy_drift(arm, engine, substeps, samples=400):
 
 
 @pytest.mark.parametrize('engine', ENGINES)
-@pytest.mark.parametrize('name', ['arm3', 'puma560', 'ur5', 'panda'])
+@pytest.mark.parametrize('name', ['arm3', 'slider2', 'puma560', 'ur5', 'panda'])
 def test_energy_is_conserved(engine, name):
     """No damping, friction or torque: kinetic + potential energy is kept, to RK4's order.
 
     The energy is 1/2 dq' M(q) dq (CRBA, armature included) + Pinocchio's potential energy,
     computed from each plant's state, independent of both integrators; 400 samples at 5 ms
-    from a swinging state. Measured drift / kinetic swing at 4 substeps: 1e-9 (arm3), 4e-13
-    (PUMA), 1e-10 (UR5), 1.8e-8 (Panda); asserted < 1e-7. From 1 to 4 substeps the drift
-    falls by 231-265 (RK4: 4^4 = 256); asserted between 4^3.5 and 4^4.5.
+    from a swinging state. Measured drift / kinetic swing at 4 substeps: 1e-9 (arm3), 3e-13
+    (slider2), 4e-13 (PUMA), 1e-10 (UR5), 1.8e-8 (Panda); asserted < 1e-7. From 1 to 4
+    substeps the drift falls by 231-265 (RK4: 4^4 = 256); asserted between 4^3.5 and 4^4.5.
     """
     arm = make_arm(name)
     drift4, swing = energy_drift(arm, engine, 4)
@@ -613,8 +644,9 @@ def test_limit_violation(engine):
 
 
 @pytest.mark.parametrize('engine', ENGINES)
-def test_diverged_state_is_reported(engine):
+def test_diverged_state_is_reported(engine, tmp_path, monkeypatch):
     """A state that blows up (absurd effort limits) is a 'not finite' violation, no reset."""
+    monkeypatch.chdir(tmp_path)         # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
     arm = replace(make_arm('arm3'), effort_limits=np.full(3, 1e308))
     plant = make_plant(arm, engine, DT)
     plant.reset(np.zeros(3), np.zeros(3))
@@ -623,6 +655,8 @@ def test_diverged_state_is_reported(engine):
     v = plant.limit_violation()
     assert v is not None and v.which == 'not finite'
     assert 'not finite' in str(v)
+    if engine == 'mujoco':
+        assert plant.warnings > 0        # MuJoCo warned; no automatic reset hid the state
 
 
 # ----------------------------------------------------------------------------- payload
@@ -773,3 +807,32 @@ def test_z1_friction_engines_gap_shrinks_with_substeps():
     gaps = [pd_trial(arm, [make_plant(arm, e, DT, s) for e in ENGINES])[0] for s in (4, 8, 16)]
     assert gaps[0] > gaps[1] > gaps[2] > 1e-6, gaps
     assert gaps[0] < 2 * 6.7e-3 and gaps[2] < 2 * 1.5e-3, gaps
+
+
+def test_pinocchio_stack_equals_the_plants_one_by_one():
+    """A stack of plants (friction, damping, a payload on one) = each plant alone."""
+    arm = make_arm('arm3', friction_off=False)
+    singles = [make_plant(arm, 'pinocchio', DT, 2) for _ in range(3)]
+    stacked = [make_plant(arm, 'pinocchio', DT, 2) for _ in range(3)]
+    for group in (singles, stacked):
+        group[1].set_payload(1.0)
+    stack = PinocchioStack(stacked)
+    rng = np.random.default_rng(4)
+    q0 = rng.uniform(-1.0, 1.0, (3, 3))
+    stack.reset(q0, np.zeros((3, 3)))
+    for p, qi in zip(singles, q0):
+        p.reset(qi, np.zeros(3))
+    for _ in range(100):
+        tau = rng.uniform(-30.0, 30.0, (3, 3))
+        applied, _ = stack.step(tau)
+        for i, p in enumerate(singles):
+            np.testing.assert_array_equal(p.step(tau[i])[0], applied[i])
+    stack.sync()
+    for p, s in zip(singles, stacked):
+        # Bit for bit on the machine this was written on; np.tanh may take a SIMD path on
+        # stacked arrays elsewhere, so round-off is what is asserted.
+        np.testing.assert_allclose(s.q, p.q, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(s.dq, p.dq, rtol=0, atol=1e-12)
+    assert np.abs(singles[0].q - singles[1].q).max() > 1e-3     # the payload mattered
+    with pytest.raises(IlcValueError, match='PinocchioPlants'):
+        PinocchioStack([ManipulatorPlant(build_model(0.0), PUMA560_KUC.torque_limits, DT)])

@@ -47,7 +47,7 @@ class Plant(Protocol):
         """Attach a point mass (kg) at ``frame`` (None: the tip link); 0 removes it."""
 
 
-def make_plant(arm, engine='pinocchio', dt=0.005, substeps=1, **options):
+def make_plant(arm, engine='pinocchio', dt=None, substeps=1, **options):
     """Build the plant of ``arm`` on ``engine``.
 
     Parameters
@@ -57,7 +57,7 @@ def make_plant(arm, engine='pinocchio', dt=0.005, substeps=1, **options):
     engine : str
         ``'pinocchio'`` or ``'mujoco'``.
     dt : float
-        Sample period (s).
+        Sample period (s); required.
     substeps : int
         RK4 steps per sample.
     **options

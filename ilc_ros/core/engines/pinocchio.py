@@ -39,7 +39,7 @@ from ilc_ros.core.engines._common import (as_torque, check_damping_step, check_d
                                           limit_arrays, payload_point, per_joint, RK4_BOUND,
                                           velocity_eigenvalue)
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
-from ilc_ros.core.models.manipulator import ManipulatorPlant
+from ilc_ros.core.models.manipulator import ManipulatorPlant, ManipulatorStack
 
 _aba = pin.aba
 
@@ -175,3 +175,40 @@ class PinocchioPlant(ManipulatorPlant):
                                                                     np.zeros((3, 3)))
         self.set_model(model)
         self.payload = (mass, frame)
+
+
+class PinocchioStack(ManipulatorStack):
+    """Several :class:`PinocchioPlant` stepped together (a sweep), damping and friction kept.
+
+    :class:`ManipulatorStack` steps bare ABA (it would drop the damping and friction of a
+    :class:`PinocchioPlant`); this stack adds ``-D v - F tanh(v / v_s)`` per plant inside every
+    RK4 stage, one numpy expression for the whole stack, so a stacked run equals the plants run
+    one by one (to round-off: the same operations on stacked arrays). ``sync()`` copies the
+    state back into each plant, whose ``limit_violation()`` then reports.
+
+    Parameters
+    ----------
+    plants : sequence of PinocchioPlant
+        Plants with one joint count, ``dt`` and ``substeps`` (each with its own arm, payload).
+    """
+
+    def __init__(self, plants):
+        plants = list(plants)
+        for p in plants:
+            if not isinstance(p, PinocchioPlant):
+                raise IlcValueError(f'a PinocchioStack takes PinocchioPlants; got {type(p)}')
+        super().__init__(plants)
+        self.damping = np.array([p.damping for p in plants])
+        self.friction = np.array([p.friction for p in plants])
+        self._inv_vs = np.array([[p._inv_vs] for p in plants])
+        if self.friction.any():
+            self._accel = self._accel_friction
+        elif self.damping.any():
+            self._accel = self._accel_damped
+
+    def _accel_damped(self, q, v, tau):
+        return ManipulatorStack._accel(self, q, v, tau - self.damping * v)
+
+    def _accel_friction(self, q, v, tau):
+        return ManipulatorStack._accel(
+            self, q, v, tau - self.damping * v - self.friction * np.tanh(v * self._inv_vs))
