@@ -3,11 +3,13 @@
     python bench/bench_engines.py [--robot panda] [--substeps 1] [--trials 20]
 
 For each engine (Pinocchio: ManipulatorPlant's RK4 with damping/friction inside; MuJoCo: RK4
-mj_step with the torque in qfrc_applied) one trial steps the plant 1200 times with a recorded
-torque sequence (a PD + gravity feed-forward loop along a cosine, recorded once, so the plant
-alone is timed). As a baseline measured in the same run: the bare cost of the
-``4 * substeps * 1200`` Pinocchio ABA calls RK4 needs on the same model. Prints the median and
-best per trial, the cost per sample and the ratio of each engine to the baseline.
+mj_step with the torque in qfrc_applied), and for scale the old ManipulatorPlant on the same
+model (bare ABA, no damping), one trial steps the plant 1200 times with a recorded torque
+sequence (a PD + gravity feed-forward loop along a cosine, recorded once, so the plant alone is
+timed). As a baseline measured in the same run: the bare cost of the ``4 * substeps * 1200``
+Pinocchio ABA calls RK4 needs on the same model. The jobs are interleaved (each round times
+each once) so a busy machine slows them alike. Prints the median and best per trial, the cost
+per sample and the ratio of each to the baseline.
 
 The robot: the 7-DOF Panda when the example-robot-data extra is installed, else the PUMA 560
 (joints 1-3). The arm is built by ``ilc_ros.core.models.robot.load_arm`` when that module
@@ -71,6 +73,7 @@ def main():
     """Measure and print."""
     import pinocchio as pin
     from ilc_ros.core.engines import ENGINES, make_plant
+    from ilc_ros.core.models.manipulator import ManipulatorPlant
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--robot', default=None, help='default: panda, else puma560')
@@ -92,36 +95,43 @@ def main():
     print(f'{arm.name}: {n} joints, {args.samples} samples at {dt * 1e3:g} ms, '
           f'{args.substeps} RK4 substep(s); damping {np.asarray(arm.damping).max():g}, '
           f'friction {np.asarray(arm.friction).max():g} (max)')
-    results = {}
-    for engine in ENGINES:
-        plant = make_plant(arm, engine, dt, args.substeps)
-        times = []
-        for _ in range(args.trials):
-            plant.reset(q0, np.zeros(n))
-            step = plant.step
-            t0 = time.perf_counter()
-            for tau in cmds:
-                step(tau)
-            times.append(time.perf_counter() - t0)
-        results[engine] = times
+    plants = {engine: make_plant(arm, engine, dt, args.substeps) for engine in ENGINES}
+    # The same arm in the old ManipulatorPlant (bare ABA: no damping, no friction), for scale.
+    plants['ManipulatorPlant'] = ManipulatorPlant(plants['pinocchio'].model,
+                                                  plants['pinocchio'].torque_limits, dt,
+                                                  args.substeps)
     model = pin.Model(arm.model)
     data = model.createData()
     q, v, tau = q0.copy(), np.zeros(n), cmds[0].copy()
     calls = 4 * args.substeps * args.samples
-    floor = []
-    for _ in range(args.trials):
-        t0 = time.perf_counter()
+
+    def baseline():
         for _ in range(calls):
             pin.aba(model, data, q, v, tau)
-        floor.append(time.perf_counter() - t0)
-    base = np.median(floor)
+
+    def trial(plant):
+        plant.reset(q0, np.zeros(n))
+        step = plant.step
+        for cmd in cmds:
+            step(cmd)
+
+    jobs = {'aba': baseline}
+    jobs.update({name: (lambda p=p: trial(p)) for name, p in plants.items()})
+    times = {name: [] for name in jobs}
+    for _ in range(args.trials):        # interleaved: each round times every job once
+        for name, job in jobs.items():
+            t0 = time.perf_counter()
+            job()
+            times[name].append(time.perf_counter() - t0)
+    base = np.median(times['aba'])
     print(f'baseline: {calls} bare pin.aba calls: median {base * 1e3:.2f} ms per trial '
           f'({base / args.samples * 1e6:.1f} us per sample)')
-    for engine, times in results.items():
-        med, best = np.median(times), np.min(times)
-        print(f'{engine:9s}: median {med * 1e3:.2f} ms, best {best * 1e3:.2f} ms per trial '
+    for name in plants:
+        med, best = np.median(times[name]), np.min(times[name])
+        ratio = np.median(np.array(times[name]) / np.array(times['aba']))
+        print(f'{name:16s}: median {med * 1e3:.2f} ms, best {best * 1e3:.2f} ms per trial '
               f'({med / args.samples * 1e6:.1f} us per sample); ratio to the baseline '
-              f'{med / base:.2f}')
+              f'{ratio:.2f} (median of per-round ratios)')
     return 0
 
 

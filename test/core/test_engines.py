@@ -165,7 +165,7 @@ SLIDER2 = """<?xml version="1.0"?>
   <link name="base_link"/>
   <joint name="turn" type="revolute">
     <parent link="base_link"/><child link="carriage"/>
-    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 -1 0"/>
     <limit lower="-2.0" upper="2.0" effort="80" velocity="3"/>
     <dynamics damping="0.4"/>
   </joint>
@@ -683,12 +683,18 @@ def test_payload_equal_between_engines():
 
 
 def test_payload_default_frame_and_refusals():
-    """frame=None is the tip link (the tool here); unknown frames and bad masses are refused."""
+    """frame=None is the last link's origin (frame 'l3'); bad frames and masses are refused."""
     arm = make_arm('arm3')
-    a, b = make_plant(arm, 'mujoco', DT), make_plant(arm, 'mujoco', DT)
-    a.set_payload(1.5)
-    b.set_payload(1.5, 'tool')
-    np.testing.assert_array_equal(a.model.body_inertia, b.model.body_inertia)
+    for engine in ENGINES:
+        a, b, c = (make_plant(arm, engine, DT) for _ in range(3))
+        a.set_payload(1.5)
+        b.set_payload(1.5, 'l3')
+        c.set_payload(1.5, 'tool')
+        pd_trial(arm, [a], samples=50)
+        pd_trial(arm, [b], samples=50)
+        pd_trial(arm, [c], samples=50)
+        np.testing.assert_array_equal(a.q, b.q)
+        assert np.abs(a.q - c.q).max() > 1e-4
     for engine in ENGINES:
         p = make_plant(arm, engine, DT)
         with pytest.raises(IlcValueError, match="payload frame 'nowhere'"):
@@ -778,18 +784,28 @@ def test_engines_with_friction_on_differ_by_a_measured_amount():
     assert 1e-4 < gaps[1] < 2 * 3.1e-3, gaps
 
 
-def test_damping_too_stiff_for_the_step_is_refused():
-    """Z1-like: URDF damping on a light link, no armature, 5 ms: refused naming the substeps."""
-    arm = make_arm('arm3')
+@pytest.mark.parametrize('friction', ['off', 'default v_s', 'given v_s'])
+def test_damping_too_stiff_for_the_step_is_refused(friction):
+    """Z1-like: URDF damping on a light link, no armature, 5 ms: refused naming the substeps.
+
+    The substeps named are the fewest that pass (one fewer is refused), with friction off, on
+    with its default scale (sized with the step) or on with a given scale.
+    """
+    arm = make_arm('arm3', friction_off=friction == 'off')
     light = replace(arm, damping=np.array([0.5, 0.3, 200.0]), armature=np.zeros(3))
     light.model = pin.Model(arm.model)
     light.model.armature = np.zeros(3)
+    options = {'friction_velocity': 0.5} if friction == 'given v_s' else {}
     for engine in ENGINES:
+        opts = options if engine == 'pinocchio' else {}
         with pytest.raises(IlcConfigError, match=r'damping makes an RK4 step .* use substeps '
                                                  r'>= (\d+)') as info:
-            make_plant(light, engine, DT)
+            make_plant(light, engine, DT, **opts)
         need = int(str(info.value).split('substeps >= ')[1].split(',')[0])
-        plant = make_plant(light, engine, DT, need)         # the advice works
+        assert need > 2
+        with pytest.raises(IlcConfigError, match='unstable'):
+            make_plant(light, engine, DT, need - 1, **opts)     # the advice is the fewest
+        plant = make_plant(light, engine, DT, need, **opts)     # and it works
         plant.reset(np.zeros(3), np.array([0.0, 0.0, 3.0]))
         for _ in range(50):
             plant.step(np.zeros(3))

@@ -44,7 +44,7 @@ class Plant(Protocol):
         """Return the first joint outside its position or velocity limit (LimitViolation)."""
 
     def set_payload(self, mass, frame=None):
-        """Attach a point mass (kg) at ``frame`` (None: the tip link); 0 removes it."""
+        """Attach a point mass (kg) at ``frame`` (None: the last link's origin); 0 removes it."""
 
 
 def make_plant(arm, engine='pinocchio', dt=None, substeps=1, **options):

@@ -169,8 +169,8 @@ def payload_point(model, frame, joint_names):
     model : pinocchio.Model
         The arm's model.
     frame : str or None
-        A frame of the model (a URDF link or joint name). None: the tip, the last body frame
-        of the model (the deepest link of the chain, fixed links such as ``tool0`` included).
+        A frame of the model (a URDF link or joint name). None: the origin of the last link
+        (the frame of the last joint).
     joint_names : sequence of str
         The controlled joints (the payload must ride on one of them).
 
@@ -179,18 +179,13 @@ def payload_point(model, frame, joint_names):
     (int, ndarray (3,))
         Pinocchio joint id carrying the payload and the point in that joint's frame (m).
     """
-    import pinocchio as pin
     if frame is None:
-        bodies = [i for i, f in enumerate(model.frames) if f.type == pin.FrameType.BODY]
-        if not bodies:
-            raise IlcValueError(f'{model.name}: no body frame to put a payload on')
-        fid = bodies[-1]
-    else:
-        if not isinstance(frame, str) or not model.existFrame(frame):
-            names = sorted({f.name for f in model.frames} - {'universe'})
-            raise IlcValueError(f'payload frame {frame!r} is not a frame of the model; '
-                                f'frames: {names}')
-        fid = model.getFrameId(frame)
+        return model.njoints - 1, np.zeros(3)
+    if not isinstance(frame, str) or not model.existFrame(frame):
+        names = sorted({f.name for f in model.frames} - {'universe'})
+        raise IlcValueError(f'payload frame {frame!r} is not a frame of the model; '
+                            f'frames: {names}')
+    fid = model.getFrameId(frame)
     f = model.frames[fid]
     jid = int(f.parentJoint)
     if jid == 0:
@@ -233,13 +228,16 @@ def velocity_eigenvalue(model, coeffs, lower, upper, samples=STIFFNESS_SAMPLES, 
     return worst
 
 
-def check_damping_step(arm, armature, damping, lower, upper, dt, substeps, extra=0.0):
+def check_damping_step(arm, armature, damping, lower, upper, dt, substeps, extra=0.0,
+                       extra_scales=False):
     """Refuse a damping (plus ``extra``, a friction slope's share of h * lambda) RK4 can't step.
 
-    ``M(q)`` is ``arm.model``'s with ``armature`` (n,) on the diagonal. Returns ``lambda_D``
-    (1/s, :func:`velocity_eigenvalue` of the damping). Raises
-    IlcConfigError naming the substeps that would do when ``h * lambda_D + extra`` exceeds
-    :data:`RK4_BOUND` (``h = dt / substeps``).
+    ``M(q)`` is ``arm.model``'s with ``armature`` (n,) on the diagonal; ``extra`` is the
+    friction's share of ``h * lambda`` at this step, which either stays the same at any step
+    (``extra_scales=False``: a friction scale sized with the step) or scales with ``h``.
+    Returns ``lambda_D`` (1/s, :func:`velocity_eigenvalue` of the damping). Raises
+    IlcConfigError naming the fewest substeps that would pass when ``h * lambda_D + extra``
+    exceeds :data:`RK4_BOUND` (``h = dt / substeps``).
     """
     import pinocchio as pin
     model = pin.Model(arm.model)
@@ -247,7 +245,10 @@ def check_damping_step(arm, armature, damping, lower, upper, dt, substeps, extra
     lam = velocity_eigenvalue(model, damping, lower, upper)
     h = dt / substeps
     if h * lam + extra > RK4_BOUND:
-        need = int(np.ceil(dt * lam / max(RK4_BOUND - extra - 0.5, 0.5)))
+        if extra_scales:
+            need = int(np.ceil(dt * (lam + extra / h) / RK4_BOUND))
+        else:
+            need = int(np.ceil(dt * lam / (RK4_BOUND - extra)))
         raise IlcConfigError(
             f'{arm.name}: the joint damping makes an RK4 step of {h:g} s unstable (h * lambda '
             f'= {h * lam + extra:.3g} > {RK4_BOUND}: light links with damping); use substeps '

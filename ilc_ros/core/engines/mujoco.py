@@ -256,7 +256,7 @@ class MujocoPlant:
                                self.velocity_limits)
 
     def set_payload(self, mass, frame=None):
-        """Attach a point mass (kg) at ``frame`` (None: the tip link); 0 removes it.
+        """Attach a point mass (kg) at ``frame`` (None: the last link's origin); 0 removes it.
 
         The point is located with the arm's Pinocchio model (the frame's placement in its
         joint's frame, which is the MuJoCo body frame of that joint); the body's mass, centre

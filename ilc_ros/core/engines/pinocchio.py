@@ -110,7 +110,7 @@ class PinocchioPlant(ManipulatorPlant):
                 f'{arm.name}: friction_velocity {self.friction_velocity:.3g} rad/s makes the '
                 f'RK4 step of {h:g} s unstable; use >= {h * lam_f / RK4_BOUND:.3g} rad/s')
         check_damping_step(arm, self.armature, self.damping, self.lower, self.upper, dt, substeps,
-                           extra=share)
+                           extra=share, extra_scales=friction_velocity is not None)
         self._inv_vs = 1.0 / self.friction_velocity
         if np.any(self.friction):
             self._accel = self._accel_friction
@@ -162,7 +162,7 @@ class PinocchioPlant(ManipulatorPlant):
                                self.velocity_limits)
 
     def set_payload(self, mass, frame=None):
-        """Attach a point mass (kg) at ``frame`` (None: the tip link); 0 removes it.
+        """Attach a point mass (kg) at ``frame`` (None: the last link's origin); 0 removes it.
 
         The mass is added to the inertia of the joint body carrying the frame (between trials
         only; the friction scale is kept: a payload only makes the arm heavier).
