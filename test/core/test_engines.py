@@ -21,9 +21,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ilc_ros.core.engines import (ENGINES, LimitViolation, make_plant, mujoco_model, Plant,
-                                  TorqueCommandError, TorqueShapeError)
-from ilc_ros.core.engines._common import velocity_eigenvalue
+from ilc_ros.core.engines import (ENGINES, LimitViolation, make_plant, min_substeps,
+                                  mujoco_model, Plant, TorqueCommandError, TorqueShapeError)
+from ilc_ros.core.engines._common import max_minv_diagonal, velocity_eigenvalue
 from ilc_ros.core.engines.pinocchio import PinocchioStack
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
 from ilc_ros.core.models.manipulator import ManipulatorPlant
@@ -303,6 +303,7 @@ def test_make_plant_returns_each_engine():
         np.testing.assert_array_equal(p.torque_limits, [60.0, 50.0, 25.0])
     with pytest.raises(IlcConfigError, match="unknown engine 'bullet'"):
         make_plant(arm, 'bullet', DT)
+    assert min_substeps(arm, 'pinocchio', DT) == min_substeps(arm, 'mujoco', DT) == 1
     with pytest.raises(IlcConfigError, match='mujoco engine takes no options'):
         make_plant(arm, 'mujoco', DT, friction_velocity=0.1)
     for bad in (0.0, -1.0, float('nan')):
@@ -720,23 +721,37 @@ def test_puma_payload_matches_the_kuc_model():
 
 
 def test_pinocchio_friction_law():
-    """F tanh(v / v_s): the Coulomb torque beyond a few v_s, a viscous slope F / v_s at rest."""
+    """F tanh(v / v_s): the Coulomb torque beyond a few v_s, a viscous slope F / v_s at rest.
+
+    The default v_s is per joint: slopes in proportion to each joint's effective inertia, the
+    friction's h * lambda at 0.5; a given v_s (one or per joint) is kept unless unstable.
+    """
     arm = make_arm('arm3', friction_off=False)
     p = make_plant(arm, 'pinocchio', DT)
     vs = p.friction_velocity
-    assert 0.0 < vs < 1.0
+    assert vs.shape == (3,) and np.all((vs > 0.0) & (vs < 1.0))
     f = np.asarray(arm.friction)
     np.testing.assert_allclose(p.friction_torque(20.0 * vs * np.array([1, -1, 1])),
                                f * [1, -1, 1], rtol=1e-15)
-    np.testing.assert_allclose(p.friction_torque(1e-6 * vs * np.ones(3)), f * 1e-6, rtol=1e-9)
-    # The default v_s puts the friction slope at h * lambda = 0.5; 4 substeps: v_s / 4.
-    lam = velocity_eigenvalue(p.model, f, p.lower, p.upper)
-    assert abs(DT * lam / vs - 0.5) < 1e-12
-    assert make_plant(arm, 'pinocchio', DT, 4).friction_velocity == pytest.approx(vs / 4)
-    with pytest.raises(IlcConfigError, match='friction_velocity .* unstable; use >='):
+    np.testing.assert_allclose(p.friction_torque(1e-6 * vs), f * 1e-6, rtol=1e-9)
+    # h * lambda_max(M^-1 diag(F / v_s)) = 0.5 at the worst sampled configuration.
+    assert abs(DT * velocity_eigenvalue(p.model, f / vs, p.lower, p.upper) - 0.5) < 1e-12
+    slope = f / vs
+    heavy = 1.0 / max_minv_diagonal(p.model, p.lower, p.upper)
+    np.testing.assert_allclose(slope / heavy, slope[0] / heavy[0], rtol=1e-12)
+    assert slope[0] > slope[2]                   # j1 moves more inertia: a sharper friction
+    np.testing.assert_allclose(make_plant(arm, 'pinocchio', DT, 4).friction_velocity, vs / 4,
+                               rtol=1e-12)
+    with pytest.raises(IlcConfigError, match='friction_velocity .* unstable .* use >='):
         make_plant(arm, 'pinocchio', DT, friction_velocity=vs / 10)
-    assert make_plant(arm, 'pinocchio', DT, friction_velocity=2 * vs).friction_velocity == 2 * vs
-    assert no_friction_plant(arm).friction_velocity == float('inf')
+    np.testing.assert_array_equal(
+        make_plant(arm, 'pinocchio', DT, friction_velocity=2 * vs).friction_velocity, 2 * vs)
+    np.testing.assert_array_equal(
+        make_plant(arm, 'pinocchio', DT, friction_velocity=0.7).friction_velocity, 0.7)
+    for bad in (0.0, -1.0, [0.1, 0.2], float('nan')):
+        with pytest.raises(IlcConfigError, match='friction_velocity must be'):
+            make_plant(arm, 'pinocchio', DT, friction_velocity=bad)
+    assert np.all(no_friction_plant(arm).friction_velocity == np.inf)
 
 
 def no_friction_plant(arm):
@@ -771,7 +786,7 @@ def test_friction_and_damping_only_dissipate(engine):
 def test_engines_with_friction_on_differ_by_a_measured_amount():
     """Friction on: tanh Coulomb torque against MuJoCo's frictionloss constraint.
 
-    Not a tolerance of one model but the gap between two: measured here at 3.1e-3 rad over the
+    Not a tolerance of one model but the gap between two: measured here at 2.7e-3 rad over the
     200-sample PD trial of the 3-joint arm at 1 substep, 1.9e-3 at 4 (1.7e-3 at 16: MuJoCo's
     soft constraint has its own smoothing); bounded at twice that, and far above the
     friction-off agreement (1e-15).
@@ -781,7 +796,7 @@ def test_engines_with_friction_on_differ_by_a_measured_amount():
     for substeps in (1, 4):
         gaps[substeps] = pd_trial(arm, [make_plant(arm, e, DT, substeps) for e in ENGINES])[0]
     assert 1e-4 < gaps[4] < 2 * 1.9e-3, gaps
-    assert 1e-4 < gaps[1] < 2 * 3.1e-3, gaps
+    assert 1e-4 < gaps[1] < 2 * 2.7e-3, gaps
 
 
 @pytest.mark.parametrize('friction', ['off', 'default v_s', 'given v_s'])
@@ -803,6 +818,8 @@ def test_damping_too_stiff_for_the_step_is_refused(friction):
             make_plant(light, engine, DT, **opts)
         need = int(str(info.value).split('substeps >= ')[1].split(',')[0])
         assert need > 2
+        if not opts:
+            assert min_substeps(light, engine, DT) == need
         with pytest.raises(IlcConfigError, match='unstable'):
             make_plant(light, engine, DT, need - 1, **opts)     # the advice is the fewest
         plant = make_plant(light, engine, DT, need, **opts)     # and it works
@@ -815,14 +832,14 @@ def test_damping_too_stiff_for_the_step_is_refused(friction):
 def test_z1_friction_engines_gap_shrinks_with_substeps():
     """The Z1 (URDF damping 1-2, friction 1-2, armature 0.02): friction on, the engines' gap.
 
-    Measured over the 200-sample PD trial: 3.2e-2 rad (1 substep), 1.4e-2 (2), 6.7e-3 (4),
-    3.0e-3 (8), 1.5e-3 (16); the tanh scale v_s shrinks with the step, so the gap does too.
+    Measured over the 200-sample PD trial: 4.9e-2 rad (1 substep), 2.4e-2 (2), 1.1e-2 (4),
+    4.9e-3 (8), 1.5e-3 (16); the tanh scale v_s shrinks with the step, so the gap does too.
     """
     arm = make_arm('z1', friction_off=False)
     assert np.asarray(arm.friction).min() >= 1.0
     gaps = [pd_trial(arm, [make_plant(arm, e, DT, s) for e in ENGINES])[0] for s in (4, 8, 16)]
     assert gaps[0] > gaps[1] > gaps[2] > 1e-6, gaps
-    assert gaps[0] < 2 * 6.7e-3 and gaps[2] < 2 * 1.5e-3, gaps
+    assert gaps[0] < 2 * 1.1e-2 and gaps[2] < 2 * 1.5e-3, gaps
 
 
 def test_pinocchio_stack_equals_the_plants_one_by_one():

@@ -20,7 +20,7 @@ from ilc_ros.core.errors import IlcConfigError
 ENGINES = ('pinocchio', 'mujoco')
 
 __all__ = ['ENGINES', 'LimitViolation', 'Plant', 'TorqueCommandError', 'TorqueShapeError',
-           'make_plant', 'mujoco_model']
+           'make_plant', 'min_substeps', 'mujoco_model']
 
 
 @runtime_checkable
@@ -82,3 +82,23 @@ def mujoco_model(arm, dt=None, substeps=1):
     """Build the MuJoCo model of ``arm`` (:func:`ilc_ros.core.engines.mujoco.mujoco_model`)."""
     from ilc_ros.core.engines.mujoco import mujoco_model as build
     return build(arm, dt, substeps)
+
+
+def min_substeps(arm, engine='pinocchio', dt=None):
+    """Return the fewest RK4 substeps per sample ``dt`` that ``make_plant`` accepts for ``arm``.
+
+    Light links with URDF damping make the explicit RK4 step stiff (``h * lambda`` of
+    ``M(q)^-1 D``, plus the friction slope's share in the Pinocchio engine with its default
+    friction scale); a plant node can size its ``substeps`` with this instead of failing.
+    """
+    from ilc_ros.core.engines._common import (check_dt, limit_arrays, min_substeps as need,
+                                              per_joint)
+    from ilc_ros.core.engines.pinocchio import FRICTION_STIFFNESS
+    if engine not in ENGINES:
+        raise IlcConfigError(f'unknown engine {engine!r}; choose one of {list(ENGINES)}')
+    dt, _ = check_dt(dt, 1)
+    lower, upper, _ = limit_arrays(arm)
+    friction = per_joint(arm, 'friction')
+    share = FRICTION_STIFFNESS if engine == 'pinocchio' and friction.any() else 0.0
+    return need(arm, per_joint(arm, 'armature'), per_joint(arm, 'damping'), lower, upper, dt,
+                share)

@@ -200,6 +200,29 @@ RK4_BOUND = 2.0     # largest h * lambda accepted (RK4's real-axis stability lim
 STIFFNESS_SAMPLES = 64  # seeded configurations (plus the neutral one) for lambda_max
 
 
+def _configurations(model, lower, upper, samples, seed):
+    lo = np.where(np.isfinite(lower), lower, -np.pi)
+    hi = np.maximum(np.where(np.isfinite(upper), upper, np.pi), lo)
+    rng = np.random.default_rng(seed)
+    return [np.clip(np.zeros(model.nq), lo, hi)] + [rng.uniform(lo, hi) for _ in range(samples)]
+
+
+def _minverse(pin, model, data, q):
+    minv = pin.computeMinverse(model, data, q)
+    return np.triu(minv) + np.triu(minv, 1).T
+
+
+def max_minv_diagonal(model, lower, upper, samples=STIFFNESS_SAMPLES, seed=0):
+    """Return the largest ``(M(q)^-1)_ii`` per joint over the configurations of the check.
+
+    ``1 / (M^-1)_ii`` is joint i's smallest effective inertia (kg m^2, the other joints free).
+    """
+    import pinocchio as pin
+    data = model.createData()
+    return np.max([np.diag(_minverse(pin, model, data, q))
+                   for q in _configurations(model, lower, upper, samples, seed)], axis=0)
+
+
 def velocity_eigenvalue(model, coeffs, lower, upper, samples=STIFFNESS_SAMPLES, seed=0):
     """Return the largest eigenvalue of ``M(q)^-1 diag(coeffs)`` over seeded configurations.
 
@@ -214,18 +237,33 @@ def velocity_eigenvalue(model, coeffs, lower, upper, samples=STIFFNESS_SAMPLES, 
     if not np.any(root):
         return 0.0
     data = model.createData()
-    lo = np.where(np.isfinite(lower), lower, -np.pi)
-    hi = np.maximum(np.where(np.isfinite(upper), upper, np.pi), lo)
-    rng = np.random.default_rng(seed)
-    configs = [np.clip(np.zeros(model.nq), lo, hi)] + [rng.uniform(lo, hi)
-                                                       for _ in range(samples)]
     worst = 0.0
-    for q in configs:
-        minv = pin.computeMinverse(model, data, q)
-        minv = np.triu(minv) + np.triu(minv, 1).T
-        sym = root[:, None] * minv * root[None, :]
+    for q in _configurations(model, lower, upper, samples, seed):
+        sym = root[:, None] * _minverse(pin, model, data, q) * root[None, :]
         worst = max(worst, float(np.linalg.eigvalsh(sym)[-1]))
     return worst
+
+
+def _damping_eigenvalue(arm, armature, damping, lower, upper):
+    import pinocchio as pin
+    model = pin.Model(arm.model)
+    model.armature = np.asarray(armature, dtype=float).copy()
+    return velocity_eigenvalue(model, damping, lower, upper)
+
+
+def _fewest(dt, lam, extra, extra_scales, h):
+    if extra_scales:
+        return max(1, int(np.ceil(dt * (lam + extra / h) / RK4_BOUND)))
+    return max(1, int(np.ceil(dt * lam / (RK4_BOUND - extra))))
+
+
+def min_substeps(arm, armature, damping, lower, upper, dt, extra=0.0):
+    """Return the fewest substeps of ``dt`` for which :func:`check_damping_step` passes.
+
+    ``extra``: a friction share of ``h * lambda`` that stays the same at any step.
+    """
+    lam = _damping_eigenvalue(arm, armature, damping, lower, upper)
+    return _fewest(dt, lam, extra, False, dt)
 
 
 def check_damping_step(arm, armature, damping, lower, upper, dt, substeps, extra=0.0,
@@ -239,16 +277,10 @@ def check_damping_step(arm, armature, damping, lower, upper, dt, substeps, extra
     IlcConfigError naming the fewest substeps that would pass when ``h * lambda_D + extra``
     exceeds :data:`RK4_BOUND` (``h = dt / substeps``).
     """
-    import pinocchio as pin
-    model = pin.Model(arm.model)
-    model.armature = np.asarray(armature, dtype=float).copy()
-    lam = velocity_eigenvalue(model, damping, lower, upper)
+    lam = _damping_eigenvalue(arm, armature, damping, lower, upper)
     h = dt / substeps
     if h * lam + extra > RK4_BOUND:
-        if extra_scales:
-            need = int(np.ceil(dt * (lam + extra / h) / RK4_BOUND))
-        else:
-            need = int(np.ceil(dt * lam / (RK4_BOUND - extra)))
+        need = _fewest(dt, lam, extra, extra_scales, h)
         raise IlcConfigError(
             f'{arm.name}: the joint damping makes an RK4 step of {h:g} s unstable (h * lambda '
             f'= {h * lam + extra:.3g} > {RK4_BOUND}: light links with damping); use substeps '

@@ -12,19 +12,28 @@ Friction's discontinuity
 ------------------------
 Coulomb friction ``F sign(v)`` is discontinuous at ``v = 0``: an explicit RK4 step across a
 velocity reversal, or at rest under a torque below ``F``, would chatter. This plant uses the
-smooth model ``f(v) = F tanh(v / v_s)``: the Coulomb torque for ``|v| >> v_s``, a steep
-viscous friction ``(F / v_s) v`` near rest (so an arm under a small torque creeps at
+smooth model ``f(v) = F tanh(v / v_s)`` per joint: the Coulomb torque for ``|v| >> v_s``, a
+steep viscous friction ``(F / v_s) v`` near rest (so an arm under a small torque creeps at
 ``v ~ v_s tau / F`` instead of sticking). Its slope ``F / v_s`` is a stiffness for the explicit
-integrator: the linearised velocity dynamics ``-M(q)^-1 (D + diag(F) / v_s)`` must keep
-``h lambda`` inside RK4's stability interval (about 2.785 on the negative real axis). By
-default ``v_s`` is sized from the model so that the friction's share of ``h lambda`` is
-``FRICTION_STIFFNESS`` (0.5) at the worst of 65 seeded configurations inside the position
-limits (``_common.velocity_eigenvalue``). ``v_s`` is proportional to the RK4 step
-``h = dt / substeps``: more substeps (or armature) give a sharper friction. A plant whose
-damping plus friction share exceeds ``h lambda = 2.0`` (``_common.RK4_BOUND``) is refused with
-the substeps that would do: light links with URDF damping (the Z1's gripper: lambda ~ 3.5e3
-1/s without armature) cannot be stepped explicitly at 5 ms. The same check guards the MuJoCo
-plant (its RK4 steps the same damping explicitly).
+integrator: the linearised velocity dynamics ``-M(q)^-1 (D + diag(F / v_s))`` must keep
+``h lambda`` inside RK4's stability interval (about 2.785 on the negative real axis).
+
+By default ``v_s`` is sized per joint from the model: the slopes ``F_i / v_s,i`` are in
+proportion to each joint's smallest effective inertia ``1 / max_q (M(q)^-1)_ii`` (a heavy
+proximal joint gets a sharp friction, a light wrist a blunt one), scaled so that the friction's
+``h lambda_max(M^-1 diag(F / v_s))`` is ``FRICTION_STIFFNESS`` (0.5) at the worst of 65 seeded
+configurations inside the position limits (``_common.velocity_eigenvalue``). ``v_s`` is
+proportional to the RK4 step ``h = dt / substeps``: more substeps (or armature) give a sharper
+friction. For example at 5 ms, the bundled Z1 (no armature, 6 substeps) gets
+``v_s = 0.08 .. 0.33`` rad/s on joints 1-3 and 5.4 rad/s on its light last link (one scale
+for all joints would be 2.6 rad/s). A given ``friction_velocity`` (one or per joint) is kept
+unless the friction's ``h lambda`` would exceed 2.0.
+
+A plant whose damping plus friction share exceeds ``h lambda = 2.0`` (``_common.RK4_BOUND``)
+is refused with the fewest substeps that would do (``min_substeps``): light links with URDF
+damping cannot be stepped explicitly at 5 ms (without armature the bundled Z1 needs 4 substeps
+on MuJoCo, 6 here with friction; the xArm7, damping 10 N m s/rad, 38 and 50). The same check
+guards the MuJoCo plant (its RK4 steps the same damping explicitly).
 
 MuJoCo's ``frictionloss`` (what the MuJoCo engine uses for the same URDF number) is a
 different model: a dry friction solved as a soft constraint. The engines agree only with
@@ -36,8 +45,8 @@ import pinocchio as pin
 
 from ilc_ros.core.engines._common import (as_torque, check_damping_step, check_dt,
                                           check_mass, clip, effort_limits, first_violation,
-                                          limit_arrays, payload_point, per_joint, RK4_BOUND,
-                                          velocity_eigenvalue)
+                                          limit_arrays, max_minv_diagonal, payload_point,
+                                          per_joint, RK4_BOUND, velocity_eigenvalue)
 from ilc_ros.core.errors import IlcConfigError, IlcDimensionError, IlcValueError
 from ilc_ros.core.models.manipulator import ManipulatorPlant, ManipulatorStack
 
@@ -57,10 +66,10 @@ class PinocchioPlant(ManipulatorPlant):
         Sample period (s) over which each command is held.
     substeps : int
         RK4 steps per sample (>= 1); the RK4 step is ``h = dt / substeps``.
-    friction_velocity : float or None
+    friction_velocity : float, array_like (n,) or None
         ``v_s`` (rad/s, or m/s for a prismatic joint) of the smooth Coulomb friction
-        ``F tanh(v / v_s)``; None sizes it from the model (module docstring). Unused without
-        friction.
+        ``F tanh(v / v_s)``, one for all joints or one per joint; None sizes it per joint from
+        the model (module docstring).
 
     Attributes
     ----------
@@ -68,8 +77,8 @@ class PinocchioPlant(ManipulatorPlant):
         State after the last step (rad, rad/s).
     damping, friction, armature : ndarray, shape (n,)
         N m s/rad, N m, kg m^2 (N s/m, N, kg for prismatic joints).
-    friction_velocity : float
-        The ``v_s`` in use (inf when there is no friction).
+    friction_velocity : ndarray, shape (n,)
+        The ``v_s`` in use per joint (inf where there is no friction).
     """
 
     engine = 'pinocchio'
@@ -93,30 +102,46 @@ class PinocchioPlant(ManipulatorPlant):
         self.lower, self.upper, self.velocity_limits = limit_arrays(arm)
         self.payload = (0.0, None)
         h = self._h
-        lam_f = velocity_eigenvalue(model, self.friction, self.lower, self.upper)
-        if lam_f == 0.0:
-            self.friction_velocity = float('inf')
-        elif friction_velocity is None:
-            self.friction_velocity = h * lam_f / FRICTION_STIFFNESS
-        else:
-            v_s = float(friction_velocity)
-            if not (np.isfinite(v_s) and v_s > 0.0):
-                raise IlcConfigError(f'{arm.name}: friction_velocity must be finite and > 0 '
-                                     f'rad/s; got {friction_velocity!r}')
-            self.friction_velocity = v_s
-        share = h * lam_f / self.friction_velocity
+        self.friction_velocity = self._friction_scale(model, h, friction_velocity)
+        self._inv_vs = 1.0 / self.friction_velocity       # 0 where there is no friction
+        share = h * velocity_eigenvalue(model, self.friction * self._inv_vs, self.lower,
+                                        self.upper)
         if share > RK4_BOUND:
             raise IlcConfigError(
-                f'{arm.name}: friction_velocity {self.friction_velocity:.3g} rad/s makes the '
-                f'RK4 step of {h:g} s unstable; use >= {h * lam_f / RK4_BOUND:.3g} rad/s')
+                f'{arm.name}: friction_velocity {friction_velocity!r} rad/s makes the RK4 step '
+                f'of {h:g} s unstable (h * lambda = {share:.3g} > {RK4_BOUND}); use >= '
+                f'{share / RK4_BOUND:.3g} times it')
         check_damping_step(arm, self.armature, self.damping, self.lower, self.upper, dt, substeps,
                            extra=share, extra_scales=friction_velocity is not None)
-        self._inv_vs = 1.0 / self.friction_velocity
         if np.any(self.friction):
             self._accel = self._accel_friction
         elif np.any(self.damping):
             self._accel = self._accel_damped
         # else: ManipulatorPlant._accel, the bare ABA (bit for bit the old plant)
+
+    def _friction_scale(self, model, h, given):
+        """Per-joint ``v_s`` (n,): given (scalar or (n,)), or sized from the model."""
+        n = model.nv
+        has = self.friction > 0.0
+        if given is not None:
+            v_s = np.broadcast_to(np.asarray(given, dtype=float), (n,)).copy() \
+                if np.ndim(given) <= 1 and np.size(given) in (1, n) else None
+            if v_s is None or not np.all(np.isfinite(v_s) & (v_s > 0.0)):
+                raise IlcConfigError(f'{self.arm.name}: friction_velocity must be one or {n} '
+                                     f'finite values > 0 (rad/s); got {given!r}')
+            return np.where(has, v_s, np.inf)
+        if not has.any():
+            return np.full(n, np.inf)
+        # Each joint's slope F_i / v_s,i in proportion to its effective inertia 1 / (M^-1)_ii
+        # (the largest (M^-1)_ii over the sampled configurations), scaled so that the worst
+        # h * lambda_max(M^-1 diag(F / v_s)) is FRICTION_STIFFNESS: a heavy joint gets a
+        # sharper friction than a light one, every one within the same stability margin.
+        minv_ii = max_minv_diagonal(model, self.lower, self.upper)
+        slope = np.where(has, 1.0 / minv_ii, 0.0)
+        lam = velocity_eigenvalue(model, slope, self.lower, self.upper)
+        slope *= FRICTION_STIFFNESS / (h * lam)
+        with np.errstate(divide='ignore'):
+            return np.where(has, self.friction / slope, np.inf)
 
     def friction_torque(self, dq):
         """Return the friction torque ``F tanh(dq / v_s)`` (N m) applied at velocity ``dq``."""
@@ -200,7 +225,7 @@ class PinocchioStack(ManipulatorStack):
         super().__init__(plants)
         self.damping = np.array([p.damping for p in plants])
         self.friction = np.array([p.friction for p in plants])
-        self._inv_vs = np.array([[p._inv_vs] for p in plants])
+        self._inv_vs = np.array([p._inv_vs for p in plants])
         if self.friction.any():
             self._accel = self._accel_friction
         elif self.damping.any():
