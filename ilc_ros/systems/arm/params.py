@@ -74,7 +74,10 @@ PLANT_PARAMS = ParamTable((
                         description='Trial duration (s); 0: the duration of the trajectory; '
                         'else a whole number of samples dt, at most that duration.'),
     *(_TRIAL[name] for name in _TRIAL if name != 't_f'),
-    ParamSpec('substeps', 1, 'RK4 steps per sample period.', low=1, high=10000),
+    ParamSpec('substeps', 0,
+              'RK4 steps per sample period; 0: the fewest that keep both engines stable on '
+              'this robot at this dt (light links with URDF damping need several).',
+              low=0, high=10000),
 ), cross_check=_per_joint)
 
 CONTROLLER_PARAMS = ParamTable((

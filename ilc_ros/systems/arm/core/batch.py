@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from ilc_ros.core.joint_space import (JointLearningController, law_figures, LawSettings,
                                       record_metrics, run_trial)
-from ilc_ros.systems.arm.core.setup import gains_for, reference_from, robot_from
+from ilc_ros.systems.arm.core.setup import gains_for, reference_from, robot_from, substeps_for
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class ArmExperiment:
         gains, sizing = gains_for(ctrl, arm, reference)
         law = LawSettings.from_params(ctrl, n=len(arm.joint_names))
         return cls(arm=arm, reference=reference, engine=plant['engine'],
-                   substeps=plant['substeps'], gains=gains, law=law,
+                   substeps=substeps_for(plant, arm), gains=gains, law=law,
                    n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
                    learning=ctrl['learning_enabled'], sizing=sizing)
 

@@ -94,6 +94,14 @@ def gains_for(values, arm, reference):
     return gains, info
 
 
+def substeps_for(values, arm):
+    """Return the RK4 substeps: the given number, or (0) the fewest both engines need."""
+    from ilc_ros.core.engines import min_substeps
+    if values.get('substeps'):
+        return int(values['substeps'])
+    return max(min_substeps(arm, engine, values['dt']) for engine in ('pinocchio', 'mujoco'))
+
+
 def memory_identity(arm):
     """Return the keys a memory of this robot must match (the model's digest)."""
     return {'robot': arm.digest}

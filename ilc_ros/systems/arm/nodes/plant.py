@@ -30,7 +30,7 @@ from ilc_ros.ros import qos
 from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.arm import SYSTEM
-from ilc_ros.systems.arm.core.setup import reference_from, robot_from
+from ilc_ros.systems.arm.core.setup import reference_from, robot_from, substeps_for
 
 
 class ArmPlantNode(TrialPlantNode):
@@ -56,7 +56,8 @@ class ArmPlantNode(TrialPlantNode):
         """Build the reference (checked against the limits) and the plant."""
         from ilc_ros.core.engines import make_plant
         self.reference, self.trajectory_source = reference_from(p, self.arm)
-        self.plant = make_plant(self.arm, p['engine'], p['dt'], p['substeps'])
+        self.substeps = substeps_for(p, self.arm)
+        self.plant = make_plant(self.arm, p['engine'], p['dt'], self.substeps)
         self._applied = np.zeros(len(self.names))
         self.ref_msg = None
 
