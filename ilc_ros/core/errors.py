@@ -27,3 +27,28 @@ class MemoryFileError(IlcError):
 
 class BagError(IlcError):
     """A bag is missing, truncated, or not a ROS 2 MCAP bag."""
+
+
+class TrajectoryError(IlcConfigError):
+    """A desired trajectory (a file, a bag, a name or its sampling) is unusable."""
+
+
+class TrajectoryLimitError(TrajectoryError):
+    """A sampled trajectory leaves a joint's position, velocity or effort limit.
+
+    Attributes
+    ----------
+    joint : str
+        The joint's name.
+    kind : str
+        ``'position'``, ``'velocity'`` or ``'effort'``.
+    time : float
+        The first sample time (s) at which the limit is exceeded.
+    value, limit : float
+        The value there and the limit it exceeds (SI units of the joint).
+    """
+
+    def __init__(self, message, joint=None, kind=None, time=None, value=None, limit=None):
+        super().__init__(message)
+        self.joint, self.kind, self.time = joint, kind, time
+        self.value, self.limit = value, limit

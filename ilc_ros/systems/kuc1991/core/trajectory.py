@@ -1,31 +1,16 @@
-"""The desired trajectory of Kuc, Nam and Lee (1991), section IV, sampled on a uniform grid."""
+"""The desired trajectory of Kuc, Nam and Lee (1991), section IV, sampled on a uniform grid.
+
+:func:`kuc_trajectory` lives in :mod:`ilc_ros.core.trajectories` (the ``arm`` system's named
+trajectory ``kuc1991`` is the same function); it is imported here under its old name.
+"""
 
 import numpy as np
 
 from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.trajectories import kuc_trajectory
 from ilc_ros.core.trajectory import Reference
 
-
-def kuc_trajectory(t):
-    """Desired joint trajectory of Kuc, Nam and Lee, section IV.
-
-    Parameters
-    ----------
-    t : array_like, shape (n,)
-        Time since the trial start (s), 0 <= t <= 6 in the paper.
-
-    Returns
-    -------
-    q, dq, ddq : ndarray, shape (n, 3)
-        Position (rad), velocity (rad/s), acceleration (rad/s^2).
-    """
-    t = np.asarray(t, dtype=float).reshape(-1)
-    w = 4.0 * np.pi / 3.0
-    amp = np.array([np.pi / 3, -np.pi / 3, np.pi / 2])
-    offset = np.array([0.0, -np.pi / 4, 0.0])
-    c = np.cos(w * t)[:, None]
-    s = np.sin(w * t)[:, None]
-    return amp * c + offset, -w * amp * s, -w * w * amp * c
+__all__ = ['TRAJECTORIES', 'kuc_trajectory', 'sample_reference']
 
 
 TRAJECTORIES = {'kuc1991': kuc_trajectory}
