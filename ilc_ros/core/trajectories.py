@@ -414,6 +414,9 @@ def _parse_message(doc, where, source):
     if effort:
         notes.append(f'{effort} point(s) give effort: ignored (the controller computes the '
                      'torques)')
+    if any(r is not None and any(r) for r in (vel[0], acc[0])):
+        notes.append('the first point gives a nonzero velocity or acceleration: the plant '
+                     'starts each trial at rest, so the first samples cannot be tracked')
     return Waypoints(joint_names=tuple(names), times=np.array(times, dtype=np.int64) / NS,
                      positions=np.array(pos), velocities=_per_point(vel, n),
                      accelerations=_per_point(acc, n), source=source, notes=tuple(notes))
@@ -450,6 +453,11 @@ def _bag_topic(reader, topic, where):
     return name
 
 
+def _stamp(ns):
+    """Exact text of a stamp in integer nanoseconds: ``1700000000.050000000``."""
+    return f'{"-" if ns < 0 else ""}{abs(ns) // NS}.{abs(ns) % NS:09d}'
+
+
 def _bag_samples(reader, name, joint_names, where):
     """Return ``(names, stamps_ns, positions, velocities or None, notes)`` of a topic."""
     from ilc_ros.bag.trials import finite, stamp_ns
@@ -474,7 +482,7 @@ def _bag_samples(reader, name, joint_names, where):
             if use_log_time is None:
                 use_log_time = stamp_ns(msg.header.stamp) == 0
             t_ns = int(log_ns) if use_log_time else stamp_ns(msg.header.stamp)
-            at = f'{where}: {name} message {index} (t = {t_ns / NS:.9f} s)'
+            at = f'{where}: {name} message {index} (stamp {_stamp(t_ns)} s)'
             missing = [n for n in names if n not in msg_names]
             if missing or _duplicates(msg_names):
                 raise TrajectoryError(f'{at} lacks joint(s) {missing}' if missing else
@@ -487,8 +495,8 @@ def _bag_samples(reader, name, joint_names, where):
             if not finite(position[i] for i in idx):
                 raise TrajectoryError(f'{at} has a NaN or Inf position')
             if stamps and t_ns < stamps[-1]:
-                raise TrajectoryError(f'{at} goes back in time from '
-                                      f'{stamps[-1] / NS:.9f} s: stamps must increase')
+                raise TrajectoryError(f'{at} goes back in time from {_stamp(stamps[-1])} s: '
+                                      'stamps must increase')
             if stamps and t_ns == stamps[-1]:
                 duplicates += 1
                 continue
@@ -552,16 +560,19 @@ def read_trajectory_bag(bag_path, joint_names=None, topic='joint_states', spacin
     refused. The named joints are picked out of each message in any order; messages naming
     none of them (another publisher on the topic) are skipped, one naming only some is refused.
 
-    Smoothing: a quintic through every sample of a 100 Hz demonstration rings (1e-4 rad of
-    encoder noise gives ~16 rad/s^2 of spurious acceleration on a 1.3 rad/s^2 motion), so the
-    positions are low-passed (4th-order Butterworth, zero phase, ``cutoff`` Hz, on a uniform
-    resample at the median sample period) and taken at waypoints every ``spacing`` s, which
-    :func:`sample` joins by the minimum-jerk quintic at rest at both ends. The demonstration
-    is cut to a whole number of ``spacing`` (its last partial interval dropped). Measured on
-    a synthetic 10 s demonstration (content up to 2 Hz, 1e-3 rad noise, 2 ms stamp jitter)
-    this keeps position errors at the noise level and accelerations within ~1 rad/s^2 where
-    the raw quintic is off by 150 rad/s^2. The bag's velocities, even smoothed, made it worse
-    in that measurement, so they are used only with ``use_velocities``.
+    Smoothing: a quintic through every sample of a 100 Hz demonstration rings, so the positions
+    are low-passed (4th-order Butterworth, zero phase, ``cutoff`` Hz, on a uniform resample at
+    the median sample period) and taken at waypoints every ``spacing`` s, which :func:`sample`
+    joins by the minimum-jerk quintic at rest at both ends. The demonstration is cut to a whole
+    number of ``spacing`` (its last partial interval dropped). Measured on synthetic 10 s
+    demonstrations written to bags (content 0.2-2 Hz, peak accelerations 0.8-79 rad/s^2), the
+    largest acceleration error at 5 ms: with 1e-4 rad of noise 0.08-0.4 rad/s^2 against
+    16 rad/s^2 for the quintic through every sample; with 1e-3 rad and 2 ms stamp jitter
+    0.8 rad/s^2 against 200; positions within about twice the noise. A slow, noisy
+    demonstration does better with ``cutoff=2, spacing=0.2`` (0.2 rad/s^2), which however
+    damps 1-2 Hz content (2e-3 rad at 1 Hz, 0.25 rad at 2 Hz on a 0.5 rad motion). Using the
+    bag's velocities, even filtered the same way, made the result worse in that measurement,
+    so they are honoured only with ``use_velocities``.
 
     Parameters
     ----------
@@ -703,6 +714,37 @@ def _knot_derivatives(times, positions, velocities, accelerations):
     return x[:, 1], x[:, 2]
 
 
+def quintic_hermite(times, positions, velocities, accelerations):
+    """Return the piecewise quintic with these values at the knots (a ``scipy`` ``PPoly``).
+
+    What ``BPoly.from_derivatives`` builds from ``[q, dq, ddq]`` at every knot (the tests hold
+    the two equal), vectorised: from_derivatives loops in Python over the intervals (6 s for
+    30 000 points; this takes milliseconds).
+
+    Parameters
+    ----------
+    times : ndarray, shape (m,)
+        Knots (s), strictly increasing.
+    positions, velocities, accelerations : ndarray, shape (m, n)
+        Values at the knots.
+
+    Returns
+    -------
+    scipy.interpolate.PPoly
+        Vector valued (n), C2 at the knots, extrapolating the end pieces.
+    """
+    from scipy.interpolate import PPoly
+
+    hermite, _ = _unit_jerk_gram()
+    h = np.diff(times)[:, None]
+    # End values scaled to the unit interval, (6, m - 1, n); monomial coefficients back in s.
+    ends = np.stack([positions[:-1], velocities[:-1] * h, accelerations[:-1] * h * h,
+                     positions[1:], velocities[1:] * h, accelerations[1:] * h * h])
+    unit = np.einsum('ij,jkn->ikn', hermite, ends)
+    coeffs = unit / h[None] ** np.arange(6)[:, None, None]
+    return PPoly(coeffs[::-1], times)
+
+
 def interpolate(waypoints):
     """Return the continuous trajectory of ``waypoints``: ``f(t) -> (q, dq, ddq)``.
 
@@ -725,8 +767,6 @@ def interpolate(waypoints):
     """
     if waypoints.analytic is not None:
         return waypoints.analytic
-    from scipy.interpolate import BPoly
-
     t = waypoints.times
     vel, acc = _knot_derivatives(t, waypoints.positions, waypoints.velocities,
                                  waypoints.accelerations)
@@ -736,7 +776,7 @@ def interpolate(waypoints):
             f'{_label(waypoints.source)}: the first point is at t = {t0:.9g} s and the '
             'trajectory holds its position from t = 0; its velocities and accelerations must '
             'then be zero (or start the trajectory at t = 0)')
-    poly = BPoly.from_derivatives(t, np.stack([waypoints.positions, vel, acc], axis=1))
+    poly = quintic_hermite(t, waypoints.positions, vel, acc)
     d1, d2 = poly.derivative(1), poly.derivative(2)
     p0, t_end = waypoints.positions[0], t[-1]
 

@@ -318,6 +318,21 @@ def test_given_velocities_and_accelerations_are_honoured_and_the_spline_is_c2():
         assert jumps[0] < 1e-6 and jumps[1] < 1e-5 and jumps[2] < 1e-4   # C2: O(eps) only
 
 
+def test_quintic_hermite_is_scipys_from_derivatives():
+    """The vectorised pieces equal BPoly.from_derivatives on [q, dq, ddq] at every knot."""
+    from scipy.interpolate import BPoly
+    rng = np.random.default_rng(6)
+    times = np.concatenate([[0.0], np.cumsum(rng.uniform(0.01, 2.0, 40))])
+    p, v, a = rng.normal(size=(3, 41, 2))
+    ours = tr.quintic_hermite(times, p, v, a)
+    ref = BPoly.from_derivatives(times, np.stack([p, v, a], axis=1))
+    t = np.linspace(0.0, times[-1], 4001)
+    for k in range(3):
+        scale = np.abs(ref.derivative(k)(t)).max()
+        np.testing.assert_allclose(ours.derivative(k)(t), ref.derivative(k)(t),
+                                   atol=1e-12 * scale)
+
+
 def test_velocities_on_some_points_only():
     """Per point, as the message allows: given ones met, the others chosen; still C2."""
     w = read_trajectory_yaml(PUB_YAML)        # velocities on point 1 only
@@ -355,6 +370,7 @@ def test_first_point_after_zero_holds_its_position():
     s = (ref.times[50:] - 0.5) / 1.5
     np.testing.assert_allclose(ref.q[50:, 0], 0.3 + 10 * s**3 - 15 * s**4 + 6 * s**5, atol=1e-12)
     moving = _edit('[0.3]', '[0.3]\n  velocities: [1.0]', text)
+    assert any('nonzero velocity' in n for n in read_trajectory_yaml(moving).notes)
     with raises('first point is at t = 0.5 s .* velocities and accelerations must then be zero'):
         sample(read_trajectory_yaml(moving), 0.01)
 
