@@ -1110,7 +1110,7 @@ def _limits_array(value, n, name, default):
 
 
 def named_trajectory(name, joint_names=None, lower=None, upper=None, velocity_limits=None,
-                     duration=None, description_dt=0.05):
+                     duration=None, description_dt=0.05, home=None):
     """Return a bundled trajectory as analytic :class:`Waypoints` (sampled exactly).
 
     ``'kuc1991'``
@@ -1141,6 +1141,9 @@ def named_trajectory(name, joint_names=None, lower=None, upper=None, velocity_li
         Trial length (s).
     description_dt : float
         Spacing (s) of the dense waypoints that describe the analytic trajectory.
+    home : array_like, shape (n,), optional
+        The pose ``'default'`` moves about (a bundled robot's comfortable pose), instead of
+        the middle of the ranges; the amplitude keeps within 90 % of the room to each limit.
 
     Returns
     -------
@@ -1172,9 +1175,16 @@ def named_trajectory(name, joint_names=None, lower=None, upper=None, velocity_li
         bounded = np.isfinite(lo) & np.isfinite(hi)
         unb = DEFAULT_UNBOUNDED_AMPLITUDE
         with np.errstate(invalid='ignore'):
-            # Both limits: the middle; one or none: 0, kept 2 A away from a single limit.
-            home = np.where(bounded, 0.5 * (lo + hi), np.clip(0.0, lo + 2 * unb, hi - 2 * unb))
             amp = np.where(bounded, DEFAULT_RANGE_FRACTION * 0.5 * (hi - lo), unb)
+            if home is None:
+                # Both limits: the middle; one or none: 0, kept 2 A away from a single limit.
+                home = np.where(bounded, 0.5 * (lo + hi),
+                                np.clip(0.0, lo + 2 * unb, hi - 2 * unb))
+            else:
+                # A given pose (a bundled robot's): the amplitude keeps inside the limits.
+                home = _limits_array(home, n, 'home', 0.0)
+                room = np.minimum(home - lo, hi - home)
+                amp = np.minimum(amp, np.where(np.isfinite(room), 0.9 * room, amp))
         cycles = np.array([DEFAULT_CYCLES[j % len(DEFAULT_CYCLES)] for j in range(n)])
         # Peak |velocity| of the unit shape, on a fine grid (it is smooth: 1e-4 relative).
         shape = _window_sines(t_f, cycles, np.zeros(n), np.ones(n))

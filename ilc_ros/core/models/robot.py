@@ -79,6 +79,8 @@ class ArmModel:
     payload_frame: str = ''     # a link (BODY frame) moving with the last joint, for a payload
     joint_types: tuple = ()     # 'revolute' | 'prismatic' per joint, after the reduction
     continuous: tuple = ()      # per joint: True when the URDF joint was continuous
+    home: np.ndarray = None     # a comfortable pose (bundled robots), else None
+    description: str = ''       # the URDF text as given (robot_description)
 
     @property
     def n(self):
@@ -369,7 +371,8 @@ def _readonly(array):
 
 
 def arm_from_urdf(urdf, joints=None, locked_positions=None, armature=None, effort_limits=None,
-                  name=None, source=None, default_armature=None, payload_frame=None):
+                  name=None, source=None, default_armature=None, payload_frame=None,
+                  home=None, description=''):
     """Build the :class:`ArmModel` of a parsed :class:`~ilc_ros.core.models.urdf.Urdf`."""
     reduced, names, locked, continuous, order = reduce_urdf(urdf, joints, locked_positions,
                                                             effort_limits)
@@ -416,7 +419,10 @@ def arm_from_urdf(urdf, joints=None, locked_positions=None, armature=None, effor
         friction=_readonly(friction), armature=_readonly(armature_arr),
         digest=_digest(text, names, locked, armature_arr), source=source or urdf.source,
         payload_frame=payload_frame,
-        joint_types=tuple(j.kind for j in joints_out), continuous=continuous)
+        joint_types=tuple(j.kind for j in joints_out), continuous=continuous,
+        home=None if home is None else _readonly(np.clip(
+            [home.get(n, 0.0) for n in names], lower, upper)),
+        description=description)
 
 
 def load_arm(urdf=None, path=None, robot=None, joints=None, locked_positions=None,
@@ -462,11 +468,19 @@ def load_arm(urdf=None, path=None, robot=None, joints=None, locked_positions=Non
     if path is not None:
         parsed = read_urdf_file(path)
         source = os.fspath(path)
+        description = _text_of(path)
     else:
         parsed = parse_urdf(urdf, 'URDF text')
         source = 'URDF text'
+        description = urdf.decode('utf-8', 'replace') if isinstance(urdf, bytes) else urdf
     return arm_from_urdf(parsed, joints, locked_positions, armature, effort_limits,
-                         source=source)
+                         source=source, description=description)
+
+
+def _text_of(path):
+    """The file's text (already parsed, so readable), for ``robot_description``."""
+    with open(path, 'rb') as f:
+        return f.read().decode('utf-8', 'replace')
 
 
 # ----------------------------------------------------------------------------- bundled arms
@@ -483,6 +497,8 @@ class BundledRobot:
     locked: dict = field(default_factory=dict)
     armature: tuple = None          # per movable joint, URDF order (default: 0)
     payload_frame: str = None
+    home: dict = None               # {joint: position}: a comfortable pose, away from the
+    #                                 singularities the middle of the ranges can be
 
 
 def _package_file(name):
@@ -491,6 +507,9 @@ def _package_file(name):
 
 _UR_JOINTS = ('shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
               'wrist_2_joint', 'wrist_3_joint')
+# Upper arm up, forearm forward, wrist down (not the stretched-out zero pose).
+_UR_HOME = {'shoulder_lift_joint': -1.571, 'elbow_joint': 1.571, 'wrist_1_joint': -1.571,
+            'wrist_2_joint': -1.571}
 _SO_JOINTS = ('shoulder_pan', 'shoulder_lift', 'elbow_flex', 'wrist_flex', 'wrist_roll')
 ROBOTS = {r.name: r for r in (
     BundledRobot('puma560', 'PUMA 560 joints 1-3 as Kuc, Nam and Lee (1991) simulate it (Table I, '
@@ -498,22 +517,27 @@ ROBOTS = {r.name: r for r in (
                  text=puma.puma560_urdf, armature=puma.ARMATURE_3, payload_frame='wrist_centre'),
     BundledRobot('puma560_6dof', 'PUMA 560, all six joints (Table I with the wrist, '
                  'Armstrong-Khatib-Burdick inertias and torque limits)',
-                 text=puma.puma560_6dof_urdf, armature=puma.ARMATURE_6, payload_frame='tool'),
+                 text=puma.puma560_6dof_urdf, armature=puma.ARMATURE_6, payload_frame='tool',
+                 # jiang2002's nominal pose of the carrier (elbow and wrist off singularity).
+                 home={'joint2': -0.3, 'joint5': 1.2}),
     BundledRobot('planar3', 'a small 3-link arm in a vertical plane (hand-written, for fast '
                  'tests)', text=_package_file('planar3.urdf'), payload_frame='tip'),
     BundledRobot('ur3', 'Universal Robots UR3, 6 joints (example-robot-data)',
                  extra_file='ur_description/urdf/ur3_robot.urdf', joints=_UR_JOINTS,
-                 payload_frame='tool0'),
+                 payload_frame='tool0', home=_UR_HOME),
     BundledRobot('ur5', 'Universal Robots UR5, 6 joints (example-robot-data)',
                  extra_file='ur_description/urdf/ur5_robot.urdf', joints=_UR_JOINTS,
-                 payload_frame='tool0'),
+                 payload_frame='tool0', home=_UR_HOME),
     BundledRobot('ur10', 'Universal Robots UR10, 6 joints (example-robot-data)',
                  extra_file='ur_description/urdf/ur10_robot.urdf', joints=_UR_JOINTS,
-                 payload_frame='tool0'),
+                 payload_frame='tool0', home=_UR_HOME),
     BundledRobot('panda', 'Franka Emika Panda, 7 arm joints, fingers locked closed '
                  '(example-robot-data)', extra_file='panda_description/urdf/panda.urdf',
                  joints=tuple(f'panda_joint{i}' for i in range(1, 8)),
-                 locked={'panda_finger_joint1': 0.0}, payload_frame='panda_hand_tcp'),
+                 locked={'panda_finger_joint1': 0.0}, payload_frame='panda_hand_tcp',
+                 # Franka's "ready" pose (joints 1 and 3 not aligned, elbow bent).
+                 home={'panda_joint2': -0.785, 'panda_joint4': -2.356, 'panda_joint6': 1.571,
+                       'panda_joint7': 0.785}),
     BundledRobot('kinova', 'Kinova Jaco2 j2s6s200, 6 joints, 3 of them continuous '
                  '(example-robot-data)', extra_file='kinova_description/robots/kinova.urdf',
                  payload_frame='j2s6s200_end_effector'),
@@ -584,8 +608,10 @@ def _load_bundled(name, joints, locked_positions, armature, effort_limits):
         path = example_robot_data_dir() / entry.extra_file
         parsed = read_urdf_file(path)
         source = f'bundled:{name} ({path})'
+        description = _text_of(path)
     else:
-        parsed = parse_urdf(entry.text(), f'bundled:{name}')
+        description = entry.text()
+        parsed = parse_urdf(description, f'bundled:{name}')
         source = f'bundled:{name}'
     chosen = entry.joints if joints is None else joints
     if locked_positions is not None and not isinstance(locked_positions, dict):
@@ -603,4 +629,5 @@ def _load_bundled(name, joints, locked_positions, armature, effort_limits):
                             for n in _controlled(parsed, chosen)[0]]
     return arm_from_urdf(parsed, chosen, locked, armature, effort_limits, name=name,
                          source=source, default_armature=default_armature,
-                         payload_frame=entry.payload_frame)
+                         payload_frame=entry.payload_frame, home=entry.home,
+                         description=description)

@@ -59,7 +59,8 @@ def reference_from(values, arm):
     elif kind == 'yaml':
         waypoints = tr.read_trajectory_yaml(what)
     else:
-        waypoints = tr.named_trajectory(what, names, arm=arm)
+        waypoints = tr.named_trajectory(what, names, lower=arm.lower, upper=arm.upper,
+                                        velocity_limits=arm.velocity_limits, home=arm.home)
     reference = tr.sample(waypoints, values['dt'], names)
     t_f = float(values.get('t_f') or 0.0)
     if t_f > 0.0:
@@ -70,8 +71,8 @@ def reference_from(values, arm):
         from ilc_ros.core.trajectory import Reference
         reference = Reference(dt=reference.dt, q=reference.q[:n + 1], dq=reference.dq[:n + 1],
                               ddq=reference.ddq[:n + 1])
-    tr.check_limits(reference, arm)
-    return reference, waypoints.source
+    tr.check_limits(reference, arm, source=waypoints.source)
+    return reference, waypoints
 
 
 def gains_for(values, arm, reference):

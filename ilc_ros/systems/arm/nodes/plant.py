@@ -45,8 +45,7 @@ class ArmPlantNode(TrialPlantNode):
         self._state_msg = cdr.JointStateEncoder(self.names)
         self.pub_state = self.create_publisher(JointState, 'joint_states', qos.STREAM)
         self.pub_description = self.create_publisher(String, 'robot_description', qos.LATCHED)
-        self.pub_description.publish(String(data=getattr(self.arm, 'source_urdf', None)
-                                            or self.arm.urdf))
+        self.pub_description.publish(String(data=self.arm.description or self.arm.urdf))
         self.get_logger().info(
             f'robot {self.arm.name}: joints {self.names}'
             + (f', locked {self.arm.locked}' if self.arm.locked else '')
@@ -55,7 +54,9 @@ class ArmPlantNode(TrialPlantNode):
     def configure(self, p):
         """Build the reference (checked against the limits) and the plant."""
         from ilc_ros.core.engines import make_plant
-        self.reference, self.trajectory_source = reference_from(p, self.arm)
+        self.reference, self.waypoints = reference_from(p, self.arm)
+        for note in self.waypoints.notes:
+            self.get_logger().info(f'trajectory: {note}')
         self.substeps = substeps_for(p, self.arm)
         self.plant = make_plant(self.arm, p['engine'], p['dt'], self.substeps)
         self._applied = np.zeros(len(self.names))
