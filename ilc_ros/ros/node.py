@@ -3,6 +3,7 @@
 import os
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -21,6 +22,28 @@ def use_sim_time(node):
 def steady_timer(node, period, callback):
     """Create a timer on the steady (wall) clock: it fires even while sim time stands still."""
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class LogRate:
+    """Whether a rate-limited log line is due, decided cheaply (one dict lookup, one clock read).
+
+    rclpy's own ``throttle_duration_sec`` filter costs about a millisecond a call even when the
+    line is dropped (it finds the caller with ``inspect`` and ``os.path.realpath`` on every
+    frame), so a node rejecting a 500 Hz flood spent most of a core on it and fell behind its
+    own samples. Call ``rate(kind)`` and log only when it returns True.
+    """
+
+    def __init__(self, period=1.0):
+        self.period = float(period)
+        self._next = {}
+
+    def __call__(self, kind):
+        """Return True at most once per ``period`` (steady clock) for each ``kind``."""
+        now = time.monotonic()
+        if now < self._next.get(kind, -1.0):
+            return False
+        self._next[kind] = now + self.period
+        return True
 
 
 def make_executor(context=None, kind=None):

@@ -46,7 +46,7 @@ from ilc_ros import interface
 from ilc_ros.core.errors import IlcError, MemoryFileError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import steady_timer, use_sim_time
+from ilc_ros.ros.node import LogRate, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
@@ -85,6 +85,7 @@ class TrialControllerNode(Node):
         self._stopped = False         # compute() stopped the running trial
         self._last_answer = time.monotonic()
         self.last_rejection = None
+        self._log_due = LogRate(1.0)  # rejections are logged at most once a second per kind
         self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0,
                       'ignored_references': 0, 'ignored_statuses': 0}
         self.memory = self._open_memory()
@@ -255,9 +256,10 @@ class TrialControllerNode(Node):
     # ---------------------------------------------------------------- reference / status
     def _ignore_reference(self, why):
         self.stats['ignored_references'] += 1
-        self.get_logger().error(f'ignored {interface.REFERENCE}: {why} '
-                                f'({self.stats["ignored_references"]} so far; logged at most '
-                                'once a second)', throttle_duration_sec=1.0)
+        if self._log_due('reference'):
+            self.get_logger().error(f'ignored {interface.REFERENCE}: {why} '
+                                    f'({self.stats["ignored_references"]} so far; logged at '
+                                    'most once a second)')
 
     def _on_reference(self, msg):
         try:
@@ -324,10 +326,11 @@ class TrialControllerNode(Node):
             if status.hardware_id != self.SYSTEM.name or not isinstance(start, int) \
                     or isinstance(start, bool) or not self._known_start(start):
                 self.stats['ignored_statuses'] += 1
-                self.get_logger().warning(
-                    f'ignored trial status {status.name!r} for start {start!r}: no such trial '
-                    f'({self.stats["ignored_statuses"]} so far; logged at most once a second)',
-                    throttle_duration_sec=1.0)
+                if self._log_due('status'):
+                    self.get_logger().warning(
+                        f'ignored trial status {status.name!r} for start {start!r}: no such '
+                        f'trial ({self.stats["ignored_statuses"]} so far; logged at most once '
+                        'a second)')
                 continue
             self.statuses.setdefault(start, (conv.status_level(status), status.message))
         self._pump()
@@ -506,19 +509,20 @@ class TrialControllerNode(Node):
     def _reject(self, why):
         self.stats['rejected_samples'] += 1
         self.last_rejection = why
-        self.get_logger().error(f'rejected {self.SAMPLE_TOPIC} sample: {why} '
-                                f'({self.stats["rejected_samples"]} so far; logged at most once '
-                                'a second)', throttle_duration_sec=1.0)
+        if self._log_due('sample'):
+            self.get_logger().error(f'rejected {self.SAMPLE_TOPIC} sample: {why} '
+                                    f'({self.stats["rejected_samples"]} so far; logged at most '
+                                    'once a second)')
 
     def _process(self, k, stamp, sample):
         expected = self.ctrl.next_sample
-        if k > expected:
+        if k > expected and self._log_due('gap'):
             # Lost or late-joined samples: keep the plant under feedback, but this trial will
             # not be learned from.
             self.get_logger().warning(
                 f'samples {expected}..{k - 1} of iteration {self.ctrl.iteration} are missing '
                 f'(before stamp {stamp} ns): still commanding, but this trial will not be '
-                'learned from', throttle_duration_sec=1.0)
+                'learned from')
         try:
             command = self.compute(k, sample)
         except StopTrial as exc:

@@ -30,7 +30,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import steady_timer
+from ilc_ros.ros.node import LogRate, steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -88,6 +88,7 @@ class TrialPlantNode(Node):
         self.stats = {}
         self.last_abort_reason = None
         self.last_ignored = None
+        self._log_due = LogRate(1.0)   # ignored commands: logged at most once a second
         self.run_stopped = None        # why the run was stopped early, if it was
         self._run_finished = False
         self._configure()
@@ -359,8 +360,8 @@ class TrialPlantNode(Node):
         if self.stats:
             self.stats['ignored_commands'] += 1
         self.last_ignored = f'command stamped {stamp} ns ignored: {why}'
-        self.get_logger().warning(self.last_ignored + ' (logged at most once a second)',
-                                  throttle_duration_sec=1.0)
+        if self._log_due('command'):
+            self.get_logger().warning(self.last_ignored + ' (logged at most once a second)')
 
     def _on_raw_command(self, data):
         try:

@@ -4,12 +4,19 @@ The flood (test/junk.py, 500 rounds a second) sends samples stamped in the futur
 with NaN, unknown names or wrong lengths; commands for samples that do not exist; malformed and
 foreign references; statuses of trials that do not exist. The learning run under the flood must
 give exactly the clean batch run's per-trial errors.
+
+Refusing junk must stay cheap: rclpy's throttled logging costs about a millisecond a call even
+when it drops the line, and calling it for every refused message made the plant and the
+controller spend most of a core on a 500 Hz flood, so under the load of the test suite they fell
+behind their own samples and trials aborted. The nodes now call the logger only when a line is
+due; a test counts the calls.
 """
 
 import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -162,3 +169,49 @@ def test_experiment_under_a_flood_from_another_process(tmp_path, domain_id):
     # Rejections are logged at most once a second per kind, not once per junk message.
     log = Path(bag, 'kuc1991_controller.log').read_text()
     assert log.count('rejected joint_states sample') < 60, log.count('rejected')
+
+
+class CountingLogger:
+    """Stands in for a node's rclpy logger: counts the calls of each level."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __getattr__(self, level):
+        def log(*args, **kwargs):
+            self.calls += 1
+        return log
+
+
+def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
+    """2000 refused samples and 2000 ignored commands: at most one log call a second each."""
+    from rclpy.serialization import serialize_message
+
+    from ilc_ros.ros import conversions as conv
+    ctrl = ros.add(Kuc1991ControllerNode(context=ros.context))
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=plant_params(
+        min_subscribers=5)))
+    junk_states = [serialize_message(conv.joint_state_msg(
+        k * junk.DT, ['a', 'b', 'c'], [0.0] * 3, [0.0] * 3)) for k in range(2000)]
+    junk_commands = [serialize_message(conv.joint_state_msg(
+        k * junk.DT + 7, junk.NAMES, effort=[1.0] * 3)) for k in range(2000)]
+    for node in (ctrl, plant):
+        node.get_logger = (lambda logger: lambda: logger)(CountingLogger())
+    t0 = time.monotonic()
+    for data in junk_states:
+        ctrl._on_state(data)
+    for data in junk_commands:
+        plant._on_raw_command(data)
+    seconds = time.monotonic() - t0
+    assert ctrl.stats['rejected_samples'] == 2000 and plant.n_ignored == 2000
+    assert 1 <= ctrl.get_logger().calls <= 2 + seconds
+    assert 1 <= plant.get_logger().calls <= 2 + seconds
+
+
+def test_log_rate_is_once_per_period_and_kind():
+    """LogRate: the first call of a kind is due, the next ones only after the period."""
+    from ilc_ros.ros.node import LogRate
+    rate = LogRate(0.2)
+    assert rate('a') and not rate('a') and rate('b') and not rate('b')
+    time.sleep(0.25)
+    assert rate('a') and not rate('a')
