@@ -6,7 +6,9 @@ controller's figures (``<controller>/iteration``) matched to it by start stamp, 
 settings from the bag's custom data. :meth:`BagTrials.locate` bins a sample stamp into
 ``(trial, k)``; :meth:`BagTrials.samples` yields the first well-formed message per sample, so
 junk recorded from a stray publisher (off-grid, outside every trial, NaN, wrong names) never
-replaces the real sample of a trial.
+replaces the real sample of a trial. :attr:`Trial.reason` says why a trial did not complete
+(the plant's abort, the controller's stop, a recording cut short); such a trial has no figures
+in any analysis, and :func:`skipped_line` is the line the summaries print about them.
 """
 
 from dataclasses import dataclass, field
@@ -83,6 +85,16 @@ class Trial:
         return self.status == 'complete'
 
     @property
+    def reason(self):
+        """Why the trial did not complete, ``''`` when it did (see :func:`incomplete_reason`)."""
+        return incomplete_reason(self.status, self.stop)
+
+    @property
+    def completed(self):
+        """Whether the trial ran in full: the plant reported it complete, nothing stopped it."""
+        return not self.reason
+
+    @property
     def times(self):
         """Sample times since the trial start (s)."""
         return np.arange(self.n_samples) * self.dt_ns / NS
@@ -153,6 +165,73 @@ class BagTrials:
     @property
     def _starts(self):
         return np.array([t.start_ns for t in self.trials], dtype=np.int64)
+
+
+def incomplete_reason(status, stop=None, missing=0, n_samples=None):
+    """Say why a trial did not complete, or return ``''`` when it did.
+
+    A trial that did not complete has no figures: every analysis shows its figures as empty
+    (NaN) with this reason beside them, and its summaries skip it and say so.
+
+    Parameters
+    ----------
+    status : str
+        The plant's verdict (``complete``, ``aborted: ...``; ``unknown`` when none was recorded).
+    stop : dict, optional
+        The controller's stop report (``reason``), if it stopped commanding the trial.
+    missing : int
+        Samples (or commands) of the trial that are not in the bag.
+    n_samples : int, optional
+        Samples of the trial, for the message.
+    """
+    if stop is not None:
+        return f'stopped by the controller: {stop.get("reason") or stop.get("message") or "?"}'
+    if status == 'unknown':
+        return 'no verdict from the plant (the recording ends inside the trial)'
+    if status != 'complete':
+        return status if status.startswith('aborted') else f'aborted: {status}'
+    if missing:
+        of = f' of {n_samples}' if n_samples is not None else ''
+        return f'cut short: {missing}{of} samples or commands are missing in the bag'
+    return ''
+
+
+def reason_kind(reason):
+    """Return the kind of a reason of :func:`incomplete_reason` (``aborted``, ``stopped``...)."""
+    head = reason.split(':', 1)[0].strip()
+    return {'stopped by the controller': 'stopped by the controller',
+            'aborted': 'aborted by the plant'}.get(head, head or 'not completed')
+
+
+def skipped_line(rows, what='trials', limit=4):
+    """One line naming the trials that did not complete, grouped by kind; ``''`` if none.
+
+    ``rows`` are ``(number, reason)`` of the trials that did not complete, e.g.
+    ``trials 50-60 not completed (stopped by the controller: |det J-hat| ...): skipped``.
+    Consecutive numbers with the same kind of reason form one group; a group shows its
+    first reason.
+    """
+    rows = sorted((int(n), r) for n, r in rows)
+    if not rows:
+        return ''
+    groups = []
+    for n, reason in rows:
+        if groups and groups[-1][1] == n - 1 and reason_kind(groups[-1][2]) == reason_kind(
+                reason):
+            groups[-1][1] = n
+            groups[-1][3] += reason != groups[-1][2]
+        else:
+            groups.append([n, n, reason, 0])
+    parts = []
+    for first, last, reason, differ in groups[:limit]:
+        span = f'{what[:-1] if first == last else what} {first}' + (
+            f'-{last}' if last != first else '')
+        parts.append(f'{span} ({reason}' + (', ...)' if differ else ')'))
+    more = len(groups) - limit
+    if more > 0:
+        parts.append(f'{more} more group{"s" if more > 1 else ""}')
+    return f'{len(rows)} {what if len(rows) > 1 else what[:-1]} not completed, skipped in ' \
+        f'the summaries: ' + '; '.join(parts)
 
 
 def finite(values):

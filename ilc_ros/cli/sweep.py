@@ -32,11 +32,13 @@ import argparse
 import os
 
 from ilc_ros import systems
+from ilc_ros.bag.trials import skipped_line
 from ilc_ros.cli.common import (find_params_file, main_wrapper, parse_set, read_params_file,
                                 split_system, UsageError)
 from ilc_ros.cli.sweep_grid import (configurations, parse_grid, resolve_name,  # noqa: F401
                                     seed_params, split_values)
-from ilc_ros.cli.sweep_results import plot_summary, summary_value, write_csv  # noqa: F401
+from ilc_ros.cli.sweep_results import (incomplete_trials, plot_summary,  # noqa: F401
+                                       summary_status, summary_value, write_csv)
 from ilc_ros.cli.sweep_tasks import (chunks, finished, plain, run_chunk,  # noqa: F401
                                      run_configuration, RUN_ERRORS, run_sweep, start_ray)
 from ilc_ros.core.errors import IlcConfigError
@@ -122,6 +124,10 @@ def _main(argv):
     for r in result['records']:
         if r['status'] != 'ok':
             print(f'  failed: {r["grid"]} seed {r["seed"]}: {r["error"]}')
+        missed = incomplete_trials(r)
+        if missed:
+            print(f'  {r["grid"]} seed {r["seed"]}: {skipped_line(missed)} (NaN figures in '
+                  'results.csv)')
     if not args.no_figure:
         k = args.summary_iteration or min(30, iterations)
         path = plot_summary(result['records'], grid, args.summary, k,

@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import finite, load_trials, stamp_ns
+from ilc_ros.bag.trials import finite, load_trials, skipped_line, stamp_ns
 from ilc_ros.core.errors import BagError
 from ilc_ros.systems.jiang2002 import SYSTEM
 
@@ -34,10 +34,14 @@ def load_visual_bag(path, allow_truncated=False):
         raise BagError(f'{path} is not a {SYSTEM.name} bag: camera/features is missing')
     trials = []
     for tr in bag.trials:
+        # The controller learns (and reports figures) only from a trial that completed; one it
+        # did not learn from has no figures, and its reason says why.
+        reason = '' if tr.figures is not None else (tr.reason or
+                                                    'not learned from by the controller')
         trials.append({'index': tr.index, 'start_ns': tr.start_ns, 'dt_ns': tr.dt_ns,
                        'p_d': tr.positions, 'p': np.full_like(tr.positions, np.nan),
                        'status': tr.status, 'metrics': tr.figures, 'iteration': tr.iteration,
-                       'stop': tr.stop})
+                       'stop': tr.stop, 'reason': reason})
     by_index = {t['index']: t for t in trials}
     for tr, k, px in bag.samples('camera/features', _features):
         by_index[tr.index]['p'][k] = px
@@ -97,8 +101,7 @@ def visual_claims(data):
     out['best'] = float(np.nanmin(err))
     out['last'] = float(err[-1])
     out['stopped_trials'] = sum(t['metrics'] is None for t in data['trials'])
-    out['stops'] = [(t['index'], (t['stop'] or {}).get('reason') or t['status'])
-                    for t in data['trials'] if t['metrics'] is None]
+    out['stops'] = [(t['index'], t['reason']) for t in data['trials'] if t['metrics'] is None]
     monitor = [t for t in data['trials'] if t.get('stop') and 'det' in t['stop'].get('reason', '')]
     out['monitor_stops'] = [(t['index'], float(t['stop'].get('t', float('nan'))),
                              float(t['stop'].get('det', float('nan')))) for t in monitor]
@@ -132,8 +135,7 @@ def format_visual_claims(c):
     lines.append(f'rms image error after 1 s: best {c["best"]:.4g} px, last {c["last"]:.4g} px '
                  f'(trial {c["iterations"][-1]}); smallest |det J-hat| {c["min_det"]:.3g}')
     stops = c.get('stops') or []
-    lines.append(f'{len(stops)} trials stopped or aborted' + (
-        ': ' + '; '.join(f'trial {i}: {why}' for i, why in stops[:5]) if stops else ''))
+    lines.append(skipped_line(stops) or 'every trial completed')
     hits = c.get('monitor_stops') or []
     if hits:
         lines.append(f'singularity monitor: {len(hits)} trials stopped, the first at trial '
@@ -142,15 +144,23 @@ def format_visual_claims(c):
 
 
 def write_visual_csv(data, path):
-    """One row per trial: iteration, status, rms image errors, smallest |det J-hat|."""
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write('trial,iteration,status,rms_px_after_1s,rms_px,min_det\n')
+    """One row per trial: iteration, status, rms image errors, smallest |det J-hat|.
+
+    A trial that did not complete (stopped by the monitor, aborted) has ``completed`` false, its
+    ``reason`` and empty figures.
+    """
+    import csv
+    with open(path, 'w', encoding='utf-8', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(['trial', 'iteration', 'status', 'completed', 'reason',
+                         'rms_px_after_1s', 'rms_px', 'min_det'])
         for t in data['trials']:
             m = t['metrics'] or {}
-            f.write(','.join([str(t['index']), '' if t['iteration'] is None else
-                              str(t['iteration']), t['status'].split(':')[0],
-                              *(repr(float(m[k])) if isinstance(m.get(k), (int, float)) else ''
-                                for k in ('rms_px_after', 'rms_px', 'min_det'))]) + '\n')
+            writer.writerow([str(t['index']), '' if t['iteration'] is None else
+                             str(t['iteration']), t['status'].split(':')[0],
+                             'false' if t['reason'] else 'true', t['reason'],
+                             *(repr(float(m[k])) if isinstance(m.get(k), (int, float)) else ''
+                               for k in ('rms_px_after', 'rms_px', 'min_det'))])
 
 
 def format_visual_table(data):
@@ -160,9 +170,10 @@ def format_visual_table(data):
     for t in data['trials']:
         m = t['metrics']
         it = '-' if t['iteration'] is None else str(t['iteration'])
-        status = 'complete' if t['status'] == 'complete' else 'aborted'
+        status = ('complete' if not t['reason'] else 'stopped' if t['stop'] is not None
+                  else 'aborted' if t['status'].startswith('aborted') else 'partial')
         if m is None:
-            lines.append(f'{t["index"]:5d} {it:>4} {status:<10} ({t["status"]})')
+            lines.append(f'{t["index"]:5d} {it:>4} {status:<10} no figures: {t["reason"]}')
             continue
         lines.append(f'{t["index"]:5d} {it:>4} {status:<10} {m["rms_px_after"]:15.4g} '
                      f'{m["rms_px"]:8.4g} {m["min_det"]:12.3g}')
@@ -208,16 +219,18 @@ def plot_visual(data, path, kd=10.0):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     ax = axes[1, 0]
-    its = [t['iteration'] for t in learned]
-    ax.semilogy(its, [t['metrics']['rms_px_after'] for t in learned], 'o-', ms=3,
-                label='rms image error, t >= 1 s')
-    ax.semilogy(its, [t['metrics']['rms_px'] for t in learned], '.-', ms=3, alpha=0.6,
-                label='rms image error, whole trial')
+    # Per trial: one that did not complete is a gap in the lines and a red line, not a value.
+    trials = [t['index'] for t in data['trials']]
+    nan = float('nan')
+    ax.semilogy(trials, [(t['metrics'] or {}).get('rms_px_after', nan) for t in data['trials']],
+                'o-', ms=3, label='rms image error, t >= 1 s')
+    ax.semilogy(trials, [(t['metrics'] or {}).get('rms_px', nan) for t in data['trials']],
+                '.-', ms=3, alpha=0.6, label='rms image error, whole trial')
     stopped = [t['index'] for t in data['trials'] if t['metrics'] is None]
     for x in stopped:
         ax.axvline(x, color='tab:red', alpha=0.3)
-    ax.set_title('error per iteration' + (f' (red: {len(stopped)} stopped trials)'
-                                          if stopped else ''), fontsize=10)
+    ax.set_title('error per trial' + (f' (red: {len(stopped)} trials not completed, no '
+                                      'figures)' if stopped else ''), fontsize=10)
     ax.set_xlabel('trial')
     ax.set_ylabel('px')
     ax.legend(fontsize=8)

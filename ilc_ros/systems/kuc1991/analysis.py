@@ -14,7 +14,8 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import joint_state_parser, load_trials
+from ilc_ros.bag.trials import (incomplete_reason, joint_state_parser, load_trials,
+                                skipped_line)
 from ilc_ros.core.errors import BagError
 from ilc_ros.core.models.puma560 import PUMA560_KUC
 from ilc_ros.systems.kuc1991 import SYSTEM
@@ -42,12 +43,18 @@ class TrialData:
     gains: dict = None
     reported: dict = None         # the controller's own figures (from /ilc/metrics)
     metrics: dict = field(default_factory=dict)
+    stop: dict = None             # the controller's stop report, if it stopped the trial
+
+    @property
+    def reason(self):
+        """Why the trial did not complete (``''`` if it did): the plant's abort, missing data."""
+        missing = int(np.sum(np.isnan(self.q).any(axis=1) | np.isnan(self.T).any(axis=1)))
+        return incomplete_reason(self.status, self.stop, missing, len(self.q))
 
     @property
     def complete(self):
         """Whether every sample and command is present and the plant reported it complete."""
-        return (self.status == 'complete' and not np.isnan(self.q).any()
-                and not np.isnan(self.T).any())
+        return not self.reason
 
     @property
     def times(self):
@@ -89,6 +96,22 @@ class BagAnalysis:
         done = self.completed()
         return (np.array([t.iteration for t in done]),
                 np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
+
+    def trial_series(self, name):
+        """Return a metric over every trial: ``(trials (m,), values (m, n))``.
+
+        The rows of a trial that did not complete (or was not learned from) are NaN.
+        """
+        n = len(self.joint_names)
+        rows = [np.asarray(t.metrics[name], dtype=float).reshape(n)
+                if t.complete and t.iteration is not None and name in t.metrics
+                else np.full(n, np.nan) for t in self.trials]
+        return np.array([t.index for t in self.trials]), np.array(rows).reshape(-1, n)
+
+    def skipped(self):
+        """``(trial, reason)`` of the trials that did not complete (or were not learned from)."""
+        return [(t.index, t.reason or 'not learned from by the controller')
+                for t in self.trials if not (t.complete and t.iteration is not None)]
 
 
 def load_bag(path, allow_truncated=False):
@@ -132,6 +155,7 @@ def load_bag(path, allow_truncated=False):
             tr.iteration = int(rep['iteration'])
             tr.reported = rep
             last_gains = _gains_of(rep) or last_gains
+        tr.stop = raw.stop
         tr.gains = last_gains
         if tr.gains is not None and not np.isnan(tr.q).all():
             e = tr.q_d - tr.q
@@ -177,7 +201,8 @@ def format_table(analysis):
         load = '-' if np.isnan(tr.payload_mass) else f'{tr.payload_mass:g}'
         m = tr.metrics
         if not m or not tr.complete:
-            lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} ({tr.status})')
+            why = tr.reason or 'not learned from by the controller'
+            lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} no figures: {why}')
             continue
         lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} '
                      + j(f'{v:9.3e}' for v in m['rms_e']) + ' '
@@ -190,19 +215,25 @@ def format_table(analysis):
 
 
 def write_csv(analysis, path):
-    """One row per trial, one column per metric and joint."""
-    cols = ['trial', 'iteration', 'payload_mass', 'status']
+    """One row per trial, one column per metric and joint.
+
+    A trial that did not complete has ``completed`` false, its ``reason``, and empty figures.
+    """
+    import csv
+    cols = ['trial', 'iteration', 'payload_mass', 'status', 'completed', 'reason']
     n = len(analysis.joint_names)
     cols += [f'{m}_{i + 1}' for m in METRIC_NAMES for i in range(n)]
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write(','.join(cols) + '\n')
+    with open(path, 'w', encoding='utf-8', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(cols)
         for tr in analysis.trials:
             row = [str(tr.index), '' if tr.iteration is None else str(tr.iteration),
-                   f'{tr.payload_mass:g}', 'complete' if tr.complete else 'incomplete']
+                   f'{tr.payload_mass:g}', 'complete' if tr.complete else 'incomplete',
+                   'true' if tr.complete else 'false', tr.reason]
             for m in METRIC_NAMES:
                 vals = tr.metrics.get(m) if tr.complete else None
                 row += [repr(float(v)) for v in vals] if vals is not None else [''] * n
-            f.write(','.join(row) + '\n')
+            writer.writerow(row)
 
 
 def paper_claims(analysis, payload_trial=None, settle=10):
@@ -214,7 +245,7 @@ def paper_claims(analysis, payload_trial=None, settle=10):
       ``settle`` iterations (rule used here: every rms error below 10% of its jump); also the
       first iteration at which every rms error is again below 1% of iteration 1.
     """
-    out = {'law': analysis.law()}
+    out = {'law': analysis.law(), 'skipped': analysis.skipped()}
     if not analysis.completed():
         return {}
     it, e = analysis.series('rms_e')
@@ -317,10 +348,20 @@ def plot(analysis, path, title=None):
         ax.grid(alpha=0.3)
         if j == 0:
             ax.legend(fontsize=8)
-    it, h2 = analysis.series('sum_H2')
-    _, te2 = analysis.series('sum_Te2')
-    _, e = analysis.series('rms_e')
-    _, de = analysis.series('rms_de')
+    # Per trial (= iteration when every trial completes): a trial that did not complete is a
+    # gap in the lines and a red marker on the axis, never a value.
+    it, h2 = analysis.trial_series('sum_H2')
+    _, te2 = analysis.trial_series('sum_Te2')
+    _, e = analysis.trial_series('rms_e')
+    _, de = analysis.trial_series('rms_de')
+    missed = [i for i, _ in analysis.skipped()]
+
+    def mark_missed(ax):
+        if missed:
+            ax.plot(missed, [0.02] * len(missed), 'x', color='tab:red', ms=6,
+                    transform=ax.get_xaxis_transform(), clip_on=False,
+                    label=f'not completed ({len(missed)})')
+
     ax = fig.add_subplot(grid[3, 0])
     # H^1 = 0 (bar rounding: T - T_e from the bag) has no place on a log axis
     h2 = np.where(h2 > 1e-9 * np.nanmax(h2), h2, np.nan)
@@ -328,8 +369,9 @@ def plot(analysis, path, title=None):
         ax.semilogy(it, h2[:, j], color=colors[j], lw=1.5, label=f'sum H^2, {names[j]}')
         ax.semilogy(it, te2[:, j], color=colors[j], lw=1.2, ls='--',
                     label=f'sum T_e^2, {names[j]}')
+    mark_missed(ax)
     ax.set_title('Fig. 4: role exchange', fontsize=10)
-    ax.set_xlabel('iteration')
+    ax.set_xlabel('trial')
     ax.set_ylabel('N^2 m^2')
     ax.legend(fontsize=7, ncol=2)
     for col, (vals, label, unit) in enumerate(((e, 'rms position error', 'rad'),
@@ -338,12 +380,14 @@ def plot(analysis, path, title=None):
         for j in range(n):
             ax.semilogy(it, vals[:, j], color=colors[j], marker='.', ms=3, lw=1,
                         label=names[j])
-        if payload_it:
-            ax.axvline(payload_it - 0.5, color='grey', ls='--', lw=1)
-            ax.text(payload_it, ax.get_ylim()[1], ' payload', va='top', fontsize=8,
+        payload_trial = next((t.index for t in done if t.payload_mass > 0), None)
+        if payload_trial:
+            ax.axvline(payload_trial - 0.5, color='grey', ls='--', lw=1)
+            ax.text(payload_trial, ax.get_ylim()[1], ' payload', va='top', fontsize=8,
                     color='grey')
+        mark_missed(ax)
         ax.set_title(f'Fig. 6: {label}', fontsize=10)
-        ax.set_xlabel('iteration')
+        ax.set_xlabel('trial')
         ax.set_ylabel(unit)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, which='both')
@@ -362,6 +406,9 @@ def format_claims(c):
     if law:
         rest = ', '.join(f'{k} {v}' for k, v in law.items() if k != 'law')
         lines.append(f'learning law: {law["law"]}' + (f' ({rest})' if rest else ''))
+    skipped = skipped_line(c.get('skipped') or [])
+    if skipped:
+        lines.append(skipped)
     if 'ratio_e_30' in c:
         lines.append(f'after 30 iterations: rms e = {pct(c["ratio_e_30"])}, rms de = '
                      f'{pct(c["ratio_de_30"])} of iteration 1 -> paper claim (< 1%) '

@@ -21,7 +21,8 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import finite, joint_state_parser, load_trials, stamp_ns
+from ilc_ros.bag.trials import (finite, incomplete_reason, joint_state_parser, load_trials,
+                                skipped_line, stamp_ns)
 from ilc_ros.core.errors import BagError, IlcError
 from ilc_ros.core.trajectory import Reference
 from ilc_ros.systems.spacearm import SYSTEM
@@ -59,6 +60,14 @@ class TrialData:
                     or np.isnan(s.commanded).any())
 
     @property
+    def reason(self):
+        """Why the trial did not complete (``''`` if it did): a stop, an abort, missing data."""
+        s = self.signals
+        missing = int(np.sum(np.isnan(s.arm_q).any(axis=1) | np.isnan(s.quaternion).any(axis=1)
+                             | np.isnan(s.commanded).any(axis=1)))
+        return incomplete_reason(self.status, self.stop, missing, len(s.arm_q))
+
+    @property
     def learned(self):
         """Whether the controller learned from it (complete, figures reported)."""
         return self.reported is not None and self.status == 'complete'
@@ -94,6 +103,20 @@ class SpaceArmBag:
     def learned(self):
         """Trials the controller learned from, in order."""
         return [t for t in self.trials if t.learned]
+
+    def skipped(self):
+        """``(trial, reason)`` of the trials that did not complete (no figures)."""
+        return [(t.index, t.reason) for t in self.trials if t.reason]
+
+    def trial_series(self, name, source='tracking'):
+        """Return ``(trials (m,), values (m,))`` of a scalar figure over every trial.
+
+        The value of a trial that did not complete (or was not learned from) is NaN.
+        """
+        values = [float(np.asarray(getattr(t, source)[name], dtype=float).reshape(-1)[0])
+                  if t.learned and name in getattr(t, source) else float('nan')
+                  for t in self.trials]
+        return np.array([t.index for t in self.trials], dtype=int), np.array(values)
 
     def series(self, name, source='reported'):
         """Return ``(iterations (m,), values (m, ...))`` of a figure over the learned trials.
@@ -159,7 +182,7 @@ def load_bag(path, allow_truncated=False):
     for tr, k, pos in bag.samples('base/odom', _odom):
         by_index[tr.index].base_position[k] = pos
     for t in trials:
-        if t.whole:
+        if not t.reason:        # a stopped, aborted or cut-short trial has no figures
             t.tracking = tracking_figures(t.signals, t.reference)
     kind = str(ctrl.get('controller') or next(
         (t.reported.get('controller') for t in trials if t.reported), 'unknown'))
@@ -194,7 +217,7 @@ def format_table(data):
         m, r = t.tracking, t.reported or {}
         sv = t.status_values
         if not m:
-            lines.append(f'{t.index:>5} {it:>4} {t.verdict:<8} ({t.status})')
+            lines.append(f'{t.index:>5} {it:>4} {t.verdict:<8} no figures: {t.reason}')
             continue
         line = (f'{t.index:>5} {it:>4} {t.verdict:<8} {m["rms_arm_error_total"]:9.3e} '
                 f'{m["max_arm_error"]:9.3e} {m["rms_attitude_error"]:9.3e} '
@@ -212,8 +235,6 @@ def format_table(data):
             h2, te2 = r.get('sum_H2'), r.get('sum_Te2')
             line += (f' {_fmt(None if h2 is None else float(np.sum(h2)), "9.3e")} '
                      f'{_fmt(None if te2 is None else float(np.sum(te2)), "9.3e")}')
-        if t.stop is not None:
-            line += f'  stopped: {t.stop.get("reason", t.stop.get("message", ""))}'
         lines.append(line)
     return '\n'.join(lines)
 
@@ -229,7 +250,7 @@ def write_csv(data, path):
              'angular_momentum_drift']
     reported = ['model_torque_error', 'theta_error', 'theta_excess', 'theta_change',
                 'bounded', 'V_start', 'V_end', 'V_max', 'V_rise_ratio', 'rms_s']
-    cols = ['trial', 'iteration', 'controller', 'status'] + scalars \
+    cols = ['trial', 'iteration', 'controller', 'status', 'completed', 'reason'] + scalars \
         + [f'{name}_{i + 1}' for name, size in per_joint for i in range(size)] + plant + reported
 
     def text(v):
@@ -239,19 +260,23 @@ def write_csv(data, path):
             return str(int(v))
         return repr(float(v)) if isinstance(v, (int, float)) else str(v)
 
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write(','.join(cols) + '\n')
+    import csv
+    with open(path, 'w', encoding='utf-8', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(cols)
         for t in data.trials:
-            m, r = t.tracking, t.reported or {}
+            # A trial that did not complete: completed false, its reason, no figures.
+            done = not t.reason
+            m, r = t.tracking, (t.reported or {}) if done else {}
             row = [str(t.index), '' if t.iteration is None else str(t.iteration),
-                   data.controller, t.verdict]
+                   data.controller, t.verdict, 'true' if done else 'false', t.reason]
             row += [text(m.get(s)) for s in scalars]
             for name, size in per_joint:
                 vals = m.get(name)
                 row += [text(v) for v in vals] if vals is not None else [''] * size
-            row += [text(t.status_values.get(s)) for s in plant]
+            row += [text(t.status_values.get(s) if done else None) for s in plant]
             row += [text(r.get(s)) for s in reported]
-            f.write(','.join(row) + '\n')
+            writer.writerow(row)
 
 
 def _kuc_condition(data):
@@ -286,7 +311,8 @@ def claims(data):
         return {}
     out = {'controller': data.controller, 'trials': len(data.trials), 'learned': len(done),
            'stopped': sum(t.stop is not None for t in data.trials),
-           'aborted': sum(t.verdict == 'aborted' for t in data.trials)}
+           'aborted': sum(t.verdict == 'aborted' for t in data.trials),
+           'skipped': data.skipped()}
     first_stop = next((t.stop for t in data.trials if t.stop is not None), None)
     if first_stop is not None:
         out['first_stop'] = first_stop.get('reason', first_stop.get('message'))
@@ -301,24 +327,26 @@ def claims(data):
                ratio_last_first=float(e[-1] / e[0]), rms_att_first=float(att[0]),
                rms_att_last=float(att[-1]),
                improved_share=float(np.mean(np.diff(e) < 0)) if len(e) > 1 else float('nan'))
-    wheel = max(float(np.max(t.tracking['peak_wheel_speed'])) for t in done)
-    tau_w = max(float(np.max(t.tracking['peak_wheel_torque'])) for t in done)
-    tau_a = max(float(np.max(t.tracking['peak_arm_torque'])) for t in done)
+    tracked = [t for t in done if t.tracking]      # learned, and whole in the bag
+    wheel = max(float(np.max(t.tracking['peak_wheel_speed'])) for t in tracked)
+    tau_w = max(float(np.max(t.tracking['peak_wheel_torque'])) for t in tracked)
+    tau_a = max(float(np.max(t.tracking['peak_arm_torque'])) for t in tracked)
     ps = data.plant_settings
     out.update(peak_wheel_speed=wheel, wheel_speed_limit=ps.get('wheel_speed_limit'),
                peak_wheel_torque=tau_w, wheel_torque_limit=ps.get('wheel_torque_limit'),
                peak_arm_torque=tau_a, arm_torque_limit=ps.get('arm_torque_limit'))
-    sat = [t.status_values.get('saturated_samples') for t in data.trials]
+    sat = [t.status_values.get('saturated_samples') for t in data.trials if not t.reason]
     sat = [v for v in sat if isinstance(v, int)]
     if sat:
         out['saturated_trials'] = sum(v > 0 for v in sat)
         out['saturated_samples_max'] = max(sat)
-    drifts = [t.status_values.get('angular_momentum_drift') for t in data.trials]
+    drifts = [t.status_values.get('angular_momentum_drift') for t in data.trials
+              if not t.reason]
     drifts = [d for d in drifts if isinstance(d, (int, float))]
     if drifts:
         out['angular_momentum_drift_max'] = float(max(drifts))
     diffs = []
-    for t in done:
+    for t in tracked:
         for key in TRACKING:
             a = np.asarray(t.tracking[key], dtype=float)
             b = np.asarray(t.reported.get(key, np.nan), dtype=float)
@@ -372,6 +400,9 @@ def format_claims(c):
     lines = [f'{c["controller"]}: {c["learned"]} of {c["trials"]} trials learned from'
              + (f', {c["stopped"]} stopped (first: {c.get("first_stop")})' if c['stopped']
                 else '') + (f', {c["aborted"]} aborted' if c['aborted'] else '')]
+    skipped = skipped_line(c.get('skipped') or [])
+    if skipped:
+        lines.append(skipped)
     if 'rms_arm_first' not in c:
         return '\n'.join(lines)
     lines.append(
@@ -439,16 +470,17 @@ def plot(data, path, title=None):
     colors = plt.get_cmap('tab10').colors
     fig, axes = plt.subplots(2, 3, figsize=(16, 9), constrained_layout=True)
     ax = axes[0, 0]
-    it, e = data.series('rms_arm_error_total', 'tracking')
-    _, att = data.series('rms_attitude_error', 'tracking')
+    # Per trial: one that did not complete is a gap in the lines and a red line, not a value.
+    it, e = data.trial_series('rms_arm_error_total')
+    _, att = data.trial_series('rms_attitude_error')
     ax.semilogy(it, e, 'o-', ms=3, color=colors[0], label='rms arm error (rad)')
     ax.semilogy(it, att, 's-', ms=3, color=colors[1], label='rms base attitude error (rad)')
-    stopped = [t.index for t in data.trials if t.stop is not None]
+    stopped = [i for i, _ in data.skipped()]
     for x in stopped:
         ax.axvline(x, color='red', lw=0.8, alpha=0.5)
-    note = f' (red: {len(stopped)} stopped)' if stopped else ''
+    note = f' (red: {len(stopped)} not completed, no figures)' if stopped else ''
     ax.set_title('tracking error per trial' + note, fontsize=10)
-    ax.set_xlabel('iteration')
+    ax.set_xlabel('trial')
     ax.grid(alpha=0.3, which='both')
     ax.legend(fontsize=8)
     n = len(data.joint_names) - 3

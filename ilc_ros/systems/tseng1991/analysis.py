@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import finite, load_trials, stamp_ns
+from ilc_ros.bag.trials import finite, load_trials, skipped_line, stamp_ns
 from ilc_ros.core.errors import BagError
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (accuracy_rows, faces_of_figures,
@@ -79,9 +79,11 @@ def load_laser_bag(path, allow_truncated=False):
     frames, trials = [], []
     for tr in bag.trials:
         noise = tr.positions[:, 0].tolist() if tr.positions.shape[1] else []
+        # A pose that did not complete (the scene aborted it, the recording ends in it) has no
+        # frames here, and its reason says why.
         trials.append({'index': tr.index, 'start_ns': tr.start_ns, 'dt_ns': tr.dt_ns,
                        'status': tr.status, 'values': tr.status_values, 'figures': tr.figures,
-                       'iteration': tr.iteration, 'noise_sigma': noise})
+                       'iteration': tr.iteration, 'noise_sigma': noise, 'reason': tr.reason})
         if not tr.complete:
             continue
         fig = tr.figures or {}
@@ -149,10 +151,15 @@ def format_laser_table(data):
                      f'{t.max():.0f} ms over {t.size} images'
                      + (f'; CPU median {np.median(c):.0f} ms, p95 {np.percentile(c, 95):.0f} ms'
                         if c.size else ''))
-    bad = [t for t in trials if t['status'] != 'complete']
-    for t in bad[:5]:
-        lines.append(f'pose {t["index"]}: {t["status"]}')
+    skipped = skipped_line(_skipped(data), what='poses')
+    if skipped:
+        lines.append(skipped)
     return '\n'.join(lines)
+
+
+def _skipped(data):
+    """``(pose, reason)`` of the poses that did not complete."""
+    return [(t['index'], t['reason']) for t in data['trials'] if t['reason']]
 
 
 def laser_claims(data):
@@ -162,7 +169,7 @@ def laser_claims(data):
     s = data['summary']
     out = {'poses': len(data['trials']), 'frames': len(data['frames']),
            'complete': sum(t['status'] == 'complete' for t in data['trials']),
-           'summary': {str(k): v for k, v in s.items()}}
+           'skipped': _skipped(data), 'summary': {str(k): v for k, v in s.items()}}
     clean = s.get(0.0, {})
     if 'refine' in clean:
         e = clean['refine']
@@ -189,6 +196,9 @@ def format_laser_claims(c):
     if not c:
         return ''
     lines = []
+    if c.get('skipped'):
+        lines.append(f'{len(c["skipped"])} of {c["poses"]} poses not completed: skipped (their '
+                     'reasons are in the table above)')
     if 'refine_clean' in c:
         e = c['refine_clean']
         lines.append(f'target (refine, clean frames, medians <= {TARGET_DEG} deg and '
@@ -207,15 +217,26 @@ def format_laser_claims(c):
 
 
 def write_laser_csv(data, path):
-    """One row per (pose, frame, route, eligible true face)."""
+    """One row per (pose, frame, route, eligible true face).
+
+    A pose that did not complete is one row with ``completed`` false, its ``reason`` and
+    empty figures.
+    """
+    import csv
     keys = ('normal_deg', 'distance_pct', 'distance_mm', 'depth_mm')
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write('pose,frame,noise_sigma,route,face,true_points,found,' + ','.join(keys) + '\n')
-        for r in data['rows']:
-            f.write(','.join([str(r['pose']), str(r['frame']), repr(r['noise_sigma']),
-                              r['route'], str(r['face']), str(r['true_points']),
-                              str(r['found']),
-                              *(repr(float(r[k])) if k in r else '' for k in keys)]) + '\n')
+    rows = [(r['pose'], 0, r) for r in data['rows']]
+    rows += [(pose, -1, {'pose': pose, 'reason': why}) for pose, why in _skipped(data)]
+    with open(path, 'w', encoding='utf-8', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(['pose', 'completed', 'reason', 'frame', 'noise_sigma', 'route', 'face',
+                         'true_points', 'found', *keys])
+        for _, _, r in sorted(rows, key=lambda x: x[:2]):
+            if 'reason' in r:
+                writer.writerow([str(r['pose']), 'false', r['reason']] + [''] * (6 + len(keys)))
+                continue
+            writer.writerow([str(r['pose']), 'true', '', str(r['frame']), repr(r['noise_sigma']),
+                             r['route'], str(r['face']), str(r['true_points']), str(r['found']),
+                             *(repr(float(r[k])) if k in r else '' for k in keys)])
 
 
 def _frame_image(data, stamp):
@@ -318,8 +339,11 @@ def plot_laser(data, path):
     ax.set_title(f'every found face, route {route} (laser/faces)', fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    skipped = len(_skipped(data))
     fig.suptitle('Tseng-Chen laser grid: faces measured over ROS against the ground truth '
-                 f'({os.path.basename(data["path"].rstrip(os.sep))})', fontsize=12)
+                 f'({os.path.basename(data["path"].rstrip(os.sep))})'
+                 + (f'; {skipped} poses not completed, not shown' if skipped else ''),
+                 fontsize=12)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

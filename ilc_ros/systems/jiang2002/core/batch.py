@@ -157,14 +157,15 @@ def run_visual_batch(exp, progress=None, demo=None):
             if exp.float32_features:          # what camera/features (PolygonStamped) carries
                 px = px.astype(np.float32).astype(float)
             if not np.all(cam.in_image(px)):
-                completed, reason = False, f'a feature point left the image at sample {k}'
+                # (the ROS plant aborts the trial; the reasons read as the bag analysis says them)
+                completed, reason = False, f'aborted: a feature point left the image at sample {k}'
                 break
             xy = cam.normalize(px)
             try:
                 twist = ctrl.command(k, xy, plant.R, plant.p,
                                      Z_true=pts[:, 2] if exp.ideal_jacobian else None)
             except SingularJacobian as exc:
-                completed, reason = False, str(exc)
+                completed, reason = False, f'stopped by the controller: {exc}'
                 break
             if k < ctrl.n_samples - 1:
                 plant.step(twist, exp.config.dt)
@@ -181,7 +182,14 @@ def image_error_metrics(rec, dt, fx=1600.0, t_min=1.0):
     """Compute the rms image error (pixels, all six coordinates) after ``t_min`` and overall.
 
     ``fx`` converts normalized errors to pixels; a record in pixel coordinates is used as is.
+    A trial that did not complete (stopped by the monitor, a point left the image) has no
+    figures: every one is NaN (its samples after the stop were never measured), and
+    ``completed``/``reason`` say why.
     """
+    if not rec.completed:
+        nan = float('nan')
+        return {'rms_px_after': nan, 'rms_px': nan, 'min_det': nan, 'completed': False,
+                'reason': rec.stop_reason or 'not completed'}
     if rec.extra.get('coordinates') == 'pixel':
         fx = 1.0
     s = rec.s
@@ -190,7 +198,7 @@ def image_error_metrics(rec, dt, fx=1600.0, t_min=1.0):
     return {'rms_px_after': float(np.sqrt(np.mean(s[k0:] ** 2)) * fx),
             'rms_px': float(np.sqrt(np.mean(s ** 2)) * fx),
             'min_det': float(np.min(rec.det_J[rec.det_J > 0])) if np.any(rec.det_J > 0)
-            else float('nan')}
+            else float('nan'), 'completed': True, 'reason': ''}
 
 
 def run(settings, iterations=None, progress=None):
@@ -198,7 +206,9 @@ def run(settings, iterations=None, progress=None):
 
     A ``demonstration_bag`` setting is read like the plant reads it, and the pixels are rounded
     to float32 as camera/features carries them, so the figures are the ROS run's. Returns one
-    dict of figures per trial (what the controller publishes for a learned trial).
+    dict of figures per trial (what the controller publishes for a learned trial), with the
+    plant's ``trial`` number, ``completed`` and ``reason``; a trial that did not complete has
+    ``iteration`` None and NaN figures.
     """
     exp = dataclasses.replace(VisualExperiment.from_settings(settings, iterations),
                               float32_features=True)
@@ -208,8 +218,8 @@ def run(settings, iterations=None, progress=None):
         demo = demonstration_from_bag(bag, int(round(exp.t_f / exp.config.dt)) + 1)
     out = []
     fx = exp.camera.fx
-    for rec in run_visual_batch(exp, progress=progress, demo=demo):
+    for trial, rec in enumerate(run_visual_batch(exp, progress=progress, demo=demo), start=1):
         fig = image_error_metrics(rec, exp.config.dt, fx=fx)
-        out.append({'iteration': rec.iteration, 'completed': rec.completed,
-                    'stop_reason': rec.stop_reason, **fig})
+        out.append({'iteration': rec.iteration if rec.completed else None, 'trial': trial,
+                    **fig})
     return out

@@ -121,6 +121,24 @@ def run_trials(stack, controllers, learn=True):
     return records
 
 
+def trial_verdict(record, metrics):
+    """Add ``completed`` and ``reason`` to a trial's figures; NaN figures if it did not complete.
+
+    The plant aborts a trial at the first non-finite command (a diverging law): such a trial
+    has no figures, every one NaN, and the reason names the sample.
+    """
+    bad = ~np.isfinite(record.T).all(axis=1)
+    if not bad.any():
+        metrics.update(completed=True, reason='')
+        return metrics
+    for key, value in metrics.items():
+        if key != 'iteration':
+            metrics[key] = np.full(np.shape(value), np.nan) if np.ndim(value) else np.nan
+    metrics.update(completed=False, reason=f'aborted: non-finite command at sample '
+                                           f'{int(np.argmax(bad))} (the plant aborts the trial)')
+    return metrics
+
+
 def run_batch(exp, progress=None):
     """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts.
 
@@ -138,7 +156,7 @@ def run_batch(exp, progress=None):
         metrics['iteration'] = record.iteration
         if exp.learning:
             metrics.update(law_figures(law))
-        results.append(metrics)
+        results.append(trial_verdict(record, metrics))
         if progress is not None:
             progress(trial, metrics)
     return results
@@ -180,7 +198,7 @@ def run_batches(exps, progress=None):
             metrics['iteration'] = record.iteration
             if e.learning:
                 metrics.update(law_figures(laws[i]))
-            results[i].append(metrics)
+            results[i].append(trial_verdict(record, metrics))
         if progress is not None:
             progress(trial, [r[-1] for r in results])
     return results

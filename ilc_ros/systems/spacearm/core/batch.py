@@ -295,14 +295,16 @@ def run(settings, iterations=None, progress=None):
     sample by sample in the lockstep order of the nodes (the effort a sample reports is the
     torque applied over the sample before). A trial whose law raises (a runaway adaptation) is
     stopped as the node stops it: zero torque for the rest of the trial, not learned from, no
-    figures. The memory starts empty and stays in RAM (``memory_path`` is the node's file; the
+    figures (its row has ``completed`` false, ``iteration`` None and the ``reason``). The
+    memory starts empty and stays in RAM (``memory_path`` is the node's file; the
     batch run neither reads nor writes it, so it can run beside a ROS run of the same settings).
 
     Returns
     -------
     list of dict
-        The iteration figures the controller node publishes, one per learned trial, with
-        ``iteration``.
+        One per trial: the iteration figures the controller node publishes for a learned
+        trial, with ``iteration``, ``completed`` true and ``reason`` ''; for a stopped trial
+        only ``iteration`` None, ``completed`` false and the ``reason``.
     """
     from ilc_ros.systems.spacearm.core.settings import (CONTROLLER_PARAMS, PLANT_PARAMS,
                                                         validate)
@@ -326,7 +328,7 @@ def run(settings, iterations=None, progress=None):
     for trial in range(1, int(n_trials) + 1):
         plant.reset(reference.q[0, 3:], reference.dq[0, 3:])
         ctrl.begin_trial()
-        stopped = False
+        stopped = ''
         for k in range(last + 1):
             q_meas, dq_meas = plant.measurement()
             reported = plant.effort.copy()
@@ -335,18 +337,20 @@ def run(settings, iterations=None, progress=None):
             if not stopped:
                 try:
                     effort = session.command(k, q_meas, dq_meas, reported, base_velocity=vb)
-                except IlcValueError:
-                    stopped = True
+                except IlcValueError as exc:
+                    stopped = str(exc) or type(exc).__name__
                     ctrl.abort_trial()
                     effort = zero
             if k < last:
                 plant.step(effort)
         if stopped:
+            results.append({'iteration': None, 'completed': False,
+                            'reason': f'stopped by the controller: {stopped}'})
             continue
         record = ctrl.close_trial()
         figures = session.learn(record, memory, update=bool(ctrl_v['learning_enabled']),
                                 keep_last=int(ctrl_v['memory_keep_trials']))
-        figures['iteration'] = record.iteration
+        figures.update(iteration=record.iteration, completed=True, reason='')
         results.append(figures)
         if progress is not None:
             progress(trial, figures)

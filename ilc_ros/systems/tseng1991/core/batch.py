@@ -36,11 +36,11 @@ def run(settings, iterations=None, progress=None, images=False):
     Returns
     -------
     list of dict
-        Per pose with an eligible face (a trial whose pose cannot be drawn is skipped, as the
-        scene aborts it): ``iteration``, ``trial``, the figures of
-        :func:`.scenario.trial_figures` and ``failures`` (what the laser_grid node reports),
-        plus the ground truth (:func:`.scenario.truth_values`) and the pose ``pose_R``,
-        ``pose_p``.
+        Per trial: ``trial``, ``completed``, ``reason``. A pose with an eligible face adds
+        ``iteration``, the figures of :func:`.scenario.trial_figures` and ``failures`` (what
+        the laser_grid node reports), plus the ground truth (:func:`.scenario.truth_values`)
+        and the pose ``pose_R``, ``pose_p``. A trial whose pose cannot be drawn (the scene
+        aborts it) has ``completed`` false, ``iteration`` None, its ``reason`` and no figures.
     """
     plant, grid = settings[PLANT], settings[GRID]
     camera = camera_of(plant)
@@ -58,7 +58,9 @@ def run(settings, iterations=None, progress=None, images=False):
     for trial in range(1, n + 1):
         try:
             scene = draw_scene(plant['seed'], trial, shape, camera, projector, s_scene)
-        except IlcValueError:
+        except IlcValueError as exc:
+            out.append({'iteration': None, 'trial': trial, 'completed': False,
+                        'reason': f'aborted: cannot start: {exc}'})
             continue
         frames, failures, imgs = [], [], []
         for k in range(n_frames):
@@ -67,7 +69,8 @@ def run(settings, iterations=None, progress=None, images=False):
             frames.append(frame_figures(report, routes))
             failures.append(failure or '')
             imgs.append(img)
-        fig = {'iteration': len(out) + 1, 'trial': trial,
+        fig = {'iteration': sum(r['completed'] for r in out) + 1, 'trial': trial,
+               'completed': True, 'reason': '',
                **trial_figures(frames, noise, routes), 'failures': failures,
                'pose_R': scene.R.reshape(-1).tolist(), 'pose_p': scene.p.tolist(),
                **truth_values(scene.truths)}
