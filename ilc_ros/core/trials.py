@@ -41,6 +41,28 @@ MAX_AHEAD = 2000         # samples of the running trial held ahead of the awaite
 MAX_REFERENCES = 100     # references waiting for the running trial to end
 
 
+class LogRate:
+    """Whether a rate-limited log line is due, decided cheaply (one dict lookup, one clock read).
+
+    rclpy's own ``throttle_duration_sec`` filter costs about a millisecond a call even when the
+    line is dropped (it finds the caller with ``inspect`` and ``os.path.realpath`` on every
+    frame), so a node rejecting a 500 Hz flood spent most of a core on it and fell behind its
+    own samples. Call ``rate(kind)`` and log only when it returns True.
+    """
+
+    def __init__(self, period=1.0):
+        self.period = float(period)
+        self._next = {}
+
+    def __call__(self, kind):
+        """Return True at most once per ``period`` (steady clock) for each ``kind``."""
+        now = time.monotonic()
+        if now < self._next.get(kind, -1.0):
+            return False
+        self._next[kind] = now + self.period
+        return True
+
+
 class StopTrial(IlcError):
     """Raised by ``compute`` to stop commanding for the rest of the trial (not learned from).
 
@@ -86,7 +108,7 @@ class TrialRouter:
     ----------
     owner : RouterOwner
     log : logger
-        With ``info``, ``warning``, ``error`` taking ``(text, throttle_duration_sec=None)``
+        With ``info``, ``warning``, ``error`` taking ``(text)``
         (an rclpy logger).
     settings : mapping
         ``gap_timeout`` and ``pending_timeout`` (s), read at every use (they may change).
@@ -115,6 +137,7 @@ class TrialRouter:
         self.last_stop = None
         self.last_rejection = None
         self._last_answer = clock()
+        self._log_due = LogRate(1.0)   # rejections: logged at most once a second per kind
         self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0,
                       'ignored_references': 0, 'ignored_statuses': 0}
 
@@ -123,16 +146,17 @@ class TrialRouter:
         """Count and log a rejected sample (``why``: the reason)."""
         self.stats['rejected_samples'] += 1
         self.last_rejection = why
-        self.log.error(f'rejected {self.names[0]} sample: {why} '
-                       f'({self.stats["rejected_samples"]} so far; logged at most once a second)',
-                       throttle_duration_sec=1.0)
+        if self._log_due('sample'):
+            self.log.error(f'rejected {self.names[0]} sample: {why} '
+                           f'({self.stats["rejected_samples"]} so far; logged at most once a '
+                           'second)')
 
     def _ignore_reference(self, why):
         self.stats['ignored_references'] += 1
-        self.log.error(f'ignored {self.names[1]}: {why} '
-                       f'({self.stats["ignored_references"]} so far; logged at most once a '
-                       'second)',
-                       throttle_duration_sec=1.0)
+        if self._log_due('reference'):
+            self.log.error(f'ignored {self.names[1]}: {why} '
+                           f'({self.stats["ignored_references"]} so far; logged at most once a '
+                           'second)')
 
     def discard(self, why):
         """Abort the running trial of the core controller; it is not learned from."""
@@ -211,9 +235,10 @@ class TrialRouter:
         if foreign or not isinstance(start, int) or isinstance(start, bool) \
                 or not self.known_start(start):
             self.stats['ignored_statuses'] += 1
-            self.log.warning(f'ignored trial status for start {start!r}: no such trial '
-                             f'({self.stats["ignored_statuses"]} so far; logged at most once a '
-                             'second)', throttle_duration_sec=1.0)
+            if self._log_due('status'):
+                self.log.warning(f'ignored trial status for start {start!r}: no such trial '
+                                 f'({self.stats["ignored_statuses"]} so far; logged at most once '
+                                 'a second)')
             return
         self.statuses.setdefault(start, (bool(ok), message))
         self.pump()
@@ -372,13 +397,13 @@ class TrialRouter:
 
     def _process(self, k, stamp, sample):
         expected = self.ctrl.next_sample
-        if k > expected:
+        if k > expected and self._log_due('gap'):
             # Lost or late-joined samples: keep the plant under feedback, but this trial will
             # not be learned from.
             self.log.warning(
                 f'samples {expected}..{k - 1} of iteration {self.ctrl.iteration} are missing '
                 f'(before stamp {stamp} ns): still commanding, but this trial will not be '
-                'learned from', throttle_duration_sec=1.0)
+                'learned from')
         try:
             command = self.owner.compute(k, sample)
         except StopTrial as exc:

@@ -10,6 +10,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from ilc_ros.core.errors import IlcError
+from ilc_ros.core.trials import LogRate  # noqa: F401 -- re-exported for the node bases
 
 
 def message_class(msgtype):

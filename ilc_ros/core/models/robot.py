@@ -478,7 +478,7 @@ def load_arm(urdf=None, path=None, robot=None, joints=None, locked_positions=Non
 
 
 def _text_of(path):
-    """The file's text (already parsed, so readable), for ``robot_description``."""
+    """Return the file's text (already parsed, so readable), for ``robot_description``."""
     with open(path, 'rb') as f:
         return f.read().decode('utf-8', 'replace')
 
