@@ -371,6 +371,27 @@ def test_homing_settles_from_random_starts():
     print('homing (move s, settled s):', [(round(a, 2), round(b, 2)) for a, b in report])
 
 
+def test_homing_at_250_hz_on_a_state_one_period_old():
+    """A ROS loop: the command held 4 ms, computed from the previous period's measurement."""
+    arm = puma_arm()
+    q_start = np.array([0.3, -0.6, 0.9])
+    kp, kd = sized_pd(arm, q_start, bandwidth=3.0)
+    plant = ManipulatorPlant(arm.model, arm.effort_limits, 4e-3, substeps=4)
+    plant.reset([-1.5, 1.2, -0.4], np.zeros(3))
+    homing = Homing(arm, q_start, kp, kd, velocity_fraction=0.5, acceleration_fraction=0.5,
+                    settle_time=0.3, timeout=3.0)
+    homing.begin(0.0, plant.q, plant.dq)
+    old = (plant.q.copy(), plant.dq.copy())
+    for k in range(3000):
+        tau = homing.command(k * 4e-3, *old)
+        old = (plant.q.copy(), plant.dq.copy())
+        plant.step(tau)
+        if homing.state in ('settled', 'failed'):
+            break
+    assert homing.state == 'settled', homing.reason
+    assert np.all(np.abs(plant.q - q_start) <= 2e-3)
+
+
 def test_a_start_already_there_skips_the_move():
     arm = puma_arm()
     q_start = np.array([0.1, 0.2, 0.3])
@@ -415,6 +436,27 @@ def test_model_mismatch_needs_the_integral_to_settle():
     assert outcomes[True][0] == 'settled'
 
 
+def test_an_arm_without_what_is_needed_is_refused():
+    good = puma_arm()
+    for change, match in (({'model': None}, 'the arm has no Pinocchio model'),
+                          ({'effort_limits': None}, 'the arm has no effort_limits'),
+                          ({'upper': [1.0, 1.0]}, 'arm upper must have 3 values; got 2'),
+                          ({'effort_limits': [1.0, np.inf, 1.0]}, 'effort_limits must be finite'),
+                          ({'lower': [0.0, 2.0, 0.0], 'upper': [1.0, 1.0, 1.0]},
+                           'joint2 has lower limit 2.0 above its upper limit 1.0'),
+                          ({'joint_names': ('a', 'b')}, 'names 2 joints for 3')):
+        arm = SimpleNamespace(**{**vars(good), **change})
+        for build in (lambda: Homing(arm, np.zeros(3), 1.0, 1.0),
+                      lambda: HoldPosition(arm, np.zeros(3), 1.0, 1.0),
+                      lambda: JtcEmulator(arm, 1.0, 1.0)):
+            with pytest.raises(IlcConfigError, match=match):
+                build()
+    # pinocchio's "no limit" (DBL_MAX) reads as infinite
+    unlimited = SimpleNamespace(**{**vars(good), 'velocity_limits': good.model.velocityLimit})
+    homing = Homing(unlimited, np.zeros(3), 1.0, 1.0, min_duration=0.0)
+    assert np.all(np.isinf(homing.dyn.velocity_limits))
+
+
 def test_homing_input_is_checked():
     arm = puma_arm()
     with pytest.raises(IlcConfigError, match=r'the start of joint2 is 2.5, outside its limits'):
@@ -457,6 +499,8 @@ def test_hold_position_holds_the_arm_against_gravity():
     assert np.max(np.abs(plant.q - q_hold)) < 1e-4
     with pytest.raises(IlcValueError, match='hold: velocity of joint2 is nan'):
         hold.command(q_hold, [0.0, np.nan, 0.0])
+    with pytest.raises(IlcConfigError, match='hold: q_hold of joint1 is nan'):
+        HoldPosition(arm, [np.nan, 0, 0], kp, kd)
 
 
 def test_zero_effort_and_unknown_behaviour():
@@ -625,6 +669,10 @@ def test_jtc_refuses_what_the_controller_refuses():
         jtc.desired(0.0)
     with pytest.raises(IlcConfigError, match='lookahead must be >= 0'):
         jtc_for(lookahead=-1.0)
+    with pytest.raises(IlcValueError, match='JTC: position of joint2 is nan'):
+        jtc_for().effort(0.0, [0.0, np.nan, 0.0], np.zeros(3))
+    with pytest.raises(IlcValueError, match='JTC: velocity has 2 values, expected 3'):
+        jtc_for().effort(0.0, np.zeros(3), np.zeros(2))
 
 
 def test_jtc_reorders_the_message_joints():

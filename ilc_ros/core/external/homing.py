@@ -17,7 +17,8 @@ Rules:
   has no acceleration limit: unless given, ``a_i = (effort_i - max|g_i|) / max M_ii`` over
   ``q0`` and ``q_start`` (the acceleration the effort left after gravity gives the joint's own
   inertia; at least 5 % of ``effort_i / M_ii``). A start within ``pos_tol`` on every joint skips
-  the move (``T = 0``).
+  the move (``T = 0``). The path starts at rest whatever the measured ``dq0``: a robot still
+  moving at :meth:`Homing.begin` is braked by the PD.
 - **Tracking.** ``tau = g(q) + kp (q_d - q) + kd (dq_d - dq) [+ integral]``, with the gravity
   ``pin.computeGeneralizedGravity`` of the arm's model, clipped to the effort limits. With
   ``ki > 0`` an integral of ``ki (q_start - q)`` runs in the settling phase only (not during

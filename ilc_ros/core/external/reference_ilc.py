@@ -20,7 +20,9 @@ Commanded velocities (rad/s), ``velocity=``:
 
 - ``'derivative'`` (default): ``v_i = dq_d + d(delta_i)/dt`` (``numpy.gradient``: central
   differences, one-sided at the ends), consistent with the positions, so the controller's cubic
-  spline through (r, v) reproduces r between the points;
+  spline through (r, v) reproduces r between the points. The difference divides measurement
+  noise by ``dt`` (1e-5 rad of noise at 1 kHz: ~1e-2 rad/s in the commanded velocity, times
+  ``L``); a Q-filter removes it;
 - ``'learned'``: ``v_{i+1} = dq_d + Q[nu_i + L de_i(k + shift)]`` with ``de_i = dq_d -
   dq_i`` (needs the measured velocities).
 

@@ -41,23 +41,29 @@ test_interpolation_error_table``), the largest error over 2 s:
 =====  ==========  ====  ==========  ==========  ============  ============
 f, Hz  robot rate  grid  q linear    q Hermite   dq linear     dq Hermite
 =====  ==========  ====  ==========  ==========  ============  ============
-1      250 Hz      5 ms  7.6e-05     9.7e-10     4.8e-04       7.6e-07
-1      250 Hz      4 ms  7.6e-05     9.7e-10     4.8e-04       3.7e-07
-1      250 Hz      1 ms  7.6e-05     9.7e-10     4.8e-04       7.6e-07
-1      1 kHz       5 ms  4.6e-06     3.5e-12     2.9e-05       7.9e-09
-1      1 kHz       1 ms  4.6e-06     3.5e-12     2.9e-05       7.9e-09
-5      250 Hz      4 ms  1.9e-03     6.1e-07     6.0e-02       2.3e-04
-5      250 Hz      1 ms  1.9e-03     6.1e-07     6.0e-02       4.7e-04
-5      1 kHz       4 ms  1.2e-04     2.2e-09     3.6e-03       4.9e-06
-5      1 kHz       1 ms  1.2e-04     2.2e-09     3.6e-03       4.9e-06
+1      250 Hz      5 ms  7.63e-05    9.69e-10    4.78e-04      7.55e-07
+1      250 Hz      4 ms  7.63e-05    9.69e-10    4.79e-04      3.71e-07
+1      250 Hz      1 ms  7.63e-05    9.69e-10    4.79e-04      7.56e-07
+1      1 kHz       5 ms  4.60e-06    3.53e-12    2.89e-05      7.87e-09
+1      1 kHz       4 ms  4.60e-06    3.53e-12    2.89e-05      7.87e-09
+1      1 kHz       1 ms  4.60e-06    3.53e-12    2.89e-05      7.87e-09
+5      250 Hz      5 ms  1.91e-03    6.06e-07    5.71e-02      4.69e-04
+5      250 Hz      4 ms  1.91e-03    6.06e-07    5.98e-02      2.32e-04
+5      250 Hz      1 ms  1.91e-03    6.06e-07    5.98e-02      4.72e-04
+5      1 kHz       5 ms  1.15e-04    2.21e-09    3.61e-03      4.92e-06
+5      1 kHz       4 ms  1.15e-04    2.21e-09    3.61e-03      4.92e-06
+5      1 kHz       1 ms  1.15e-04    2.21e-09    3.61e-03      4.92e-06
 =====  ==========  ====  ==========  ==========  ============  ============
 
-(rad and rad/s). The Hermite q is three to five orders better at no risk: its weights on the
-measured positions are a partition of unity in [0, 1] and the velocities enter scaled by the
-interval, so it passes measurement noise unamplified (rms 7.6e-06 rad for 1e-05 rad of
-position noise). Its derivative divides position differences by the interval: with 1e-05 rad
-of position noise and 1e-03 rad/s of velocity noise at 1 kHz its rms dq error is 2e-02 rad/s
-against 7e-04 for the linear dq, which never amplifies noise; hence linear dq by default.
+(rad and rad/s; "q linear" is ``numpy.interp`` of the same messages). Each column is within
+its classical bound (cubic Hermite ``h^4/384 max|q''''|``, linear ``h^2/8 max|f''|``, h the
+robot period), which the test asserts. The Hermite q is three to five orders better at no
+risk: its weights on the measured positions are a partition of unity in [0, 1] and the
+velocities enter scaled by the interval, so it passes measurement noise unamplified (rms
+7.6e-06 rad for 1e-05 rad of position noise). Its derivative divides position differences by
+the interval: with 1e-05 rad of position noise and 1e-03 rad/s of velocity noise at 1 kHz its
+rms dq error is 2e-02 rad/s against 7e-04 for the linear dq, which never amplifies noise; hence
+linear dq by default (``test_noise_is_not_amplified_by_hermite_positions``).
 """
 
 from collections import deque
