@@ -86,12 +86,10 @@ def test_every_batch_run_gives_incomplete_trials_nan_figures_and_the_reason():
     assert rows[0]['reason'] == 'aborted: cannot start: no eligible face in this pose'
     assert 'refine_normal' not in rows[0] and 'refine_normal' in rows[1]
 
-    from ilc_ros.systems.kuc1991.core.batch import KucExperiment, make_plant, run_trial
-    from ilc_ros.systems.kuc1991.core.batch import trial_verdict
-    from ilc_ros.systems.kuc1991.core.law import KucLearningController
-    from ilc_ros.systems.kuc1991.core.metrics import record_metrics
+    from ilc_ros.core.joint_space import JointLearningController, record_metrics, run_trial
+    from ilc_ros.systems.kuc1991.core.batch import KucExperiment, make_plant, trial_verdict
     exp = KucExperiment(t_f=0.5)
-    record = run_trial(make_plant(exp), KucLearningController(exp.reference(), exp.gains))
+    record = run_trial(make_plant(exp), JointLearningController(exp.reference(), exp.gains))
     good = trial_verdict(record, dict(record_metrics(record, (97.6, 186.4, 89.4)), iteration=1))
     assert good['completed'] is True and good['reason'] == ''
     assert np.all(good['rms_e'] > 0)

@@ -1,4 +1,4 @@
-"""Tests of kuc1991.core.law (gains, update law, controller) and kuc1991.core.metrics."""
+"""Tests of the joint-space controller (core/joint_space: gains, update law, metrics)."""
 
 import numpy as np
 import pytest
