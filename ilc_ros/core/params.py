@@ -75,7 +75,7 @@ class ParamSpec:
         Every element of a list of floats in the open interval ``(lo, hi)``.
     element_kind : type, optional
         The element type (bool, int, float, str) of a list whose default is empty: "not
-        given, filled in by the node". Declared in ROS by type only, unset until given.
+        given, filled in by the node". Declared in ROS as an empty, dynamically typed list.
 
     Raises
     ------

@@ -19,10 +19,6 @@ from ilc_ros.core.params import (check_value, choices_note, coerce_value, cross_
                                  spec_table)
 
 
-_ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
-                bool: Parameter.Type.BOOL_ARRAY, str: Parameter.Type.STRING_ARRAY}
-
-
 def _element_bounds(spec):
     """``every element >= low`` (``> low``), ``<= high`` or ``in [low, high]`` ('' if none)."""
     if spec.low is None and spec.high is None:
@@ -139,10 +135,13 @@ class ParameterTable:
                     overrides[spec.name] = Parameter(spec.name, value=value)
             try:
                 if spec.automatic:
-                    # Declared by type: unset (filled in by the node) until a value is given.
-                    param = node.declare_parameter(spec.name, _ARRAY_TYPES[spec.kind],
-                                                   descriptor(spec))
-                    value = [] if param.type_ == Parameter.Type.NOT_SET else param.value
+                    # Empty until a value is given (the node fills it in). rclpy types an empty
+                    # list as a byte array, so the row is declared dynamically typed; the check
+                    # still takes only a list of the row's kind.
+                    d = descriptor(spec)
+                    d.dynamic_typing = True
+                    param = node.declare_parameter(spec.name, [], d)
+                    value = list(param.value) if param.value is not None else []
                 else:
                     value = node.declare_parameter(spec.name, spec.default,
                                                    descriptor(spec)).value

@@ -21,6 +21,7 @@ REGISTRY = {
     'jiang2002': 'ilc_ros.systems.jiang2002:SYSTEM',
     'spacearm': 'ilc_ros.systems.spacearm:SYSTEM',
     'tseng1991': 'ilc_ros.systems.tseng1991:SYSTEM',
+    'arm': 'ilc_ros.systems.arm:SYSTEM',
 }
 
 #: The system ``ilc_experiment`` runs when none is named (the README's quickstart).

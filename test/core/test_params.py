@@ -428,16 +428,17 @@ def test_an_unset_list_is_declared_by_type_and_filled_in_by_the_node():
     assert 'must be finite numbers' in check_value(row, ['a'])
 
 
-def test_a_node_declares_an_unset_list_by_type(ros):
-    """An automatic row is unset on the node until given; given, it is checked like any list."""
+def test_a_node_declares_an_unset_list_empty(ros):
+    """An automatic row is an empty list until given (get works); given, it is checked."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from ilc_ros.core.errors import IlcConfigError
     from ilc_ros.ros.parameters import ParameterTable
     row = ParamSpec('K', [], 'gains, sized by the node when unset', positive_elements=True,
                     element_kind=float)
-    params = ParameterTable(ros.add(Node('unset', context=ros.context)), (row,))
-    assert params['K'] == []
+    unset = ros.add(Node('unset', context=ros.context))
+    params = ParameterTable(unset, (row,))
+    assert params['K'] == [] and list(unset.get_parameter('K').value) == []
     node = ros.add(Node('given', context=ros.context,
                         parameter_overrides=[Parameter('K', value=[1.0, 2.0])]))
     params = ParameterTable(node, (row,))

@@ -9,231 +9,30 @@ learning law). The law and its parameters come from the recorded controller sett
 ``ilc_analyze BAG`` runs it (it reads the system from the bag's metadata).
 """
 
-from dataclasses import dataclass, field
 import os
 
 import numpy as np
 
-from ilc_ros.bag.trials import (incomplete_reason, joint_state_parser, load_trials,
-                                skipped_line)
+from ilc_ros.bag import joint_space
+from ilc_ros.bag.joint_space import BagAnalysis, TrialData  # noqa: F401 -- the data it returns
+from ilc_ros.bag.trials import skipped_line
 from ilc_ros.core.errors import BagError
-from ilc_ros.core.joint_space.metrics import METRIC_NAMES, trial_metrics
 from ilc_ros.core.models.puma560 import PUMA560_KUC
 from ilc_ros.systems.kuc1991 import SYSTEM
 
 NS = 1_000_000_000
 
 
-@dataclass
-class TrialData:
-    """One trial as recovered from a bag (arrays of shape (n_samples, n_joints))."""
-
-    index: int                    # 1-based order in the bag (the plant's trial number)
-    start_ns: int
-    dt_ns: int
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    q: np.ndarray                 # NaN where a sample is missing
-    dq: np.ndarray
-    T: np.ndarray                 # commanded torque, NaN where missing
-    applied: np.ndarray           # torque the plant applied over the previous sample
-    status: str = 'unknown'       # complete | aborted: ... | unknown
-    payload_mass: float = float('nan')
-    iteration: int = None         # the controller's iteration number, if it learned from it
-    gains: dict = None
-    reported: dict = None         # the controller's own figures (from /ilc/metrics)
-    metrics: dict = field(default_factory=dict)
-    stop: dict = None             # the controller's stop report, if it stopped the trial
-
-    @property
-    def reason(self):
-        """Why the trial did not complete (``''`` if it did): the plant's abort, missing data."""
-        missing = int(np.sum(np.isnan(self.q).any(axis=1) | np.isnan(self.T).any(axis=1)))
-        return incomplete_reason(self.status, self.stop, missing, len(self.q))
-
-    @property
-    def complete(self):
-        """Whether every sample and command is present and the plant reported it complete."""
-        return not self.reason
-
-    @property
-    def times(self):
-        """Sample times since the trial start (s)."""
-        return np.arange(len(self.q_d)) * self.dt_ns / NS
-
-
-@dataclass
-class BagAnalysis:
-    """All trials of a bag plus its metadata."""
-
-    path: str
-    trials: list
-    custom_data: dict
-    joint_names: list
-    truncated: bool = False
-
-    def law(self):
-        """Return the learning law and its parameters, from the recorded controller settings."""
-        import json
-        try:
-            values = json.loads(self.custom_data.get(
-                f'{SYSTEM.node("controller").executable}.parameters', '{}'))
-        except ValueError:
-            values = {}
-        law = values.get('law', 'kuc') if isinstance(values, dict) else 'kuc'
-        keys = {'kuc': ('beta', 'shift'),
-                'norm_optimal': ('model_error', 'noilc_q_e', 'noilc_q_de', 'noilc_r'),
-                'pd_q': ('pdq_kp', 'pdq_kd', 'shift', 'pdq_cutoff', 'pdq_order',
-                         'model_error')}.get(law, ())
-        return {'law': law, **{k: values[k] for k in keys if k in values}}
-
-    def completed(self):
-        """Trials the controller learned from (complete, with an iteration number)."""
-        return [t for t in self.trials if t.complete and t.iteration is not None]
-
-    def series(self, name):
-        """Return a metric over the completed trials: ``(iterations (m,), values (m, n))``."""
-        done = self.completed()
-        return (np.array([t.iteration for t in done]),
-                np.array([t.metrics[name] for t in done]).reshape(len(done), -1))
-
-    def trial_series(self, name):
-        """Return a metric over every trial: ``(trials (m,), values (m, n))``.
-
-        The rows of a trial that did not complete (or was not learned from) are NaN.
-        """
-        n = len(self.joint_names)
-        rows = [np.asarray(t.metrics[name], dtype=float).reshape(n)
-                if t.complete and t.iteration is not None and name in t.metrics
-                else np.full(n, np.nan) for t in self.trials]
-        return np.array([t.index for t in self.trials]), np.array(rows).reshape(-1, n)
-
-    def skipped(self):
-        """``(trial, reason)`` of the trials that did not complete (or were not learned from)."""
-        return [(t.index, t.reason or 'not learned from by the controller')
-                for t in self.trials if not (t.complete and t.iteration is not None)]
-
-
 def load_bag(path, allow_truncated=False):
-    """Read a bag and rebuild every trial; raises :class:`BagError` on unusable input.
-
-    The feedback torque is recomputed with the gains each trial ran with (from the
-    controller's figures, else the recorded settings); the torque limits come from the
-    recorded plant settings.
-    """
-    bag = load_trials(path, allow_truncated=allow_truncated, expect_system=SYSTEM.name,
-                      sample_topic=SYSTEM.sample_topic)
-    needed = [bag.topic(SYSTEM.sample_topic), bag.topic(SYSTEM.command_topic)]
-    missing = [t for t in needed if t not in bag.reader.topics]
-    if missing:
-        raise BagError(f'{path} is not a {SYSTEM.name} bag: topics {missing} are missing')
-    names = bag.trials[0].names
-    n = len(names)
-    plant_settings = bag.settings(SYSTEM.node('plant').executable)
-    limits = tuple(plant_settings.get('torque_limits', PUMA560_KUC.torque_limits))
-    trials = []
-    for tr in bag.trials:
-        shape = (tr.n_samples, n)
-        trials.append(TrialData(
-            index=tr.index, start_ns=tr.start_ns, dt_ns=tr.dt_ns, q_d=tr.positions,
-            dq_d=tr.velocities, q=np.full(shape, np.nan), dq=np.full(shape, np.nan),
-            T=np.full(shape, np.nan), applied=np.full(shape, np.nan), status=tr.status,
-            payload_mass=_number(tr.status_values.get('payload_mass'))))
-    by_index = {t.index: t for t in trials}
-    for tr, k, (q, dq) in bag.samples(SYSTEM.sample_topic,
-                                      joint_state_parser(names, ('position', 'velocity'))):
-        by_index[tr.index].q[k] = q
-        by_index[tr.index].dq[k] = dq
-    for tr, k, (eff,) in bag.samples(SYSTEM.sample_topic, joint_state_parser(names, ('effort',))):
-        by_index[tr.index].applied[k] = eff
-    for tr, k, (eff,) in bag.samples(SYSTEM.command_topic, joint_state_parser(names, ('effort',))):
-        by_index[tr.index].T[k] = eff
-    last_gains = _gains_of(bag.settings(SYSTEM.node('controller').executable))
-    for raw, tr in zip(bag.trials, trials):
-        rep = raw.figures
-        if rep is not None:
-            tr.iteration = int(rep['iteration'])
-            tr.reported = rep
-            last_gains = _gains_of(rep) or last_gains
-        tr.stop = raw.stop
-        tr.gains = last_gains
-        if tr.gains is not None and not np.isnan(tr.q).all():
-            e = tr.q_d - tr.q
-            de = tr.dq_d - tr.dq
-            Te = tr.gains['K'] * e + tr.gains['L'] * de
-            H = tr.T - Te
-            tr.metrics = trial_metrics(e, de, H, Te, tr.T, limits)
-            tr.metrics.update(e=e, de=de, H=H, Te=Te)
-    return BagAnalysis(path=str(path), trials=trials, custom_data=bag.custom_data,
-                       joint_names=names, truncated=getattr(bag.reader, 'truncated', False))
+    """Read a kuc1991 bag (:func:`ilc_ros.bag.joint_space.load_bag`; Table I's limits)."""
+    def limits(bag, names):
+        plant = bag.settings(SYSTEM.node('plant').executable)
+        return plant.get('torque_limits', PUMA560_KUC.torque_limits)
+    return joint_space.load_bag(path, SYSTEM, limits, allow_truncated)
 
 
-def _number(value):
-    return float(value) if isinstance(value, (int, float)) and value is not None else np.nan
-
-
-def _gains_of(values):
-    try:
-        return {'K': np.asarray(values['K'], dtype=float),
-                'L': np.asarray(values['L'], dtype=float)}
-    except (KeyError, TypeError, ValueError):
-        return None
-
-
-def format_table(analysis):
-    """Per-iteration table (text)."""
-    names = analysis.joint_names
-    n = len(names)
-    j = ' '.join
-    head = (f'{"trial":>5} {"iter":>4} {"load":>4} {"status":<9} '
-            + j(f'{"rms_e" + str(i + 1):>9}' for i in range(n)) + ' '
-            + j(f'{"rms_de" + str(i + 1):>9}' for i in range(n)) + ' '
-            + j(f'{"sumH2_" + str(i + 1):>9}' for i in range(n)) + ' '
-            + j(f'{"sumTe2_" + str(i + 1):>9}' for i in range(n)) + ' '
-            + j(f'{"peakT" + str(i + 1):>7}' for i in range(n)) + ' '
-            + j(f'{"sat" + str(i + 1):>5}' for i in range(n)))
-    lines = ['units: rms_e rad, rms_de rad/s, sums N^2 m^2 over samples 0..N, peak |T| N m, '
-             'sat = samples over the torque limit', head]
-    for tr in analysis.trials:
-        status = 'complete' if tr.complete else ('aborted' if tr.status.startswith('aborted')
-                                                 else 'partial')
-        it = '-' if tr.iteration is None else str(tr.iteration)
-        load = '-' if np.isnan(tr.payload_mass) else f'{tr.payload_mass:g}'
-        m = tr.metrics
-        if not m or not tr.complete:
-            why = tr.reason or 'not learned from by the controller'
-            lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} no figures: {why}')
-            continue
-        lines.append(f'{tr.index:>5} {it:>4} {load:>4} {status:<9} '
-                     + j(f'{v:9.3e}' for v in m['rms_e']) + ' '
-                     + j(f'{v:9.3e}' for v in m['rms_de']) + ' '
-                     + j(f'{v:9.3e}' for v in m['sum_H2']) + ' '
-                     + j(f'{v:9.3e}' for v in m['sum_Te2']) + ' '
-                     + j(f'{v:7.2f}' for v in m['peak_torque']) + ' '
-                     + j(f'{int(v):5d}' for v in m['saturated_samples']))
-    return '\n'.join(lines)
-
-
-def write_csv(analysis, path):
-    """One row per trial, one column per metric and joint.
-
-    A trial that did not complete has ``completed`` false, its ``reason``, and empty figures.
-    """
-    import csv
-    cols = ['trial', 'iteration', 'payload_mass', 'status', 'completed', 'reason']
-    n = len(analysis.joint_names)
-    cols += [f'{m}_{i + 1}' for m in METRIC_NAMES for i in range(n)]
-    with open(path, 'w', encoding='utf-8', newline='') as f:
-        writer = csv.writer(f)
-        writer.writerow(cols)
-        for tr in analysis.trials:
-            row = [str(tr.index), '' if tr.iteration is None else str(tr.iteration),
-                   f'{tr.payload_mass:g}', 'complete' if tr.complete else 'incomplete',
-                   'true' if tr.complete else 'false', tr.reason]
-            for m in METRIC_NAMES:
-                vals = tr.metrics.get(m) if tr.complete else None
-                row += [repr(float(v)) for v in vals] if vals is not None else [''] * n
-            writer.writerow(row)
+format_table = joint_space.format_table
+write_csv = joint_space.write_csv
 
 
 def paper_claims(analysis, payload_trial=None, settle=10):

@@ -1,0 +1,135 @@
+# Any arm: joint-space ILC on a URDF robot (Pinocchio or MuJoCo).
+# Generated from the parameter tables of system arm by
+# scripts/make_config.py; a test checks that the values equal the defaults.
+# Use with:  arm_plant --ros-args --params-file config/arm.yaml  (and the other nodes)
+#            ilc_experiment arm --params config/arm.yaml
+arm_plant:
+  ros__parameters:
+    robot: puma560                # Bundled robot (puma560, puma560_6dof, planar3; with pip install
+                                  # ".[robots]" also ur5, panda, kinova, z1, so101, ...), used when
+                                  # urdf_path and robot_description are empty.
+    urdf_path: ''                 # URDF file of the robot (overrides robot).
+    robot_description: ''         # URDF text of the robot, as robot_state_publisher takes it
+                                  # (overrides urdf_path and robot).
+    joints: []                    # Controlled joints, in URDF order. Unset: every actuated joint.
+    locked_positions: []          # Positions (rad or m) of the actuated joints that are not
+                                  # controlled, in URDF order (they are locked there: the reduced
+                                  # model). Unset: 0, or the middle of the range when 0 is outside
+                                  # it.
+    armature: []                  # Rotor inertia per controlled joint (kg m^2; URDF has none),
+                                  # applied by both engines. Unset: the bundled robot's (puma560:
+                                  # Kuc-Nam-Lee's), else 0.
+    effort_limits: []             # Effort limit per controlled joint (N m or N). Unset: the limits
+                                  # of the URDF.
+    trajectory: default           # Desired trajectory: a named one (default: a smooth excitation
+                                  # within the robot's limits; kuc1991: the Kuc-Nam-Lee cosines,
+                                  # for joints 1-3), a trajectory_msgs/JointTrajectory YAML file
+                                  # (as ros2 topic pub takes it), or a bag folder whose
+                                  # joint_states are a demonstration.
+    engine: pinocchio             # Physics: pinocchio (ABA, RK4) or mujoco (the same URDF, its RK4
+                                  # integrator at the same substeps). One of ['pinocchio',
+                                  # 'mujoco'].
+    t_f: 0.0                      # Trial duration (s); 0: the duration of the trajectory; else a
+                                  # whole number of samples dt, at most that duration.
+    dt: 0.005                     # Sample (servo) period (s): the command is held over each
+                                  # sample.
+    mode: lockstep                # lockstep: step when the command for the current sample arrives;
+                                  # realtime: step on a wall timer at dt, holding the latest
+                                  # command. One of ['lockstep', 'realtime'].
+    command_timeout: 2.0          # Lockstep: seconds (wall) to wait for a command before aborting
+                                  # the trial.
+    n_trials: 30                  # Trials to run, then stop (0: run until stopped).
+    exit_when_done: false         # Shut the node down after the last trial.
+    min_subscribers: 1            # Wait until joint_states has this many subscribers and
+                                  # joint_commands a publisher before the first trial.
+    startup_timeout: 60.0         # Seconds (wall) to wait for subscribers before starting anyway
+                                  # (0: forever).
+    max_consecutive_aborts: 10    # Stop the run (with an ERROR run status) after this many aborted
+                                  # trials in a row (0: never stop).
+    substeps: 0                   # RK4 steps per sample period; 0: the fewest that keep both
+                                  # engines stable on this robot at this dt (light links with URDF
+                                  # damping need several).
+arm_controller:
+  ros__parameters:
+    robot: puma560                # Bundled robot (puma560, puma560_6dof, planar3; with pip install
+                                  # ".[robots]" also ur5, panda, kinova, z1, so101, ...), used when
+                                  # urdf_path and robot_description are empty.
+    urdf_path: ''                 # URDF file of the robot (overrides robot).
+    robot_description: ''         # URDF text of the robot, as robot_state_publisher takes it
+                                  # (overrides urdf_path and robot).
+    joints: []                    # Controlled joints, in URDF order. Unset: every actuated joint.
+    locked_positions: []          # Positions (rad or m) of the actuated joints that are not
+                                  # controlled, in URDF order (they are locked there: the reduced
+                                  # model). Unset: 0, or the middle of the range when 0 is outside
+                                  # it.
+    armature: []                  # Rotor inertia per controlled joint (kg m^2; URDF has none),
+                                  # applied by both engines. Unset: the bundled robot's (puma560:
+                                  # Kuc-Nam-Lee's), else 0.
+    effort_limits: []             # Effort limit per controlled joint (N m or N). Unset: the limits
+                                  # of the URDF.
+    K: []                         # Position gains K (N m/rad), diagonal, > 0. Unset: sized from
+                                  # the model along the trajectory.
+    L: []                         # Velocity gains L (N m s/rad), diagonal, > 0. Unset: sized from
+                                  # the model along the trajectory.
+    beta: []                      # Training factor beta per joint, in (0, 2).
+    shift: 1                      # Update time shift (samples): H(k) += beta T_e(k + shift); 1 is
+                                  # the sampled-data form, 0 the literal same-sample rule (its
+                                  # first sample never learns and its velocity error stalls; it can
+                                  # diverge on stiff plants).
+    bandwidth: 2.0                # Closed-loop bandwidth (Hz) the unset gains are sized for (K = m
+                                  # w^2, L = 2 z m w on the largest inertia of each joint along the
+                                  # trajectory), lowered per joint where the sampled loop needs it.
+    damping_ratio: 1.0            # Damping ratio z of the sized gains.
+    learning_enabled: true        # Learn after each trial (false: PD feedback only).
+    memory_keep_trials: 0         # Keep per-sample arrays of only the last N trials in the memory
+                                  # (0: all).
+    publish_effort_controller: false  # Also publish std_msgs/Float64MultiArray on
+                                      # effort_controller/commands.
+    check_convergence: true       # Evaluate the law's sufficient convergence conditions on the
+                                  # robot's model at start and on gain changes.
+    law: kuc                      # Learning law: kuc (Kuc-Nam-Lee: H += beta T_e(k + shift)),
+                                  # norm_optimal (Amann-Owens-Rogers norm-optimal ILC on the lifted
+                                  # closed loop linearised along the reference) or pd_q (Q-filtered
+                                  # PD-type ILC). The feedback T_e = K e + L de is the same for all
+                                  # three. One of ['kuc', 'norm_optimal', 'pd_q'].
+    model_error: 0.0              # Relative error of the model of the robot the law uses
+                                  # (norm_optimal"s lifted model, pd_q's convergence check; the kuc
+                                  # law uses none): every link mass and rotational inertia (about
+                                  # the centre of mass, which stays where it is) and every armature
+                                  # are scaled by (1 + model_error); kinematics, gravity and limits
+                                  # stay exact. 0.2: the law assumes a 20 % heavier arm.
+    noilc_q_e: []                 # norm_optimal: weight Q of the position error per joint
+                                  # (1/rad^2) at every sample 1..N in ||e||_Q^2 + ||dH||_R^2, >= 0.
+                                  # K^2: an error costs what the squared feedback torque K e would.
+                                  # Unset: derived from the gains (K^2).
+    noilc_q_de: []                # norm_optimal: weight Q of the velocity error per joint
+                                  # (s^2/rad^2), >= 0. Unset: derived from the gains (L^2).
+    noilc_r: []                   # norm_optimal: weight R of the change of the feedforward between
+                                  # trials per joint (1/(N m)^2), > 0: the trade-off; smaller
+                                  # learns faster and trusts the model more. Unset: derived from
+                                  # the gains (0.01).
+    pdq_kp: []                    # pd_q: learning gain on the position error e(k + shift) per
+                                  # joint (N m/rad), >= 0. Unset: derived from the gains (beta K).
+    pdq_kd: []                    # pd_q: learning gain on the velocity error de(k + shift) per
+                                  # joint (N m s/rad), >= 0. Unset: derived from the gains (beta
+                                  # L).
+    pdq_cutoff: 10.0              # pd_q: cutoff of the Q-filter (Hz), a Butterworth low-pass run
+                                  # forward and backward (zero phase, -6 dB here); below the
+                                  # Nyquist frequency 1/(2 dt).
+    pdq_order: 2                  # pd_q: order of the one-way Butterworth Q-filter.
+    memory_path: ''               # Memory file (.npz); empty: keep the memory in RAM only.
+    memory_mode: auto             # auto: resume from memory_path if it exists, else start fresh;
+                                  # resume: the file must exist; new: the file must not exist. One
+                                  # of ['auto', 'resume', 'new'].
+    pending_timeout: 5.0          # Seconds (wall) a sample waits for its trial's reference, and a
+                                  # closed trial for the plant's verdict, before it is dropped with
+                                  # an error.
+    gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
+                                  # missing samples before it is answered anyway (the trial is then
+                                  # not learned from); keep it below the plant's command_timeout.
+trial_recorder:
+  ros__parameters:
+    system: arm                   # System whose topics and node settings are recorded (a name of
+                                  # the registry, ilc_ros.systems).
+    bag_path: ''                  # Bag folder to create (empty: bags/<time>_<system>).
+    chunk_size: 262144            # MCAP chunk size (bytes).
