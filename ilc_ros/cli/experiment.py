@@ -71,9 +71,12 @@ def check_settings(system, file_params, overrides):
     from_file = {exe: {k: v for k, v in values.items() if k != 'use_sim_time'}
                  for exe, values in file_params.items() if exe in known}
     try:
-        return system.settings(_merge(from_file, overrides))
+        settings = system.settings(_merge(from_file, overrides))
+        if system.validate:
+            load(system.validate)(settings)
     except IlcConfigError as exc:
         raise UsageError(str(exc)) from None
+    return settings
 
 
 def run_experiment(system, params_file, bag_path, overrides, domain_id, progress=True,

@@ -249,6 +249,10 @@ class SystemSpec:
     ros_batch_rtol : float
         How closely a lockstep run over ROS reproduces the batch run's figures (relative): the
         messages' precision (float64 everywhere: rounding only; float32 fields: more).
+    validate : str or None
+        ``'module:function'`` of ``validate(settings)``: the checks beyond the tables (a robot
+        and a trajectory that load and fit each other), run by the tools before any node
+        starts (IlcConfigError naming the problem).
     cores : tuple of str
         ``'module:Class'`` of each learning core its controller can run (checked against
         :class:`LearningCore`; none for a system without a learning controller).
@@ -272,6 +276,7 @@ class SystemSpec:
     batch_many: str = None
     extra_tools: dict = field(default_factory=dict)
     ros_batch_rtol: float = 1e-9
+    validate: str = None
     cores: tuple = ()
     memories: tuple = ()
     protocol: bool = True

@@ -40,6 +40,7 @@ SYSTEM = SystemSpec(
     command_topic='joint_commands',
     batch=f'{_P}.core.batch:run',
     batch_many=f'{_P}.core.batch:run_many',
+    validate=f'{_P}.core.setup:validate',
     analysis=f'{_P}.analysis',
     cli=f'{_P}.cli',
     cores=('ilc_ros.core.joint_space.controller:JointLearningController',),

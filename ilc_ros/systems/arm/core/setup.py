@@ -103,6 +103,23 @@ def substeps_for(values, arm):
     return max(min_substeps(arm, engine, values['dt']) for engine in ('pinocchio', 'mujoco'))
 
 
+def validate(settings):
+    """Check what the tables cannot: both nodes' robot loads, the trajectory fits it.
+
+    ``settings``: ``{executable: {param: value}}``. Raises IlcConfigError naming the problem
+    (the experiment refuses to start, no bag is created).
+    """
+    plant, ctrl = settings['arm_plant'], settings['arm_controller']
+    arm = robot_from(plant)
+    if robot_from(ctrl).digest != arm.digest:
+        raise IlcConfigError('arm_plant and arm_controller name different robots (robot, '
+                             'urdf_path, robot_description, joints, ... must agree)')
+    reference, _ = reference_from(plant, arm)
+    gains_for(ctrl, arm, reference)
+    from ilc_ros.core.joint_space.laws import LawSettings
+    LawSettings.from_params(ctrl, n=len(arm.joint_names))
+
+
 def memory_identity(arm):
     """Return the keys a memory of this robot must match (the model's digest)."""
     return {'robot': arm.digest}
