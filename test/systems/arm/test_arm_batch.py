@@ -157,8 +157,8 @@ points:
     ('joint1, joint2, joint3', '[3.0, 2.0, 3.0]', 0, 200000000, 'exceeds its effort limit at t ='),
     ('joint1, joint2, joint3', '[.nan, 0.0, 0.0]', 2, 0, 'NaN|finite'),
 ])
-def test_a_bad_trajectory_is_refused_with_the_joint_time_and_value(tmp_path, names, second, sec,
-                                                                    nanosec, pattern):
+def test_a_bad_trajectory_is_refused_with_the_joint_time_and_value(
+        tmp_path, names, second, sec, nanosec, pattern):
     text = TRAJ.format(names=names, second=second, sec=sec, nanosec=nanosec)
     path = write(tmp_path, 't.yaml', text)
     with pytest.raises(IlcConfigError, match=pattern) as err:
