@@ -178,9 +178,12 @@ def test_pip_extras_match_requirements_txt():
         assert name in {n.replace('_', '-') for n in locked}, f'{req} is not pinned'
 
 
-@pytest.mark.parametrize('name', SYSTEMS)
+WRAPPED = [n for n in SYSTEMS if (ROOT / 'launch' / f'{n}.launch.py').exists()]
+
+
+@pytest.mark.parametrize('name', WRAPPED)
 def test_launch_file_launches_the_system(name):
-    """launch/<system>.launch.py describes that system through the shared launch helper."""
+    """A thin launch/<system>.launch.py (optional) fixes the system of the shared helper."""
     import ast
     tree = ast.parse((ROOT / 'launch' / f'{name}.launch.py').read_text())
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
@@ -263,6 +266,7 @@ def test_generic_launch_starts_each_systems_nodes(name, tmp_path, monkeypatch):
     assert len(params) == 1
     text = open(params.pop(), encoding='utf-8').read()      # generated: no installed config
     assert text == system.config_text()
-    wrapper = runpy.run_path(str(ROOT / 'launch' / f'{name}.launch.py'))[
-        'generate_launch_description']()
-    assert 'system' not in {a.name for a in wrapper if hasattr(a, 'name')}
+    if name in WRAPPED:
+        wrapper = runpy.run_path(str(ROOT / 'launch' / f'{name}.launch.py'))[
+            'generate_launch_description']()
+        assert 'system' not in {a.name for a in wrapper if hasattr(a, 'name')}
