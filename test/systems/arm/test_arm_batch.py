@@ -172,3 +172,16 @@ def test_a_trajectory_moving_a_locked_joint_is_refused(tmp_path):
     with pytest.raises(IlcConfigError, match='joint3') as err:
         validate(settings({'trajectory': path}, both={'joints': ['joint1', 'joint2']}))
     assert '\n' not in str(err.value)
+
+
+def test_stacked_runs_equal_the_runs_one_by_one():
+    """run_many stacks Pinocchio configurations (PinocchioStack): equal to the serial runs."""
+    from ilc_ros.systems.arm.core.batch import run_many
+    configs = [settings(both={'robot': 'planar3'}),
+               settings(ctrl={'bandwidth': 1.0}, both={'robot': 'planar3'}),
+               settings(ctrl={'law': 'pd_q'}, both={'robot': 'planar3'})]
+    stacked = run_many(configs, iterations=3)
+    for rows, s in zip(stacked, configs):
+        for a, b in zip(rows, run(s, iterations=3)):
+            np.testing.assert_allclose(a['rms_e'], b['rms_e'], rtol=1e-12)
+            np.testing.assert_allclose(a['sum_Te2'], b['sum_Te2'], rtol=1e-12)

@@ -68,6 +68,47 @@ def run(settings, iterations=None, progress=None):
     return run_batch(ArmExperiment.from_settings(settings, iterations), progress=progress)
 
 
+def stackable(exps):
+    """Whether these experiments can run as one stack (Pinocchio, one grid and joint count)."""
+    first = exps[0]
+    return all(e.engine == 'pinocchio' and e.substeps == first.substeps
+               and e.n_iterations == first.n_iterations
+               and e.reference.n_samples == first.reference.n_samples
+               and e.reference.dt == first.reference.dt
+               and len(e.arm.joint_names) == len(first.arm.joint_names) for e in exps)
+
+
+def run_batches(exps, progress=None):
+    """Run several experiments together, one numpy expression per RK4 stage for all.
+
+    The stacked form of ``[run_batch(e) for e in exps]`` (a
+    :class:`~ilc_ros.core.engines.pinocchio.PinocchioStack` and
+    :func:`~ilc_ros.core.joint_space.run_trials`), equal to it to round-off; experiments that
+    cannot share a stack (MuJoCo, another grid or joint count) run one by one.
+    """
+    from ilc_ros.core.engines.pinocchio import PinocchioStack
+    from ilc_ros.core.joint_space import run_trials
+    exps = list(exps)
+    if len(exps) < 2 or not stackable(exps):
+        return [run_batch(e) for e in exps]
+    laws = [e.law.build(e.reference, e.gains, e.arm.model) for e in exps]
+    controllers = [JointLearningController(e.reference, e.gains, law=law)
+                   for e, law in zip(exps, laws)]
+    stack = PinocchioStack([e.make_plant() for e in exps])
+    results = [[] for _ in exps]
+    for trial in range(1, exps[0].n_iterations + 1):
+        records = run_trials(stack, controllers, learn=[e.learning for e in exps])
+        for i, (e, record) in enumerate(zip(exps, records)):
+            metrics = record_metrics(record, e.arm.effort_limits)
+            metrics['iteration'] = record.iteration
+            if e.learning:
+                metrics.update(law_figures(laws[i]))
+            results[i].append(metrics)
+        if progress is not None:
+            progress(trial, [r[-1] for r in results])
+    return results
+
+
 def run_many(settings_list, iterations=None):
-    """Run several settings (one after another); one figure list per settings."""
-    return [run(s, iterations) for s in settings_list]
+    """Run several settings at once (:func:`run_batches`); one figure list per settings."""
+    return run_batches([ArmExperiment.from_settings(s, iterations) for s in settings_list])
