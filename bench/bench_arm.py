@@ -79,9 +79,9 @@ def main(argv=None):
                         ('stacked', f'{args.stack} stacked')):
         v = times[name]
         per = args.stack if name == 'stacked' else 1
+        each = f' ({med[name] / per * 1e3:.2f} ms per configuration)' if per > 1 else ''
         print(f'{label:>18}: min {min(v) * 1e3:8.2f} ms, median {med[name] * 1e3:8.2f} ms, '
-              f'max {max(v) * 1e3:8.2f} ms' + (f' ({med[name] / per * 1e3:.2f} ms per '
-                                                 'configuration)' if per > 1 else ''))
+              f'max {max(v) * 1e3:8.2f} ms{each}')
     print(f'ratio alone / bare ABA: {med["alone"] / med["bare"]:.2f} (target <= 3)')
     print(f'ratio stacked per configuration / bare ABA: '
           f'{med["stacked"] / args.stack / med["bare"]:.2f} (target <= 2)')
