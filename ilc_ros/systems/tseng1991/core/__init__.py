@@ -9,7 +9,8 @@ here is derived and documented in the modules, which say which parts are the pap
 
 Modules: :mod:`.settings` (the parameter table with units), :mod:`.scene` (polyhedra, poses),
 :mod:`.projector` (the projector and its calibration record), :mod:`.render` (ray-cast renderer
-with ground truth), :mod:`.grid` (image pipeline), :mod:`.orientation` (vanishing points and
+with ground truth), :mod:`.grid` (image pipeline; its stages :mod:`.stripes`, :mod:`.junctions`,
+:mod:`.subpixel`, :mod:`.lattice`, :mod:`.faces`), :mod:`.orientation` (vanishing points and
 direct line directions), :mod:`.depth` (distance from the pitch), :mod:`.refine` (full
 grid-model least squares, shared-rotation object constraint), :mod:`.calibration` (projector
 axes from one image), :mod:`.pipeline` (the entry point), :mod:`.prior` (the visual servoing's

@@ -112,7 +112,7 @@ class FaceData:
         self.w_p, self.w_s = (1.0 / max(sg, floor) for sg in sig)
         if np.any(self.keep_s):
             # The grid points are intersections of local fits to the same line-centre data
-            # (:func:`.grid.refine_junctions`): not independent of the samples, and biased
+            # (:func:`.subpixel.refine_junctions`): not independent of the samples, and biased
             # near creases and face borders. With samples they only hold the labels' lattice.
             self.w_p = JUNCTION_WEIGHT * self.w_s
 

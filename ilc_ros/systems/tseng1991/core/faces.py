@@ -1,0 +1,243 @@
+"""One face's lattice (:class:`FaceGrid`): line-centre samples, rectified lines, noise.
+
+Step 5 of :mod:`.grid`. **Rectification.** Line-centre samples between adjacent grid points
+(intensity centroids of ``B`` across the line, ``samples_per_edge`` per edge) and the grid
+points of each line are fitted with one straight line in undistorted normalized coordinates
+(total least squares, one pass of 3-sigma rejection). The rectified grid points are the
+intersections of the rectified lines.
+
+Coordinates: ``pixels`` are image pixels; ``points``, ``samples`` and ``lines`` are undistorted
+normalized coordinates (``x = X/Z``), ``lines[(axis, index)] = (a, b, c)`` with
+``a x + b y + c = 0`` and ``a^2 + b^2 = 1``. A line of axis 0 holds the grid points of one
+``k`` (it is the image of one sheet of the family indexed by ``k``).
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ilc_ros.core.errors import IlcValueError
+from ilc_ros.systems.tseng1991.core.stripes import profile_centres
+
+
+@dataclass
+class FaceGrid:
+    """The lattice seen on one planar face.
+
+    Attributes
+    ----------
+    labels : numpy.ndarray, shape (N, 2), int
+        Relative lattice labels ``(k, l)`` of the grid points.
+    pixels : numpy.ndarray, shape (N, 2)
+        Sub-pixel grid points (px).
+    points : numpy.ndarray, shape (N, 2)
+        The same, undistorted normalized coordinates.
+    samples : numpy.ndarray, shape (M, 2)
+        Line-centre samples, normalized coordinates.
+    sample_axis, sample_index : numpy.ndarray, shape (M,), int
+        The line each sample lies on: axis (0: a line of constant ``k``) and index.
+    lines : dict
+        ``(axis, index) -> (3,)`` rectified line, normalized coordinates (module docstring).
+    line_centre : dict
+        ``(axis, index) -> (2,)`` centroid of the points the line was fitted to (normalized
+        coordinates): where the fitted line is most accurate.
+    line_sigma : dict
+        ``(axis, index) ->`` standard error of the line's direction (rad), from its fit:
+        ``sigma / sqrt(sum of squared positions along the line)``, ``sigma`` the rms residual
+        (at least ``LINE_SIGMA_FLOOR_PX``).
+    homography_rms_px : float
+        Rms distance of the grid points from the face's homography (px).
+    """
+
+    labels: np.ndarray
+    pixels: np.ndarray
+    points: np.ndarray
+    samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    sample_axis: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    sample_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    lines: dict = field(default_factory=dict)
+    line_sigma: dict = field(default_factory=dict)
+    line_centre: dict = field(default_factory=dict)
+    homography_rms_px: float = float('nan')
+
+    def line_keys(self, axis):
+        """Sorted indices of the rectified lines of ``axis`` (0 or 1)."""
+        return sorted(i for a, i in self.lines if a == axis)
+
+    def line_array(self, axis):
+        """Return ``(indices (K,), lines (K, 3), sigmas (K,), centres (K, 2))`` of ``axis``."""
+        keys = self.line_keys(axis)
+        return (np.array(keys, dtype=int),
+                np.array([self.lines[(axis, i)] for i in keys]).reshape(-1, 3),
+                np.array([self.line_sigma.get((axis, i), np.nan) for i in keys]),
+                np.array([self.line_centre.get((axis, i), (np.nan, np.nan)) for i in keys]
+                         ).reshape(-1, 2))
+
+    def rectified_points(self):
+        """Intersections of the rectified lines at the labelled grid points.
+
+        Returns
+        -------
+        labels : numpy.ndarray, shape (N', 2), int
+        points : numpy.ndarray, shape (N', 2)
+            Normalized coordinates of the labelled points whose two lines were both rectified.
+        """
+        out_l, out_p = [], []
+        for k, l in self.labels:
+            a, b = self.lines.get((0, int(k))), self.lines.get((1, int(l)))
+            if a is None or b is None:
+                continue
+            x = np.cross(a, b)
+            if abs(x[2]) < 1e-12:
+                continue
+            out_l.append((k, l))
+            out_p.append(x[:2] / x[2])
+        return np.array(out_l, dtype=int).reshape(-1, 2), np.array(out_p).reshape(-1, 2)
+
+    def flip(self, axis):
+        """Return a copy with the labels of ``axis`` negated (lines and samples follow)."""
+        lab = self.labels.copy()
+        lab[:, axis] *= -1
+        idx = self.sample_index.copy()
+        idx[self.sample_axis == axis] *= -1
+        lines = {(a, -i if a == axis else i): v for (a, i), v in self.lines.items()}
+        sig = {(a, -i if a == axis else i): v for (a, i), v in self.line_sigma.items()}
+        cen = {(a, -i if a == axis else i): v for (a, i), v in self.line_centre.items()}
+        return replace(self, labels=lab, sample_index=idx, lines=lines, line_sigma=sig,
+                       line_centre=cen)
+
+
+def fit_line(points, reject=3.0):
+    """Total-least-squares line ``(a, b, c)``, ``a^2 + b^2 = 1``, through points (N, 2).
+
+    One pass of rejection drops points farther than ``reject`` times the rms distance
+    (when N > 4). Returns ``(line (3,), rms, n_used, spread, centre (2,))`` with ``spread``
+    the sum of squared positions of the used points along the line about their centroid
+    ``centre``.
+    """
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(P) < 2:
+        raise IlcValueError(f'a line needs at least 2 points; got {len(P)}')
+    keep = np.ones(len(P), dtype=bool)
+    for _ in range(2):
+        c = P[keep].mean(axis=0)
+        _, _, vt = np.linalg.svd(P[keep] - c, full_matrices=False)
+        nrm = vt[-1]
+        line = np.array([nrm[0], nrm[1], -nrm @ c])
+        dist = np.abs(P @ nrm + line[2])
+        rms = float(np.sqrt(np.mean(dist[keep] ** 2)))
+        if len(P) <= 4 or rms == 0:
+            break
+        new = dist <= max(reject * rms, 1e-12)
+        if np.array_equal(new, keep) or new.sum() < 3:
+            break
+        keep = new
+    along = (P[keep] - P[keep].mean(axis=0)) @ np.array([-line[1], line[0]])
+    return line, rms, int(keep.sum()), float(along @ along), P[keep].mean(axis=0)
+
+
+LINE_SIGMA_FLOOR_PX = 0.05   # least residual assumed for a line's direction error (px)
+
+
+def rectify(face, min_points=2, scale=1600.0):
+    """Fit every line of a face (its grid points and samples); returns ``face`` with ``lines``.
+
+    Parameters
+    ----------
+    face : FaceGrid
+        Labels, points and samples.
+    min_points : int
+        Fewest grid points (not samples) a line needs.
+    scale : float
+        Pixels per normalized unit (``fx``), for the residual floor.
+
+    Returns
+    -------
+    FaceGrid
+        A copy with ``lines``, ``line_sigma`` and ``line_centre`` filled.
+    """
+    lines, sig, cen = {}, {}, {}
+    for axis in (0, 1):
+        for idx in np.unique(face.labels[:, axis]):
+            on = face.labels[:, axis] == idx
+            if on.sum() < min_points:
+                continue
+            smp = face.samples[(face.sample_axis == axis) & (face.sample_index == idx)]
+            pts = np.vstack((face.points[on], smp))
+            if len(pts) < 3:
+                continue
+            line, rms, n_used, spread, centre = fit_line(pts)
+            dof = max(n_used - 2, 1)
+            sigma = max(rms * np.sqrt(n_used / dof), LINE_SIGMA_FLOOR_PX / scale)
+            key = (axis, int(idx))
+            lines[key] = line
+            sig[key] = sigma / np.sqrt(max(spread, 1e-30))
+            cen[key] = centre - (centre @ line[:2] + line[2]) * line[:2]
+    return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
+
+
+def face_with_samples(labels, px, pn, nodes, nbr, dark, camera, s, rms):
+    """Build a FaceGrid with line-centre samples along its edges and rectified lines."""
+    n_smp = int(s['samples_per_edge'])
+    samples = np.zeros((0, 2))
+    s_axis = np.zeros(0, int)
+    s_index = np.zeros(0, int)
+    if n_smp > 0:
+        local = -np.ones(len(nbr), dtype=int)
+        local[nodes] = np.arange(len(nodes))
+        ii = np.repeat(np.arange(len(nodes)), nbr.shape[1])
+        ww = nbr[nodes].ravel()
+        jj = np.where(ww >= 0, local[np.maximum(ww, 0)], -1)
+        keep = jj > ii
+        ii, jj = ii[keep], jj[keep]
+        dl = labels[jj] - labels[ii]
+        keep = np.abs(dl).sum(axis=1) == 1
+        ii, jj, dl = ii[keep], jj[keep], dl[keep]
+        moving = np.where(dl[:, 0] != 0, 0, 1)      # the edge lies on a line of the other axis
+        ax = 1 - moving
+        ix = labels[ii, ax]
+        p0, p1 = px[ii], px[jj]
+        if len(p0):
+            # Mean step vectors of the two label axes (affine fit), for the profile direction.
+            A, *_ = np.linalg.lstsq(np.column_stack((labels, np.ones(len(labels)))), px,
+                                    rcond=None)
+            step = A[:2]                                   # rows: d px / d k, d px / d l
+            other = step[ax]                               # the other family's direction
+            olen = np.linalg.norm(other, axis=1)
+            across = other / np.maximum(olen, 1e-9)[:, None]
+            half = np.clip(0.35 * olen, 1.5, 8.0)
+            fracs = 0.3 + 0.4 * (np.arange(n_smp) + 0.5) / n_smp
+            smp_px, ok = profile_centres(dark, p0, p1, fracs, half, across)
+            samples = camera.normalize(smp_px[ok])
+            s_axis = np.repeat(ax, n_smp)[ok]
+            s_index = np.repeat(ix, n_smp)[ok]
+    face = FaceGrid(labels, px.copy(), pn.copy(), samples, s_axis, s_index, {}, {}, {}, rms)
+    return rectify(face, scale=camera.fx)
+
+
+def perturb(face, sigma_px, rng, camera):
+    """Return a copy of a face whose grid points carry Gaussian noise, without line samples.
+
+    Parameters
+    ----------
+    face : FaceGrid
+        A face from :func:`extract_grid`.
+    sigma_px : float
+        Standard deviation of the noise added to each pixel coordinate (px).
+    rng : numpy.random.Generator
+        Noise source.
+    camera : PinholeCamera
+        For the normalized coordinates.
+
+    Returns
+    -------
+    FaceGrid
+        Lines re-rectified from the noisy grid points alone.
+    """
+    if not (np.isfinite(sigma_px) and sigma_px >= 0):
+        raise IlcValueError(f'sigma_px must be finite and >= 0; got {sigma_px}')
+    px = face.pixels + rng.normal(0.0, sigma_px, face.pixels.shape)
+    out = replace(face, pixels=px, points=camera.normalize(px), samples=np.zeros((0, 2)),
+                  sample_axis=np.zeros(0, int), sample_index=np.zeros(0, int), lines={},
+                  line_sigma={}, line_centre={})
+    return rectify(out, scale=camera.fx)

@@ -1,0 +1,128 @@
+"""Grid points on the thin lines: branch pixels, the junction graph and its cleaning.
+
+Step 3 of :mod:`.grid` (the paper scans the thin lines row by row for branching pixels; the
+text breaks off there): branching pixels (crossing number >= 3, or three or more branches
+leaving a small square) are merged into junctions; skeleton segments between two junctions
+become edges of a graph. Nodes joined by an edge much shorter than the typical one are merged (a
+crossing thinned into two branch points), and nodes with two collinear edges are removed (a
+spur's root). :mod:`.subpixel` then refines the junctions to sub-pixel accuracy.
+"""
+
+import cv2
+import numpy as np
+
+from ilc_ros.systems.tseng1991.core.stripes import crossing_number
+
+
+def _square_ring(r):
+    """Offsets (dy, dx) of the boundary of the (2r+1)^2 square, in cyclic order."""
+    top = [(-r, x) for x in range(-r, r)]
+    right = [(y, r) for y in range(-r, r)]
+    bottom = [(r, x) for x in range(r, -r, -1)]
+    left = [(y, -r) for y in range(r, -r, -1)]
+    return np.array(top + right + bottom + left)
+
+
+def branch_pixels(skel, radius=2):
+    """Skeleton pixels where three or more skeleton branches leave a small square around them.
+
+    The crossing number of the 8-neighbourhood (radius 1) is fooled by the thinning's local
+    artefacts at oblique crossings of thick lines (two lines sharing a few pixels, 2x2 blocks);
+    counting the runs of skeleton pixels on the 4-connected boundary of the ``(2r+1)^2`` square
+    (which any 8-connected curve leaving the square must touch) looks past them. Returns a 0/1
+    uint8 image.
+    """
+    ring = _square_ring(int(radius))
+    H, W = skel.shape
+    pad = np.pad(skel, radius)
+    ys, xs = np.nonzero(skel)
+    vals = pad[ys[:, None] + radius + ring[None, :, 0], xs[:, None] + radius + ring[None, :, 1]]
+    runs = np.sum((vals == 1) & (np.roll(vals, 1, axis=1) == 0), axis=1)
+    out = np.zeros_like(skel, dtype=np.uint8)
+    out[ys[runs >= 3], xs[runs >= 3]] = 1
+    out |= ((skel == 1) & (crossing_number(skel) >= 3)).astype(np.uint8)
+    return out
+
+
+def junction_graph(skel):
+    """Junction centroids (J, 2) px and edges (E, 3) ``(a, b, length_px)`` of a skeleton."""
+    branch = branch_pixels(skel)
+    merged = branch
+    n_j, jl = cv2.connectedComponents(merged, connectivity=8)
+    if n_j <= 1:
+        return np.zeros((0, 2)), np.zeros((0, 3), int)
+    ys, xs = np.nonzero(branch)
+    lab = jl[ys, xs]
+    cnt = np.bincount(lab, minlength=n_j).astype(float)
+    cx = np.bincount(lab, xs, minlength=n_j) / np.maximum(cnt, 1)
+    cy = np.bincount(lab, ys, minlength=n_j) / np.maximum(cnt, 1)
+    seg = ((skel == 1) & (jl == 0)).astype(np.uint8)
+    n_s, sl = cv2.connectedComponents(seg, connectivity=8)
+    jl_d = cv2.dilate(jl.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(np.int64)
+    ys, xs = np.nonzero(seg & (jl_d > 0))
+    pairs = np.unique(np.column_stack((sl[ys, xs], jl_d[ys, xs])), axis=0)
+    lengths = np.bincount(sl.ravel(), minlength=n_s)
+    edges = []
+    if len(pairs):
+        segs, starts, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
+        for s_id, st, c in zip(segs, starts, counts):
+            if c == 2:
+                a, b = pairs[st, 1], pairs[st + 1, 1]
+                edges.append((a - 1, b - 1, lengths[s_id]))
+    return np.column_stack((cx[1:], cy[1:])), np.array(edges, dtype=int).reshape(-1, 3)
+
+
+def clean_graph(pos, edges):
+    """Merge nodes joined by short edges, drop nodes with two collinear edges: (pos, adj)."""
+    n = len(pos)
+    if len(edges) == 0:
+        return pos, [set() for _ in range(n)]
+    chord = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)
+    typical = float(np.median(chord))
+    parent = np.arange(n)
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+    for (a, b, _), c in zip(edges, chord):
+        if c < max(2.5, 0.3 * typical):
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                parent[rb] = ra
+    roots = np.array([root(i) for i in range(n)])
+    uniq, inv = np.unique(roots, return_inverse=True)
+    cnt = np.bincount(inv).astype(float)
+    new_pos = np.column_stack((np.bincount(inv, pos[:, 0]), np.bincount(inv, pos[:, 1]))) \
+        / cnt[:, None]
+    adj = [set() for _ in range(len(uniq))]
+    for a, b, _ in edges:
+        a, b = inv[a], inv[b]
+        if a != b:
+            adj[a].add(b)
+            adj[b].add(a)
+    # Contract degree-2 nodes with collinear edges (spur roots, broken crossings).
+    alive = np.ones(len(uniq), dtype=bool)
+    changed = True
+    while changed:
+        changed = False
+        for v in range(len(uniq)):
+            if not alive[v] or len(adj[v]) != 2:
+                continue
+            a, b = tuple(adj[v])
+            da, db = new_pos[a] - new_pos[v], new_pos[b] - new_pos[v]
+            cos = da @ db / (np.linalg.norm(da) * np.linalg.norm(db) + 1e-12)
+            if cos < -0.94:
+                adj[a].discard(v)
+                adj[b].discard(v)
+                adj[a].add(b)
+                adj[b].add(a)
+                adj[v] = set()
+                alive[v] = False
+                changed = True
+    keep = np.flatnonzero(alive)
+    remap = -np.ones(len(uniq), dtype=int)
+    remap[keep] = np.arange(len(keep))
+    adj2 = [{int(remap[w]) for w in adj[v] if alive[w]} for v in keep]
+    return new_pos[keep], adj2

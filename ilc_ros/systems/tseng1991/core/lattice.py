@@ -1,0 +1,274 @@
+"""Lattice labels and faces: which grid points lie on one planar face, and their labels.
+
+Step 4 of :mod:`.grid`. A planar face images the lattice of sheet intersections through one
+homography ``(k, l) -> image``; at a crease the lattice bends. Faces are grown from interior
+seeds along graph edges: a neighbour's label step is the rounded solution of
+``dq = J(k, l) dlabel`` with ``J`` the Jacobian of the face's current model (affine, then its
+homography refitted as the face grows), and it joins if it lies within ``face_tolerance_px`` of
+the model's prediction; members farther than that from the final homography are released.
+Pieces of one lattice (split where grid points are missing) are merged when one homography fits
+their union. Labels are relative to each face (an unknown offset per axis).
+"""
+
+import cv2
+import numpy as np
+
+
+class LatticeModel:
+    """Lattice-to-image model of a face: affine until a homography is well posed."""
+
+    def __init__(self, labels, q):
+        labels = np.asarray(labels, dtype=float)
+        self.H = None
+        if len(labels) >= 8 and len(np.unique(labels[:, 0])) >= 3 \
+                and len(np.unique(labels[:, 1])) >= 3:
+            H, _ = cv2.findHomography(labels, q, 0)
+            if H is not None and np.all(np.isfinite(H)):
+                self.H = H
+        if self.H is None:
+            A = np.column_stack((labels, np.ones(len(labels))))
+            M, *_ = np.linalg.lstsq(A, q, rcond=None)
+            self.H = np.vstack((M.T, [0.0, 0.0, 1.0]))
+
+    def __call__(self, labels):
+        lab = np.asarray(labels, dtype=float).reshape(-1, 2)
+        p = np.column_stack((lab, np.ones(len(lab)))) @ self.H.T
+        return p[:, :2] / p[:, 2:3]
+
+    def jacobians(self, labels):
+        """``d q / d (k, l)`` (N, 2, 2) at labels (N, 2)."""
+        h = self.H
+        lab = np.asarray(labels, dtype=float).reshape(-1, 2)
+        x = np.column_stack((lab, np.ones(len(lab))))
+        w = x @ h[2]
+        q = (x @ h[:2].T) / w[:, None]
+        return (h[None, :2, :2] - q[:, :, None] * h[None, 2, :2][:, None, :]) / w[:, None, None]
+
+
+def _seed_order(q, nbr, deg, score):
+    """Seeds for face growing, best first: interior nodes whose cross is most regular.
+
+    A seed must have 4 neighbours, most of which have 4 as well (``score >= 16``). Its
+    regularity is ``(|e_a+ + e_a-| + |e_b+ + e_b-|) / mean |e|`` over its two pairs of
+    opposite edges: zero for an affine lattice, small under perspective, large where the
+    lattice bends at a crease or where an edge is spurious.
+    """
+    cand = np.flatnonzero((deg == 4) & (score >= 16))
+    if len(cand) == 0:
+        return cand
+    vec = q[nbr[cand, :4]] - q[cand][:, None, :]
+    ang = np.arctan2(vec[..., 1], vec[..., 0])
+    order = np.argsort(ang, axis=1)
+    v = np.take_along_axis(vec, order[..., None], axis=1)
+    irr = (np.linalg.norm(v[:, 0] + v[:, 2], axis=1) + np.linalg.norm(v[:, 1] + v[:, 3], axis=1)) \
+        / np.maximum(np.mean(np.linalg.norm(v, axis=2), axis=1), 1e-9)
+    return cand[np.argsort(irr - 0.01 * score[cand], kind='stable')]
+
+
+def _key(lab):
+    """Integer key of labels (N, 2) (|k|, |l| < 2^20)."""
+    lab = np.asarray(lab, dtype=np.int64).reshape(-1, 2)
+    return (lab[:, 0] << 21) + lab[:, 1]
+
+
+def _grow(seed, pos, nbr, free, tol):
+    """Grow one face from ``seed``; returns ``(nodes (N,), labels (N, 2))`` (empty if unusable).
+
+    ``nbr`` (J, D) holds each node's neighbours, padded with -1.
+    """
+    empty = (np.zeros(0, int), np.zeros((0, 2), int))
+    nb = nbr[seed][nbr[seed] >= 0]
+    nb = nb[free[nb]]
+    if len(nb) != 4:
+        return empty
+    vec = pos[nb] - pos[seed]
+    u = vec / np.linalg.norm(vec, axis=1, keepdims=True)
+    i1 = 1 + int(np.argmin(u[1:] @ u[0]))
+    rest = [i for i in range(1, 4) if i != i1]
+    if u[0] @ u[i1] > -0.8 or u[rest[0]] @ u[rest[1]] > -0.8:
+        return empty
+    a = (vec[0] - vec[i1]) / 2.0
+    b = (vec[rest[0]] - vec[rest[1]]) / 2.0
+    if abs(a[0] * b[1] - a[1] * b[0]) < 0.2 * np.linalg.norm(a) * np.linalg.norm(b):
+        return empty
+    J_all = len(pos)
+    member = np.zeros(J_all, dtype=bool)
+    lab = np.zeros((J_all, 2), dtype=np.int64)
+    init = [seed, nb[0], nb[i1], nb[rest[0]], nb[rest[1]]]
+    lab[init] = [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)]
+    member[init] = True
+    taken = set(_key(lab[init]).tolist())
+    frontier = np.array(init)
+    wave = 0
+    fitted = 0
+    while len(frontier):
+        n_mem = int(member.sum())
+        if wave < 3 or n_mem > 1.5 * fitted:      # refit when the face has grown enough
+            nodes = np.flatnonzero(member)
+            model = LatticeModel(lab[nodes], pos[nodes])
+            fitted = n_mem
+        wave_tol = tol * (2.0 if wave < 2 else 1.0)
+        uu = np.repeat(frontier, nbr.shape[1])
+        vv = nbr[frontier].ravel()
+        ok = vv >= 0
+        uu, vv = uu[ok], vv[ok]
+        ok = free[vv] & ~member[vv]
+        uu, vv = uu[ok], vv[ok]
+        if len(uu) == 0:
+            break
+        Jm = model.jacobians(lab[uu])                                    # (P, 2, 2)
+        det = Jm[:, 0, 0] * Jm[:, 1, 1] - Jm[:, 0, 1] * Jm[:, 1, 0]
+        dq = pos[vv] - pos[uu]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            dl = np.column_stack((Jm[:, 1, 1] * dq[:, 0] - Jm[:, 0, 1] * dq[:, 1],
+                                  -Jm[:, 1, 0] * dq[:, 0] + Jm[:, 0, 0] * dq[:, 1])) / det[:,
+                                                                                           None]
+        step = np.round(dl)
+        ok = np.all(np.isfinite(dl), axis=1) & np.all(np.abs(dl - step) <= 0.3, axis=1) \
+            & (np.count_nonzero(step, axis=1) == 1) & (np.max(np.abs(step), axis=1) <= 2)
+        uu, vv, step = uu[ok], vv[ok], step[ok].astype(np.int64)
+        lv = lab[uu] + step
+        keys = _key(lv)
+        ok = ~np.isin(keys, np.fromiter(taken, dtype=np.int64, count=len(taken)))
+        uu, vv, lv, keys = uu[ok], vv[ok], lv[ok], keys[ok]
+        r = np.linalg.norm(pos[vv] - model(lv), axis=1)
+        ok = r < wave_tol
+        vv, lv, keys, r = vv[ok], lv[ok], keys[ok], r[ok]
+        order = np.argsort(r, kind='stable')
+        vv, lv, keys = vv[order], lv[order], keys[order]
+        _, first_v = np.unique(vv, return_index=True)
+        sel = np.zeros(len(vv), dtype=bool)
+        sel[first_v] = True
+        _, first_k = np.unique(np.where(sel, keys, -1 - np.arange(len(keys))), return_index=True)
+        sel2 = np.zeros(len(vv), dtype=bool)
+        sel2[first_k] = True
+        sel &= sel2
+        frontier = vv[sel]
+        member[frontier] = True
+        lab[frontier] = lv[sel]
+        taken.update(keys[sel].tolist())
+        wave += 1
+    # Release members far from the final homography (refit after releasing).
+    for _ in range(3):
+        nodes = np.flatnonzero(member)
+        model = LatticeModel(lab[nodes], pos[nodes])
+        bad = np.linalg.norm(pos[nodes] - model(lab[nodes]), axis=1) > tol
+        if not np.any(bad):
+            break
+        member[nodes[bad]] = False
+        if member.sum() < 5:
+            return empty
+    nodes = np.flatnonzero(member)
+    return nodes, lab[nodes].astype(int)
+
+
+_SIGNED_PERMS = [np.array(m) for m in (
+    ((1, 0), (0, 1)), ((-1, 0), (0, 1)), ((1, 0), (0, -1)), ((-1, 0), (0, -1)),
+    ((0, 1), (1, 0)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)), ((0, -1), (-1, 0)))]
+
+
+def _merge_faces(grown, q, nbr, tol):
+    """Merge grown faces that are pieces of one lattice homography (a face split by a gap).
+
+    Two faces joined by a graph edge are merged when the second's labels, mapped into the
+    first's frame (signed axis permutation from the models' Jacobians, offset from the
+    joining edge), give a union that one homography fits within ``tol`` everywhere.
+    """
+    grown = [(np.asarray(n), np.asarray(lab)) for n, lab in grown]
+    models = {}
+
+    def model_of(i):
+        key = (i, len(grown[i][0]), int(grown[i][0][0]))
+        if key not in models:
+            models[key] = LatticeModel(grown[i][1], q[grown[i][0]])
+        return models[key]
+    changed = True
+    while changed and len(grown) > 1:
+        changed = False
+        owner = -np.ones(len(q), dtype=int)
+        for fi, (n, _) in enumerate(grown):
+            owner[n] = fi
+        for a in range(len(grown)):
+            na, la = grown[a]
+            if len(na) < 5:
+                continue
+            ma = model_of(a)
+            # Edges from face a to other faces.
+            nb = nbr[na]
+            ow = np.where(nb >= 0, owner[np.maximum(nb, 0)], -1)
+            others = {int(b) for b in np.unique(ow) if b >= 0 and b != a}
+            for b in sorted(others):
+                nbn, lb = grown[b]
+                if len(nbn) < 3:
+                    continue
+                rows, cols = np.nonzero(ow == b)
+                u, v = na[rows[0]], nb[rows[0], cols[0]]
+                lu = la[rows[0]]
+                J = ma.jacobians([lu])[0]
+                try:
+                    step = np.round(np.linalg.solve(J, q[v] - q[u])).astype(int)
+                except np.linalg.LinAlgError:
+                    continue
+                lv_a = lu + step
+                lv_b = lb[int(np.flatnonzero(nbn == v)[0])]
+                if len(lb) >= 5:
+                    Jb = model_of(b).jacobians([lv_b])[0]
+                    Ja = ma.jacobians([lv_a])[0]
+                    P = min(_SIGNED_PERMS, key=lambda M: np.linalg.norm(Ja @ M - Jb))
+                else:
+                    P = np.eye(2, dtype=int)
+                mapped = lb @ P.T + (lv_a - P @ lv_b)
+                if len(set(map(tuple, mapped.tolist())) & set(map(tuple, la.tolist()))):
+                    continue
+                labels = np.vstack((la, mapped))
+                nodes = np.concatenate((na, nbn))
+                m = LatticeModel(labels, q[nodes])
+                if np.max(np.linalg.norm(q[nodes] - m(labels), axis=1)) < tol:
+                    grown[a] = (nodes, labels)
+                    del grown[b]
+                    changed = True
+                    break
+            if changed:
+                break
+    return grown
+
+
+def grow_faces(q, adj, deg, tol):
+    """Group the grid points into faces and label them (module docstring).
+
+    Parameters
+    ----------
+    q : numpy.ndarray, shape (J, 2)
+        Grid points, undistorted and pixel-scaled (normalized coordinates times ``fx``), so
+        that ``tol`` is in pixels.
+    adj : list of set
+        Graph neighbours per point.
+    deg : numpy.ndarray, shape (J,), int
+        Degree of each point (``len(adj[v])``).
+    tol : float
+        ``face_tolerance_px``.
+
+    Returns
+    -------
+    grown : list of (numpy.ndarray (N,), numpy.ndarray (N, 2))
+        Per face its grid points (indices into ``q``) and their lattice labels.
+    nbr : numpy.ndarray, shape (J, D), int
+        Each point's neighbours, sorted, padded with -1.
+    """
+    free = np.ones(len(q), dtype=bool)
+    deg_max = max(1, int(deg.max()))
+    nbr = -np.ones((len(q), deg_max), dtype=int)
+    for v, nb in enumerate(adj):
+        nbr[v, :len(nb)] = sorted(nb)
+    score = deg + np.where(nbr >= 0, deg[np.maximum(nbr, 0)], 0).sum(axis=1)
+    order = _seed_order(q, nbr, deg, score)
+    grown = []
+    for seed in order:
+        if not free[seed]:
+            continue
+        nodes, labels = _grow(int(seed), q, nbr, free, tol)
+        if len(nodes) == 0:
+            continue
+        free[nodes] = False
+        grown.append((nodes, labels))
+    return _merge_faces(grown, q, nbr, tol), nbr

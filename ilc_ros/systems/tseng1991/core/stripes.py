@@ -1,0 +1,145 @@
+"""Grid lines in the image: their darkness, the line pixels, the thin lines, line centres.
+
+Steps 1 and 2 of :mod:`.grid` (the paper, section III-A: "a regular thresholding method" and
+"a regular four-connected thinning algorithm"; what follows is ours where the paper is silent or
+says more than a rendered, shaded image allows):
+
+1. **Local thresholding.** The projector's irradiance (hence the lines' contrast) varies from
+   face to face with the angle of incidence, so a global threshold fails. The line darkness is
+   the grey-level black-hat ``B = close(I) - I`` (closing with a disc wider than the lines fills
+   them; a step edge is left unchanged); a pixel is a line pixel where
+   ``B > threshold_ratio * max_local(B)`` and the local line contrast ``max_local(B)`` (over
+   ``reference_kernel``) exceeds ``min_contrast`` (unlit faces, shadows and the dark background
+   have none).
+2. **Thinning** (Zhang-Suen, two sub-iterations per pass, as look-up tables over the 8-neighbour
+   code) to an 8-connected skeleton, and pruning of spurs shorter than ``prune`` pixels.
+
+:func:`profile_centres` finds the sub-pixel centre of a dark line across it (for the grid
+points of :mod:`.subpixel` and the line samples of :mod:`.faces`).
+"""
+
+import cv2
+import numpy as np
+
+from ilc_ros.core.errors import IlcDimensionError
+
+# 8-neighbour weights for cv2.filter2D: P2 (N) = 1, P3 (NE) = 2, ... P9 (NW) = 128.
+_NEIGHBOUR_KERNEL = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], dtype=np.float32)
+
+
+def _tables():
+    bits = (np.arange(256)[:, None] >> np.arange(8)) & 1        # columns P2..P9
+    B = bits.sum(axis=1)
+    A = np.sum((bits == 0) & (np.roll(bits, -1, axis=1) == 1), axis=1)
+    p2, p4, p6, p8 = bits[:, 0], bits[:, 2], bits[:, 4], bits[:, 6]
+    common = (B >= 2) & (B <= 6) & (A == 1)
+    step1 = common & (p2 * p4 * p6 == 0) & (p4 * p6 * p8 == 0)
+    step2 = common & (p2 * p4 * p8 == 0) & (p2 * p6 * p8 == 0)
+    return step1, step2, B, A
+
+
+_STEP1, _STEP2, _COUNT, _CROSSINGS = _tables()
+
+
+def thin(mask):
+    """Zhang-Suen thinning of a binary image to an 8-connected skeleton.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray, shape (H, W)
+        Non-zero = foreground.
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W), uint8
+        The skeleton (0 or 1).
+    """
+    img = (np.asarray(mask) > 0).astype(np.uint8)
+    if img.ndim != 2:
+        raise IlcDimensionError(f'mask must be 2-D; got shape {img.shape}')
+    while True:
+        changed = False
+        for table in (_STEP1, _STEP2):
+            code = cv2.filter2D(img.astype(np.float32), -1, _NEIGHBOUR_KERNEL,
+                                borderType=cv2.BORDER_CONSTANT).astype(np.int32)
+            kill = (img == 1) & table[code]
+            if np.any(kill):
+                img[kill] = 0
+                changed = True
+        if not changed:
+            return img
+
+
+def neighbour_code(skel):
+    """8-neighbour code (0..255) of every pixel of a 0/1 image (P2 = N is bit 0, clockwise)."""
+    return cv2.filter2D(skel.astype(np.float32), -1, _NEIGHBOUR_KERNEL,
+                        borderType=cv2.BORDER_CONSTANT).astype(np.int32)
+
+
+def prune(skel, length):
+    """Remove end pixels ``length`` times (spurs shorter than that disappear)."""
+    sk = skel.copy()
+    for _ in range(int(length)):
+        ends = (sk == 1) & (_COUNT[neighbour_code(sk)] <= 1)
+        if not np.any(ends):
+            break
+        sk[ends] = 0
+    return sk
+
+
+def line_darkness(image, settings):
+    """Return ``(smoothed image, black-hat darkness B)``, both float32 (H, W)."""
+    img = image.astype(np.float32)
+    if settings['smooth_sigma'] > 0:
+        img = cv2.GaussianBlur(img, (0, 0), settings['smooth_sigma'])
+    k = int(settings['line_kernel'])
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return img, cv2.morphologyEx(img, cv2.MORPH_BLACKHAT, disc)
+
+
+def line_mask(darkness, settings):
+    """Local threshold of the darkness: see step 1 of the module docstring; uint8 0/1."""
+    k = int(settings['reference_kernel'])
+    ref = cv2.dilate(darkness, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    return ((darkness > settings['threshold_ratio'] * ref)
+            & (ref > settings['min_contrast'])).astype(np.uint8)
+
+
+def crossing_number(skel):
+    """Crossing number (0..4) of the 8-neighbourhood of every pixel of a 0/1 image."""
+    return _CROSSINGS[neighbour_code(skel)]
+
+
+def profile_centres(darkness, p0, p1, fracs, half, across=None):
+    """Sub-pixel centres of a dark line between grid points ``p0``, ``p1`` (px, arrays (E, 2)).
+
+    At ``fracs`` of the way from ``p0`` to ``p1`` the darkness is sampled along ``across``
+    (E, 2) unit directions (default: perpendicular to the edge) over ``+-half`` (E,) px, and
+    the darkness-weighted centroid (minimum subtracted) is taken, twice. Sampling parallel to
+    the *other* family's lines keeps the profile off the crossing lines in a skewed lattice;
+    the centroid of an oblique cut through a symmetric line still lies on its centre line.
+
+    Returns samples (E * len(fracs), 2) px and a validity mask.
+    """
+    d = p1 - p0
+    L = np.linalg.norm(d, axis=1, keepdims=True)
+    t = d / np.maximum(L, 1e-9)
+    nrm = np.column_stack((-t[:, 1], t[:, 0])) if across is None else np.asarray(across, float)
+    base = (p0[:, None, :] + fracs[None, :, None] * d[:, None, :]).reshape(-1, 2)
+    nrm = np.repeat(nrm, len(fracs), axis=0)
+    half = np.repeat(half, len(fracs))
+    offs = np.linspace(-1.0, 1.0, 13)
+    centre = np.zeros(len(base))
+    valid = np.ones(len(base), dtype=bool)
+    for _ in range(2):
+        s = centre[:, None] + offs[None, :] * half[:, None]                 # (P, 13)
+        pts = base[:, None, :] + s[..., None] * nrm[:, None, :]
+        mx = pts[..., 0].astype(np.float32)
+        my = pts[..., 1].astype(np.float32)
+        w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        w = np.maximum(w - w.min(axis=1, keepdims=True), 0.0)
+        tot = w.sum(axis=1)
+        valid &= tot > 1e-6
+        centre = np.where(valid, (w * s).sum(axis=1) / np.maximum(tot, 1e-9), centre)
+    valid &= np.abs(centre) < 0.6 * half
+    return base + centre[:, None] * nrm, valid

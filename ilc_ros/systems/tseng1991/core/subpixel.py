@@ -1,0 +1,157 @@
+"""Sub-pixel grid points: each junction moved to the crossing of its two fitted lines.
+
+The last part of step 3 of :mod:`.grid`: the junctions of :mod:`.junctions` lie on the
+skeleton, within a pixel or so of the crossing; :func:`refine_junctions` fits the two lines
+through each from line-centre samples (:func:`.stripes.profile_centres`) on its edges.
+"""
+
+import numpy as np
+
+from ilc_ros.systems.tseng1991.core.stripes import profile_centres
+
+
+def _pair(vec):
+    """Split a node's edge vectors (D, 2) into up to two lines: ``[[i, j] or [i], [..]]``."""
+    u = vec / np.linalg.norm(vec, axis=1, keepdims=True)
+    C = u @ u.T
+    D = len(u)
+    best = None
+    for i in range(D):
+        for j in range(i + 1, D):
+            if C[i, j] < -0.8 and (best is None or C[i, j] < C[best[0], best[1]]):
+                best = (i, j)
+    groups = [list(best)] if best else [[0]]
+    rest = [i for i in range(D) if i not in groups[0]]
+    first = u[groups[0][0]]
+    rest = [i for i in rest if abs(first[0] * u[i, 1] - first[1] * u[i, 0]) > 0.5]
+    if not rest:
+        return groups
+    best = None
+    for a in range(len(rest)):
+        for b in range(a + 1, len(rest)):
+            c = C[rest[a], rest[b]]
+            if c < -0.8 and (best is None or c < C[best[0], best[1]]):
+                best = (rest[a], rest[b])
+    groups.append(list(best) if best else [rest[0]])
+    return groups
+
+
+def _pair_quads(pos, adj):
+    """:func:`_pair` for all nodes of degree 4 at once: ``{node: [[i, j], [m, n]]}``."""
+    v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
+    if len(v4) == 0:
+        return {}
+    nb = np.array([sorted(adj[v]) for v in v4])
+    vec = pos[nb] - pos[v4][:, None, :]
+    u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
+    order = np.argsort(np.arctan2(u[..., 1], u[..., 0]), axis=1)
+    uo = np.take_along_axis(u, order[..., None], axis=1)
+    c02 = np.sum(uo[:, 0] * uo[:, 2], axis=1)
+    c13 = np.sum(uo[:, 1] * uo[:, 3], axis=1)
+    cross = np.abs(uo[:, 0, 0] * uo[:, 1, 1] - uo[:, 0, 1] * uo[:, 1, 0])
+    good = (c02 < -0.8) & (c13 < -0.8) & (cross > 0.5)
+    return {int(v): [[int(o[0]), int(o[2])], [int(o[1]), int(o[3])]]
+            for v, o in zip(v4[good], order[good])}
+
+
+def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
+    """Sub-pixel grid points: intersections of two lines fitted to nearby line-centre samples.
+
+    For each grid point the incident edges are paired into its two lines (opposite edges); on
+    each edge, line-centre samples (the darkness-weighted centroid across the line at
+    ``fracs`` of the way to the neighbour) are taken, each line is fitted (total least
+    squares) to the samples of its edges, and the grid point moves to the lines' intersection.
+    Points with fewer than two lines, or that would move by more than 2 px, keep their
+    skeleton position.
+
+    Parameters
+    ----------
+    pos : numpy.ndarray, shape (J, 2)
+        Skeleton grid points (px).
+    adj : list of set
+        Graph neighbours per point.
+    darkness : numpy.ndarray, shape (H, W), float32
+        Line darkness (black-hat) image.
+    fracs : sequence of float
+        Where along each edge to sample.
+
+    Returns
+    -------
+    numpy.ndarray, shape (J, 2)
+    """
+    fr = np.asarray(fracs, dtype=float)
+    src, dst, grp, acr, half = [], [], [], [], []
+    n_groups = 0
+    node_groups = -np.ones((len(pos), 2), dtype=int)
+    quads = _pair_quads(pos, adj)
+    if quads:                                  # degree-4 nodes, vectorized
+        qv = np.array(sorted(quads))
+        nb = np.array([sorted(adj[v]) for v in qv])
+        pairs = np.array([quads[v] for v in qv])                     # (Q, 2, 2)
+        vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
+        for gi in (0, 1):
+            other = pairs[:, 1 - gi]
+            ov = (vec[np.arange(len(qv)), other[:, 0]] - vec[np.arange(len(qv)), other[:, 1]]) / 2
+            olen = np.linalg.norm(ov, axis=1)
+            gid = n_groups + np.arange(len(qv))
+            node_groups[qv, gi] = gid
+            for e in (0, 1):
+                src.append(qv)
+                dst.append(nb[np.arange(len(qv)), pairs[:, gi, e]])
+                grp.append(gid)
+                acr.append(ov / np.maximum(olen, 1e-9)[:, None])
+                half.append(np.clip(0.35 * olen, 1.5, 8.0))
+            n_groups += len(qv)
+    for v, nb in enumerate(adj):
+        if len(nb) < 2 or v in quads:
+            continue
+        nb = sorted(nb)
+        vec = pos[nb] - pos[v]
+        groups = _pair(vec)
+        if len(groups) < 2:
+            continue
+        for gi, g in enumerate(groups):
+            other = groups[1 - gi]
+            ov = vec[other[0]] if len(other) == 1 else (vec[other[0]] - vec[other[1]]) / 2.0
+            olen = float(np.linalg.norm(ov))
+            node_groups[v, gi] = n_groups
+            src.append(np.full(len(g), v))
+            dst.append(np.array([nb[i] for i in g]))
+            grp.append(np.full(len(g), n_groups))
+            acr.append(np.tile(ov / max(olen, 1e-9), (len(g), 1)))
+            half.append(np.full(len(g), min(max(0.35 * olen, 1.5), 8.0)))
+            n_groups += 1
+    if not src:
+        return pos
+    src, dst, grp = np.concatenate(src), np.concatenate(dst), np.concatenate(grp)
+    acr, half = np.concatenate(acr), np.concatenate(half)
+    p0, p1 = pos[src], pos[dst]
+    smp, ok = profile_centres(darkness, p0, p1, fr, half, acr)
+    g = np.repeat(grp, len(fr))[ok]
+    smp = smp[ok]
+    cnt = np.bincount(g, minlength=n_groups).astype(float)
+    m = np.column_stack((np.bincount(g, smp[:, 0], n_groups), np.bincount(g, smp[:, 1], n_groups)))
+    m /= np.maximum(cnt, 1)[:, None]
+    d = smp - m[g]
+    sxx = np.bincount(g, d[:, 0] ** 2, n_groups)
+    syy = np.bincount(g, d[:, 1] ** 2, n_groups)
+    sxy = np.bincount(g, d[:, 0] * d[:, 1], n_groups)
+    ang = 0.5 * np.arctan2(2 * sxy, sxx - syy)          # direction of the fitted line
+    t = np.column_stack((np.cos(ang), np.sin(ang)))
+    out = pos.copy()
+    has = np.all(node_groups >= 0, axis=1)
+    v = np.flatnonzero(has)
+    ga, gb = node_groups[v, 0], node_groups[v, 1]
+    good = (cnt[ga] >= 2) & (cnt[gb] >= 2)
+    v, ga, gb = v[good], ga[good], gb[good]
+    # m_a + s t_a = m_b + u t_b
+    ta, tb = t[ga], t[gb]
+    det = ta[:, 0] * (-tb[:, 1]) - ta[:, 1] * (-tb[:, 0])
+    rhs = m[gb] - m[ga]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        s_ = (rhs[:, 0] * (-tb[:, 1]) - rhs[:, 1] * (-tb[:, 0])) / det
+    x = m[ga] + s_[:, None] * ta
+    fine = (np.abs(det) > 0.3) & np.all(np.isfinite(x), axis=1) \
+        & (np.linalg.norm(x - pos[v], axis=1) < 2.0)
+    out[v[fine]] = x[fine]
+    return out
