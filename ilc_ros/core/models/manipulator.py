@@ -140,11 +140,6 @@ class ManipulatorPlant(_HeldTorque):
             raise IlcValueError('initial state contains NaN or Inf')
         self.t = 0.0
 
-    def saturate(self, tau_cmd):
-        """Clip a commanded torque to the actuator limits; returns (applied, saturated_mask)."""
-        applied = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.torque_limits)
-        return applied, applied != tau_cmd
-
     def step(self, tau_cmd):
         """Hold ``tau_cmd`` (saturated) over one sample period and integrate.
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+from ilc_ros.core.errors import IlcValueError
 from ilc_ros.systems.tseng1991.core.scene import _as_finite, as_rotation
 from ilc_ros.systems.tseng1991.core.settings import merge_settings
 
@@ -186,9 +186,3 @@ class GridProjector:
     def calibration(self):
         """Return the exact :class:`ProjectorCalibration` (the ground truth)."""
         return ProjectorCalibration(self.R[:, 0], self.R[:, 1], self.pitch)
-
-    def sheet_plane(self, family, index):
-        """Return ``(n, c)`` with the sheet ``index`` of ``family`` (0 or 1) ``n . X = c``."""
-        if family not in (0, 1):
-            raise IlcDimensionError(f'family must be 0 or 1; got {family}')
-        return self.sheet_normals[family], index * self.pitch + self.sheet_offsets[family]

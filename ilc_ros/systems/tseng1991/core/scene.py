@@ -18,7 +18,6 @@ feature points P1, P2, P3 are corners of,
 """
 
 from dataclasses import dataclass
-from itertools import combinations
 
 import numpy as np
 import pinocchio as pin
@@ -256,9 +255,3 @@ def random_pose(rng, shape, distance_range=(0.95, 1.25), lateral=0.05):
     centre = np.array([rng.uniform(-lateral, lateral), rng.uniform(-lateral, lateral),
                        rng.uniform(*distance_range)])
     return R, centre - R @ shape.vertices.mean(axis=0)
-
-
-def face_adjacency(shape):
-    """Pairs ``(f, g)`` of faces sharing an edge (a crease of the polyhedron)."""
-    sets = [set(f) for f in shape.faces]
-    return [(i, j) for i, j in combinations(range(len(sets)), 2) if len(sets[i] & sets[j]) >= 2]
