@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.ilc.filters import shift_rows, ZeroPhaseLowpass
 from ilc_ros.core.ilc.lifted import LtvModel
-from ilc_ros.core.ilc.q_filter import (check_pd_q, frequency_bound, lifted_norm, PdQLaw,
-                                       shift_rows, ZeroPhaseLowpass)
+from ilc_ros.core.ilc.q_filter import check_pd_q, frequency_bound, lifted_norm, PdQLaw
 
 DT = 0.005
 
@@ -34,6 +34,33 @@ def test_filter_arguments_are_checked():
         ZeroPhaseLowpass(10.0, DT, order=9)
     with pytest.raises(IlcConfigError, match='padtype'):
         ZeroPhaseLowpass(10.0, DT, padtype='gust')
+    with pytest.raises(IlcConfigError, match='kind'):
+        ZeroPhaseLowpass(10.0, DT, kind='bessel')
+    with pytest.raises(IlcConfigError, match='order 1'):
+        ZeroPhaseLowpass(10.0, DT, order=2, kind='exponential')
+
+
+def _exponential_forward_backward(x, cutoff, dt):
+    """Run the recursion as written: y(k) = y(k-1) + alpha (x(k) - y(k-1)), then backwards."""
+    alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff * dt)
+    y = np.array(x, dtype=float)
+    for k in range(1, len(y)):
+        y[k] = y[k - 1] + alpha * (y[k] - y[k - 1])
+    for k in range(len(y) - 2, -1, -1):
+        y[k] = y[k + 1] + alpha * (y[k] - y[k + 1])
+    return y
+
+
+@pytest.mark.parametrize('shape, cutoff, dt', [((251, 6), 5.0, 0.02), ((40,), 1.0, 0.02),
+                                               ((3, 2), 20.0, 0.02), ((600, 3), 10.0, DT)])
+def test_exponential_kind_is_the_first_order_smoother_both_ways(shape, cutoff, dt):
+    """kind='exponential', no padding: the recursion forward then backward, to rounding."""
+    x = np.random.default_rng(1).normal(size=shape).cumsum(axis=0)
+    q = ZeroPhaseLowpass(cutoff, dt, order=1, padtype=None, kind='exponential')
+    want = _exponential_forward_backward(x, cutoff, dt)
+    np.testing.assert_allclose(q(x), want, rtol=0, atol=1e-13 * np.abs(want).max())
+    c = np.full((50, 2), 3.25)                       # a constant passes unchanged
+    np.testing.assert_allclose(q(c), c, rtol=1e-14)
 
 
 def test_edge_handling_decides_the_filter_norm():
@@ -61,6 +88,15 @@ def test_law_is_the_filtered_pd_update():
     np.testing.assert_allclose(out[:-1], want, rtol=0, atol=1e-14)
     np.testing.assert_array_equal(out[-1], out[-2])
     np.testing.assert_array_equal(shift_rows(rec.e, 2)[-3:], rec.e[[-1, -1, -1]])
+
+
+def test_shift_rows_leads_by_shift_and_repeats_the_last_row():
+    """Row k is a[min(k + shift, N)], for any shift (also past the end) and trailing shape."""
+    a = np.arange(5 * 2 * 3, dtype=float).reshape(5, 2, 3)
+    assert shift_rows(a, 0) is a
+    for shift in (1, 2, 4, 5, 9):
+        want = a[np.minimum(np.arange(5) + shift, 4)]
+        np.testing.assert_array_equal(shift_rows(a, shift), want)
 
 
 def mass_damper(N=120, m=1.5, c=30.0, k=100.0):

@@ -5,10 +5,12 @@ Systems 2006, eq. 7 with a PD-type learning function)::
 
     u_{i+1}(k) = Q[ u_i + k_p e_i(k + shift) + k_d de_i(k + shift) ],   k = 0..N-1,
 
-with ``Q`` a Butterworth low-pass run forward and backward (``scipy.signal.sosfiltfilt``): zero
-phase, magnitude ``|B(e^{jw})|^2``. Where ``k + shift > N`` the last error is used. The filter
-runs over the applied inputs 0..N-1 only: the input of the last sample N is never applied (the
-trial ends there), so it is set to ``u(N - 1)`` and takes no part in the iteration.
+with ``Q`` a Butterworth low-pass run forward and backward
+(:class:`~ilc_ros.core.ilc.filters.ZeroPhaseLowpass`, ``scipy.signal.sosfiltfilt``): zero
+phase, magnitude ``|B(e^{jw})|^2``. Where ``k + shift > N`` the last error is used
+(:func:`~ilc_ros.core.ilc.filters.shift_rows`). The filter runs over the applied inputs
+0..N-1 only: the input of the last sample N is never applied (the trial ends there), so it is
+set to ``u(N - 1)`` and takes no part in the iteration.
 
 Monotone convergence. Along a linearisation ``dx = G du + dx_free`` of the closed loop
 (:class:`~ilc_ros.core.ilc.lifted.LtvModel`, ``e = -dx``), the update is the affine map
@@ -25,73 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ilc_ros.core.errors import IlcConfigError, IlcDimensionError
-
-
-class ZeroPhaseLowpass:
-    """Butterworth low-pass applied forward and backward along axis 0 (zero phase).
-
-    Parameters
-    ----------
-    cutoff : float
-        -3 dB frequency of the one-way filter (Hz), below the Nyquist frequency 1/(2 dt). The
-        forward-backward filter has -6 dB there.
-    dt : float
-        Sample period (s).
-    order : int
-        Butterworth order of the one-way filter (1..8); the zero-phase filter has twice it.
-    padtype : str
-        Edge handling of ``sosfiltfilt``: ``'even'`` (default: the signal mirrored about its
-        ends), ``'odd'`` (scipy's default: mirrored and negated about the end value), or
-        ``'constant'``. It decides the lifted filter's norm at the trial's edges (see
-        :meth:`matrix`).
-    """
-
-    def __init__(self, cutoff, dt, order=2, padtype='even'):
-        from scipy.signal import butter
-
-        nyquist = 0.5 / dt
-        if not 0.0 < cutoff < nyquist:
-            raise IlcConfigError(f'Q-filter cutoff must lie in (0, {nyquist:g}) Hz (the Nyquist '
-                                 f'frequency of dt = {dt} s); got {cutoff}')
-        if int(order) != order or not 1 <= order <= 8:
-            raise IlcConfigError(f'Q-filter order must be an integer in 1..8; got {order}')
-        if padtype not in ('even', 'odd', 'constant'):
-            raise IlcConfigError(f"Q-filter padtype must be 'even', 'odd' or 'constant'; got "
-                                 f'{padtype!r}')
-        self.cutoff, self.dt, self.order = float(cutoff), float(dt), int(order)
-        self.padtype = padtype
-        self.sos = butter(self.order, self.cutoff, btype='low', fs=1.0 / self.dt, output='sos')
-
-    def __call__(self, x):
-        """Filter ``x`` (shape (n_samples, ...)) along axis 0; returns a new array."""
-        from scipy.signal import sosfiltfilt
-
-        x = np.asarray(x, dtype=float)
-        return sosfiltfilt(self.sos, x, axis=0, padtype=self.padtype)
-
-    def gain(self, w):
-        """Return ``|Q(e^{jw})| = |B(e^{jw})|^2`` at normalised frequencies ``w`` (rad/sample)."""
-        from scipy.signal import sosfreqz
-
-        _, h = sosfreqz(self.sos, worN=np.asarray(w, dtype=float))
-        return np.abs(h) ** 2
-
-    def matrix(self, n_samples):
-        """Return the lifted matrix of the filter (n_samples, n_samples), edges included.
-
-        Its 2-norm exceeds 1 a little at the edges whatever the padding (for 1200 samples, a
-        2nd-order 10 Hz filter at 200 Hz: 1.0065 with 'even', 1.52 with 'odd'), where the
-        frequency response never does.
-        """
-        return self(np.eye(n_samples))
-
-
-def shift_rows(x, shift):
-    """``x[min(k + shift, N)]`` for k = 0..N (the last row repeated past the end)."""
-    if shift == 0:
-        return x
-    return np.concatenate((x[shift:], np.repeat(x[-1:], min(shift, len(x)), axis=0)))[:len(x)]
+from ilc_ros.core.errors import IlcDimensionError
+# ZeroPhaseLowpass is re-exported: the Q of this law, imported from here by its users.
+from ilc_ros.core.ilc.filters import shift_rows, ZeroPhaseLowpass  # noqa: F401
 
 
 class PdQLaw:

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
-from ilc_ros.core.ilc.filters import zero_phase_lowpass
+from ilc_ros.core.ilc.filters import shift_rows, ZeroPhaseLowpass
 from ilc_ros.core.ilc.stability import positive_real
 from ilc_ros.core.models.camera import image_jacobian, theta_inverse
 
@@ -490,14 +490,13 @@ class VisualLearningController:
             u_l, W = record.extra['u_l'], record.extra['W']
             if cfg.learning_shift:
                 # Remedy: the twist held over sample k shows in the error at k + shift.
-                sd = record.s_delta
-                shifted = np.concatenate((sd[cfg.learning_shift:],
-                                          np.repeat(sd[-1:], cfg.learning_shift, axis=0)))
+                shifted = shift_rows(record.s_delta, cfg.learning_shift)
                 W = (cfg.a * self.W + (1 - cfg.a) * shifted if cfg.kernel == 'lowpass'
                      else shifted)
                 u_l = self.u_l + cfg.gain * W
             if cfg.q_cutoff > 0:
-                u_l = zero_phase_lowpass(u_l, cfg.q_cutoff, cfg.dt)
+                u_l = ZeroPhaseLowpass(cfg.q_cutoff, cfg.dt, order=1, padtype=None,
+                                       kind='exponential')(u_l)
             P_hat = record.extra['P_hat']
             if cfg.depth_leak > 0:
                 P_hat = P_hat - cfg.depth_leak * (P_hat - self.prior[None])
