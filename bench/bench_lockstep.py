@@ -19,7 +19,6 @@ message ping-pong over >= 5 rounds).
 import argparse
 import array
 import os
-import random
 import subprocess
 import sys
 import time
@@ -156,8 +155,14 @@ def main():
                         help='alternating baseline/lockstep measurements '
                         '(min/median/max reported)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
-    parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
+                        'locked against test runs; test/domain_ids.py)')
     args = parser.parse_args()
+    if args.domain_id is None:
+        sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
+        from domain_ids import process_domain_id
+        args.domain_id = process_domain_id()
     os.environ['ILC_ROS_EXECUTOR'] = args.executor
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)

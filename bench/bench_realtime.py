@@ -11,7 +11,6 @@ a plain Python sleep-and-spin loop without ROS (what the machine's scheduling al
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 import time
@@ -63,8 +62,15 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--rate', type=float, default=1000.0)
-    parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
+                        'locked against test runs; test/domain_ids.py)')
     args = parser.parse_args()
+    if args.domain_id is None:
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+            __file__))), 'test'))
+        from domain_ids import process_domain_id
+        args.domain_id = process_domain_id()
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only

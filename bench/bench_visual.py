@@ -10,7 +10,6 @@ bench_lockstep.py.
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 
@@ -37,8 +36,14 @@ def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--trials', type=int, default=4)
-    parser.add_argument('--domain-id', type=int, default=random.randint(1, 101))
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
+                        'locked against test runs; test/domain_ids.py)')
     args = parser.parse_args()
+    if args.domain_id is None:
+        sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
+        from domain_ids import process_domain_id
+        args.domain_id = process_domain_id()
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only

@@ -1,24 +1,49 @@
-"""Shared fixtures: an isolated ROS graph per test (own Context and ROS_DOMAIN_ID)."""
+"""Shared fixtures: an isolated ROS graph per test (own Context and ROS_DOMAIN_ID).
 
-import itertools
+Domain ids come from :mod:`domain_ids`: lock files per machine, so two test runs at once never
+share one; ``ILC_TEST_DOMAINS=20-39`` confines a run to those ids. The session's first id is
+also its ``ROS_DOMAIN_ID``, for anything that starts ROS without being given an id.
+"""
+
 import os
 import sys
 import time
 
+from domain_ids import DomainAllocator, DomainError
 import pytest
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 # Keep the tests' DDS traffic on loopback (a user's explicit setting wins).
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-# Domain ids 0..101 are all that isolate runs; start at a per-process offset so two test runs on
-# one machine are unlikely to share one, and never use 0 (the default domain).
-_DOMAINS = itertools.count((os.getpid() * 7) % 90)
+_ALLOCATOR = None
+WAIT_FOR_A_DOMAIN = 120.0       # s a run waits for a free id when others hold the whole range
+
+
+def _allocator():
+    global _ALLOCATOR
+    if _ALLOCATOR is None:
+        _ALLOCATOR = DomainAllocator.from_environment()
+    return _ALLOCATOR
 
 
 def next_domain_id():
-    """Return a ROS_DOMAIN_ID in 1..101 not used by this test session before."""
-    return 1 + next(_DOMAINS) % 101
+    """Return a ROS_DOMAIN_ID of this session's (ILC_TEST_DOMAINS), locked against other runs."""
+    return _allocator().next_id(timeout=WAIT_FOR_A_DOMAIN)
+
+
+def pytest_configure(config):
+    """Take the session's first domain id (a bad range or none free: one line, exit 4)."""
+    try:
+        os.environ['ROS_DOMAIN_ID'] = str(next_domain_id())
+    except DomainError as exc:
+        raise pytest.UsageError(str(exc)) from None
+
+
+def pytest_unconfigure(config):
+    """Give the session's domain ids back."""
+    if _ALLOCATOR is not None:
+        _ALLOCATOR.close()
 
 
 @pytest.fixture

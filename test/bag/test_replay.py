@@ -65,10 +65,10 @@ def bag(tmp_path):
 
 
 @pytest.fixture
-def ros(request):
-    """Yield an initialized context on the domain id given by indirect parametrization."""
+def ros(domain_id):
+    """Yield an initialized context on a domain id of the session's."""
     context = Context()
-    rclpy.init(context=context, domain_id=request.param)
+    rclpy.init(context=context, domain_id=domain_id)
     yield context
     context.try_shutdown()
 
@@ -116,7 +116,6 @@ def test_qos_choice():
 # ----------------------------------------------------------------------------- in process
 
 
-@pytest.mark.parametrize('ros', [70], indirect=True)
 def test_replay_in_process_content_order_timing(bag, ros):
     expected = [(topic, bytes(data)) for topic, _, _, data in open_bag(bag).raw_messages()]
     assert len(expected) == 17
@@ -155,7 +154,6 @@ def test_replay_in_process_content_order_timing(bag, ros):
     node.destroy_node()
 
 
-@pytest.mark.parametrize('ros', [71], indirect=True)
 def test_replay_topics_offset_clock(bag, ros):
     node = rclpy.create_node('clock_listener', context=ros)
     executor = make_executor(ros)
@@ -188,7 +186,6 @@ def test_replay_topics_offset_clock(bag, ros):
     node.destroy_node()
 
 
-@pytest.mark.parametrize('ros', [72], indirect=True)
 def test_replay_loop_stops(bag, ros):
     with Replayer(bag, ros, rate=0, loop=True, wait_subscribers=0) as replayer:
         timer = threading.Timer(0.3, replayer.stop)
@@ -246,8 +243,8 @@ def make_unknown_type_bag(tmp_path, monkeypatch):
     ('unknown_type', 'cannot import message type nowhere_msgs/msg/Thing'),
     ('unknown_topic', 'topics not in the bag'),
 ])
-def test_cli_errors(case, message, tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv('ROS_DOMAIN_ID', '73')
+def test_cli_errors(case, message, tmp_path, monkeypatch, capsys, domain_id):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     args = ['--wait-subscribers', '0']
     if case == 'missing':
         args += [str(tmp_path / 'nope')]
@@ -275,8 +272,8 @@ def test_cli_errors(case, message, tmp_path, monkeypatch, capsys):
     assert 'published' not in out
 
 
-def test_cli_truncated_allowed(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv('ROS_DOMAIN_ID', '74')
+def test_cli_truncated_allowed(tmp_path, monkeypatch, capsys, domain_id):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     path = make_truncated(tmp_path)
     assert main([str(path), '--allow-truncated', '--rate', '0', '--wait-subscribers', '0']) == 0
     out, err = capsys.readouterr()
@@ -319,8 +316,9 @@ def run_replay(args, domain, timeout=20.0, term_after=None):
 
 
 @pytest.mark.slow
-def test_subprocess_rate_zero(bag):
-    code, out, err = run_replay([str(bag), '--rate', '0', '--wait-subscribers', '0.2'], 75)
+def test_subprocess_rate_zero(bag, domain_id):
+    code, out, err = run_replay([str(bag), '--rate', '0', '--wait-subscribers', '0.2'],
+                                domain_id)
     assert code == 0, err
     lines = out.strip().splitlines()
     assert len(lines) == 1
@@ -330,9 +328,9 @@ def test_subprocess_rate_zero(bag):
 
 
 @pytest.mark.slow
-def test_subprocess_sigterm_stops_loop(bag):
+def test_subprocess_sigterm_stops_loop(bag, domain_id):
     start = time.monotonic()
-    code, out, err = run_replay([str(bag), '--loop', '--wait-subscribers', '0'], 76,
+    code, out, err = run_replay([str(bag), '--loop', '--wait-subscribers', '0'], domain_id,
                                 timeout=10.0, term_after=0.7)
     assert code == 0, err
     assert time.monotonic() - start < 10.0

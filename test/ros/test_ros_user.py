@@ -168,10 +168,10 @@ def test_package_processes_stay_on_loopback_unless_told_otherwise():
     (['jiang2002', '--box', '-1'], ['box must be > 0.0']),
     (['--domain-id', '500'], ['0..101']),
 ])
-def test_experiment_refuses_bad_input_cleanly(args, words, tmp_path):
+def test_experiment_refuses_bad_input_cleanly(args, words, tmp_path, domain_id):
     """A user's mistake: exit code 2, one line naming it, no traceback, no node started."""
     out = subprocess.run([sys.executable, '-m', 'ilc_ros.cli.experiment', *args, '--bag',
-                          str(tmp_path / 'bag')], env=env_for(99), capture_output=True,
+                          str(tmp_path / 'bag')], env=env_for(domain_id), capture_output=True,
                          text=True, timeout=60, cwd=str(ROOT))
     assert out.returncode == 2, (args, out.stdout, out.stderr)
     assert 'Traceback' not in out.stderr
@@ -190,7 +190,8 @@ def test_analyze_with_no_completed_trial_exits_2(ros, tmp_path):
         t_f=0.5, n_trials=2, command_timeout=0.2, exit_when_done=True, min_subscribers=0)))
     assert ros.spin_until(lambda: plant.done and rec.run_status is not None, timeout=30)
     rec.close()
-    out = subprocess.run([sys.executable, '-m', 'ilc_ros.cli.analyze', bag], env=env_for(99),
+    out = subprocess.run([sys.executable, '-m', 'ilc_ros.cli.analyze', bag],
+                         env=env_for(ros.domain_id),
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
     assert 'no trial was completed' in out.stderr and 'Traceback' not in out.stderr
