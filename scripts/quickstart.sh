@@ -61,7 +61,7 @@ case "$job" in
     # relative to the directory the script was called from.
     args=()
     for a in "$@"; do
-      if [[ $a != -* && $a != /* && ! -e ${a%%::*} && -e $CALLER/${a%%::*} ]]; then
+      if [[ $a != -* && $a != /* && -e $CALLER/${a%%::*} ]]; then
         a=$CALLER/$a
       fi
       args+=("$a")
