@@ -11,8 +11,8 @@ i.e. ``r_{i+1} = r_i + L e_i(k + shift)`` when there is no Q-filter (``q_filter=
 form used on industrial robots. ``L`` is a per-joint gain in (0, 1] (1: the whole error at
 once; smaller: slower and more robust to noise and to a servo that is not unity-gain), ``shift``
 samples of lead make up for the servo's lag (the error at k + shift updates the command at k;
-past the end the last error is used, as :func:`ilc_ros.core.ilc.q_filter.shift_rows` does) and
-``Q`` is a zero-phase low-pass (:class:`ilc_ros.core.ilc.q_filter.ZeroPhaseLowpass`, run
+past the end the last error is used, as :func:`ilc_ros.core.ilc.filters.shift_rows` does) and
+``Q`` is a zero-phase low-pass (:class:`ilc_ros.core.ilc.filters.ZeroPhaseLowpass`, run
 forward and backward over the whole trial) applied to the learned *offset* ``delta``, never to
 the desired trajectory itself, so a filter cannot distort ``q_d``.
 
@@ -38,7 +38,7 @@ iteration and the per-trial rms errors, for :mod:`ilc_ros.core.arrayfile`.
 import numpy as np
 
 from ilc_ros.core.errors import IlcConfigError, IlcValueError, MemoryFileError
-from ilc_ros.core.ilc.q_filter import shift_rows
+from ilc_ros.core.ilc.filters import shift_rows
 
 VELOCITY_RULES = ('derivative', 'learned')
 MEMORY_VERSION = 1

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
-from ilc_ros.core.ilc.q_filter import shift_rows
+from ilc_ros.core.ilc.filters import shift_rows
 from ilc_ros.core.joint_space.gains import JointGains
 from ilc_ros.core.trial import TrialBookkeeping
 

@@ -194,7 +194,7 @@ class LawSettings:
 
     def q_filter(self, dt):
         """Return pd_q's zero-phase Q-filter for sample period ``dt``."""
-        from ilc_ros.core.ilc.q_filter import ZeroPhaseLowpass
+        from ilc_ros.core.ilc.filters import ZeroPhaseLowpass
         return ZeroPhaseLowpass(self.pdq_cutoff, dt, self.pdq_order)
 
     def linear_model(self, reference, gains, model):

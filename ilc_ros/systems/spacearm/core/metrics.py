@@ -9,7 +9,6 @@ adds its parameter figures (:func:`adaptive_metrics`).
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 
 @dataclass
@@ -151,8 +150,3 @@ def adaptive_metrics(record, theta_true=None, estimate_limit=None, theta_nominal
                    V_max_rise=float(max(rise.max(initial=0.0), 0.0)))
         out['V_rise_ratio'] = out['V_max_rise'] / out['V_max'] if out['V_max'] > 0 else 0.0
     return out
-
-
-def rotation_angle(rot):
-    """Rotation angle of a rotation matrix (rad)."""
-    return float(np.linalg.norm(pin.log3(np.asarray(rot, dtype=float))))
