@@ -139,21 +139,45 @@ def test_learning_reduces_image_error_far_below_feedback_only():
     assert e[5] < 0.02 * image_error_metrics(fb[-1], 0.02)['rms_px_after']
 
 
+def completed_errors(recs):
+    """Return {iteration: rms image error for t >= 1 s (px)} of the completed trials only.
+
+    A trial that did not complete (stopped) has no error figure, whatever the record holds.
+    """
+    return {r.iteration: image_error_metrics(r, 0.02)['rms_px_after'] for r in recs
+            if r.completed}
+
+
+# How a trial of the batch run stops safely: a feature point out of view, or the monitor.
+SAFE_STOPS = ('left the image', 'det J-hat', 'depth not positive')
+
+
 def test_paper_law_drifts_and_robust_variant_holds_for_60_trials():
-    """60 trials: the paper's law lets the floor drift; Q-filter + depth leak holds it."""
+    """60 trials: the paper's law lets the floor drift; Q-filter + depth leak holds it.
+
+    The paper's law is knife-edged: its trial-10 error varies 0.08-0.31 px with the
+    floating-point paths, and where the drift carries a feature point out of the image (from
+    trial ~50 on some paths, never on others) the trials stop. So: the first 10 trials
+    complete, a later completed trial is > 10x trial 10 (21-159x measured), and every trial
+    that did not complete stopped safely; stopped trials count as no figure, never as 0.
+    """
     paper = run_visual_batch(VisualExperiment(n_iterations=60, seed=0))
-    ep = np.array([image_error_metrics(r, 0.02)['rms_px_after'] for r in paper])
-    assert ep[59] > 10 * ep[9]                      # the drift, as reported in the README
+    assert all(r.completed for r in paper[:10]), [r.stop_reason for r in paper[:10]]
+    ep = completed_errors(paper)
+    assert max(e for i, e in ep.items() if i > 10) > 10 * ep[10]     # the drift (README)
+    for r in paper:
+        assert r.completed or any(why in r.stop_reason for why in SAFE_STOPS), r.stop_reason
     robust = run_visual_batch(VisualExperiment(
         config=VisualIlcConfig(q_cutoff=5.0, depth_leak=0.3), n_iterations=60, seed=1))
-    er = np.array([image_error_metrics(r, 0.02)['rms_px_after'] for r in robust])
     assert all(r.completed for r in robust)
-    assert er[20:].max() < 0.1 and er[59] <= 1.05 * er[20]
+    er = completed_errors(robust)
+    assert max(er[i] for i in range(21, 61)) < 0.1 and er[60] <= 1.05 * er[21]
 
 
 def test_ideal_jacobian_keeps_decaying():
     """True depths in J: the error keeps falling geometrically (to 1e-3 of trial 1)."""
     ideal = run_visual_batch(VisualExperiment(n_iterations=12, ideal_jacobian=True))
+    assert all(r.completed for r in ideal)
     e = [image_error_metrics(r, 0.02)['rms_px_after'] for r in ideal]
     assert e[11] < 1e-2 * e[0]
 
@@ -199,18 +223,26 @@ def test_puma_carrier_follows_twists_and_learning_still_works():
 
 
 def test_pixel_coordinates_equal_normalized_with_rescaled_settings():
-    """Pixels = normalized with eps0 x f and G / f^2; with the paper's G it fails to learn."""
-    base = run_visual_batch(VisualExperiment(n_iterations=4))
-    px = run_visual_batch(VisualExperiment(config=VisualIlcConfig(
-        coordinates='pixel', eps0=0.12 * 1600, G=50.0 / 1600 ** 2), n_iterations=4))
-    e0 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in base]
-    e1 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in px]
-    # Equal up to rounding, which the sign(g) of the robust term amplifies a little.
-    np.testing.assert_allclose(e1, e0, rtol=1e-3)
-    literal = run_visual_batch(VisualExperiment(config=VisualIlcConfig(
-        coordinates='pixel', eps0=0.12 * 1600), n_iterations=4))
-    e2 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in literal]
-    assert e2[3] > 10 * e0[3]
+    """Pixels = normalized with eps0 x f, G / f^2 (and delta_smooth x f); the paper's G fails.
+
+    With the boundary layer on sgn(g) the two are one computation up to rounding (1e-14
+    measured, 1e-9 asserted). With the paper's sgn(g) the rounding differences switch the
+    robust term: within 1 % over 4 trials (0.01-0.22 % measured over 1e-12 perturbations and
+    other BLAS kernels; 0.09 % here).
+    """
+    def run(n=4, **kw):
+        recs = run_visual_batch(VisualExperiment(config=VisualIlcConfig(**kw), n_iterations=n))
+        assert all(r.completed for r in recs)
+        return np.array([image_error_metrics(r, 0.02)['rms_px_after'] for r in recs])
+    px = {'coordinates': 'pixel', 'eps0': 0.12 * 1600, 'G': 50.0 / 1600 ** 2}
+    np.testing.assert_allclose(run(**px, delta_smooth=1e-5 * 1600), run(delta_smooth=1e-5),
+                               rtol=1e-9)
+    e0 = run()
+    np.testing.assert_allclose(run(**px), e0, rtol=1e-2)
+    # The literal G = 50 in pixels is f^2 stronger: the error grows from trial 2 on (and the
+    # monitor stops trial 4, which is why only 3 are run).
+    literal = run(coordinates='pixel', eps0=0.12 * 1600, n=3)
+    assert literal[1] > 1.2 * literal[0] and literal[2] > 5 * e0[2], literal
 
 
 def test_fig5_less_prior_knowledge_is_caught_by_the_monitor():

@@ -7,19 +7,27 @@ import numpy as np
 import pytest
 
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.models.camera import image_jacobian, theta_inverse
+from ilc_ros.systems.jiang2002.core import batch as batch_module
 from ilc_ros.systems.jiang2002.core.batch import (image_error_metrics, random_initial_points,
                                                   run_visual_batch, VisualExperiment)
 from ilc_ros.systems.jiang2002.core.law import (iteration_contraction, kernel_check,
                                                 SingularJacobian, time_axis_positive_real,
-                                                VisualIlcConfig, VisualLearningController)
+                                                VisualIlcConfig, VisualLearningController,
+                                                VisualTrialRecord)
 
 F_PX, KD, DT = 1600.0, 10.0, 0.02
 VARIANT = {'feedforward': 'reference', 'learning_shift': 1, 'delta_smooth': 1e-5}
 
 
 def errors(recs):
-    """Return the rms image error for t >= 1 s (px), per trial."""
-    return np.array([image_error_metrics(r, DT)['rms_px_after'] for r in recs])
+    """Return the rms image error for t >= 1 s (px), per trial; NaN for a trial not completed.
+
+    Whatever the record of a stopped trial holds, it is no error figure: NaN fails every
+    comparison, so a stopped trial can never pass for a small error.
+    """
+    return np.array([image_error_metrics(r, DT)['rms_px_after'] if r.completed else np.nan
+                     for r in recs])
 
 
 def min_dets(recs):
@@ -33,11 +41,97 @@ def fig4b_rms(rec, coords=slice(0, 2)):
     return float(np.sqrt(np.mean((s - s[0][None] * np.exp(-KD * t)[:, None])[:, coords] ** 2)))
 
 
-def test_legacy_pairing_reproduces_the_code_before_the_fix():
-    """depth_pairing='legacy' (step stored one sample late) gives the old numbers exactly."""
-    e = errors(run_visual_batch(VisualExperiment(
-        config=VisualIlcConfig(depth_pairing='legacy', det_rel_min=0.0), n_iterations=5)))
-    np.testing.assert_allclose(e, [4.5962, 2.3423, 0.7459, 0.3066, 0.1256], rtol=2e-4)
+class PreFixLaw:
+    """The paper's law as the code stood before issue 9, written again here (paper settings).
+
+    Independent of :class:`VisualLearningController`, in the pre-fix code's operations and
+    their order: the depth step of sample k pairs s_D(k) with the twist T'(k-1) and the points
+    x(k), and is stored on P-hat(k) (one sample late); no relative monitor. Only the paper's
+    defaults (normalized coordinates, kernel (13), exponential deadzone, learned depths used
+    from the previous trial); the interface ``run_visual_batch`` needs.
+    """
+
+    def __init__(self, p_d, cfg):
+        self.cfg, self.p_d = cfg, np.array(p_d, dtype=float)
+        n = self.n_samples = len(self.p_d)
+        self.u_l, self.W = np.zeros((n, 6)), np.zeros((n, 6))
+        self.prior = np.asarray(cfg.prior, dtype=float)
+        self.P_hat = np.repeat(self.prior[None], n, axis=0)
+        self.eps = cfg.eps0 * np.exp(-cfg.Kd * (np.arange(n) * cfg.dt))
+        self.iteration = 1
+
+    def begin_trial(self):
+        n = self.n_samples
+        self.buf = {'s': np.zeros((n, 6)), 's_delta': np.zeros((n, 6)),
+                    'twist': np.zeros((n, 6)), 'det_J': np.zeros(n), 'depth_est': np.zeros((n, 3)),
+                    'u_l': self.u_l.copy(), 'W': self.W.copy(), 'P_hat': self.P_hat.copy()}
+        self.Vp = np.zeros(6)
+
+    def command(self, k, xy, R, p_origin, Z_true=None):
+        cfg, b = self.cfg, self.buf
+        xy = np.asarray(xy, dtype=float).reshape(3, 2)
+        s = self.p_d[k] - xy.reshape(6)
+        eps = self.eps[k]
+        s_d = s - eps * np.clip(s / eps, -1.0, 1.0)
+        W_k = cfg.a * self.W[k] + (1 - cfg.a) * s_d
+        u_l = self.u_l[k] + cfg.gain * W_k
+        Rz, Z_o, Vp = np.asarray(R, dtype=float)[2], float(p_origin[2]), self.Vp
+        g = np.array([s_d[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
+                      + s_d[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2]) for j in range(3)])
+        P_hat = self.P_hat[k].copy()
+        for j in range(3):
+            d = g[j] * Rz / Z_o ** 2
+            cand = P_hat[j] + cfg.G * d
+            hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
+            cand = np.where((cand > hi) & (d > 0), hi, cand)
+            P_hat[j] = np.where((cand < lo) & (d < 0), lo, cand)
+        inv_Z = 1.0 / Z_o - (self.P_hat[k] @ Rz) / Z_o ** 2 - cfg.delta_max * np.sign(g)
+        Z_hat = 1.0 / inv_Z
+        J = image_jacobian(xy, Z_hat)
+        det = abs(np.linalg.det(J))
+        b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
+        if np.any(inv_Z <= 0) or not det > cfg.det_min:
+            raise SingularJacobian(f'pre-fix law stopped at sample {k}')
+        twist_prime = np.linalg.solve(J, u_l + cfg.Kd * s)
+        b['u_l'][k], b['W'][k], b['P_hat'][k] = u_l, W_k, P_hat
+        b['twist'][k] = twist = theta_inverse(p_origin) @ twist_prime
+        self.Vp = twist_prime
+        return twist
+
+    def end_trial(self, completed=True, reason=''):
+        b = self.buf
+        rec = VisualTrialRecord(self.iteration, b['s'], b['s_delta'], b['twist'], b['det_J'],
+                                b['depth_est'], completed=completed, stop_reason=reason)
+        rec.extra['P_hat'] = b['P_hat']
+        if completed:
+            self.u_l, self.W, self.P_hat = b['u_l'], b['W'], b['P_hat']
+            self.iteration += 1
+        return rec
+
+
+def test_legacy_pairing_reproduces_the_code_before_the_fix(monkeypatch):
+    """depth_pairing='legacy' runs the pre-fix law: equal to it run again here, bit for bit.
+
+    Both run in this process, so they take the same floating-point paths; the figures
+    themselves (4.596, 2.342, 0.746, 0.307, 0.126 px) vary with the CPU's paths from trial 2
+    on (see the README, "Reproducibility across machines") and are not pinned.
+    """
+    cfg = VisualIlcConfig(depth_pairing='legacy', det_rel_min=0.0)
+    legacy = run_visual_batch(VisualExperiment(config=cfg, n_iterations=5))
+    aligned = run_visual_batch(VisualExperiment(config=VisualIlcConfig(det_rel_min=0.0),
+                                                n_iterations=5))
+    monkeypatch.setattr(batch_module, 'VisualLearningController', PreFixLaw)
+    before = run_visual_batch(VisualExperiment(config=cfg, n_iterations=5))
+    assert all(r.completed for r in legacy + before)
+    for new, old in zip(legacy, before):
+        for name in ('s', 'twist', 'det_J', 'depth_est'):
+            np.testing.assert_array_equal(getattr(new, name), getattr(old, name), err_msg=name)
+        np.testing.assert_array_equal(new.extra['P_hat'], old.extra['P_hat'])
+    # Not vacuous: the aligned step is another law (trial 2 on differs by far more than the
+    # spread across machines, 2e-6 at trial 2).
+    e_leg, e_al = errors(legacy), errors(aligned)
+    assert e_leg[0] == e_al[0]                 # trial 1 learns nothing from the depth step yet
+    assert np.all(np.abs(e_leg[1:] / e_al[1:] - 1) > 1e-3), (e_leg, e_al)
 
 
 def test_depth_step_goes_to_the_estimate_that_produced_the_twist():
@@ -83,7 +177,7 @@ def test_fig4b_follows_the_exponential_with_feedforward():
         assert fig4b_rms(var[4]) < 1.0 and fig4b_rms(var[4], slice(0, 6)) < 1.0
         assert all(r.completed for r in var)
     paper = run_visual_batch(VisualExperiment(n_iterations=5, seed=0))
-    assert fig4b_rms(paper[4]) > 2.0
+    assert paper[4].completed and fig4b_rms(paper[4]) > 2.0
 
 
 def test_floor_by_trial_10_and_no_relapse():
@@ -105,14 +199,23 @@ def test_floor_by_trial_10_and_no_relapse():
 
 
 def test_variant_holds_the_floor_for_60_trials_and_the_paper_law_drifts():
-    """The variant: <= 0.01 px from trial 10 to 60, last 5 within 3x of the best of 5-15."""
+    """The variant: <= 0.01 px from trial 10 to 60, last 5 within 3x of the best of 5-15.
+
+    The variant's figures are robust (1e-12 across perturbations and BLAS kernels: its robust
+    term has no sign switch); feedforward alone is not (3 %).
+    """
     e = errors(run_visual_batch(VisualExperiment(config=VisualIlcConfig(**VARIANT),
                                                  n_iterations=60, seed=2)))
     assert e[9:].max() <= 0.01, e
     assert e[55:].max() <= 3 * e[4:15].min(), e
-    ff = errors(run_visual_batch(VisualExperiment(
-        config=VisualIlcConfig(feedforward='reference'), n_iterations=40, seed=2)))
-    assert ff[39] > 5 * ff[9]          # the same-sample memory of (13) drifts
+    ff_recs = run_visual_batch(VisualExperiment(
+        config=VisualIlcConfig(feedforward='reference'), n_iterations=40, seed=2))
+    ff = errors(ff_recs)
+    assert all(r.completed for r in ff_recs[:10])
+    # The same-sample memory of (13) drifts: 30x measured (29.6-30.4x over 1e-12 perturbations
+    # and BLAS kernels); a trial stopped on the way has no figure and is left out.
+    assert np.nanmax(ff[10:]) > 5 * ff[9]
+    assert all(r.completed or r.stop_reason for r in ff_recs)
 
 
 def test_float32_features_change_the_variant_by_less_than_5_percent():
@@ -122,6 +225,7 @@ def test_float32_features_change_the_variant_by_less_than_5_percent():
                                                      float32_features=f32)))
             for f32 in (False, True)]
     rel = np.abs(runs[1] - runs[0]) / runs[0]
+    assert not np.isnan(rel).any()             # every trial of both runs completed
     assert rel.max() < 0.05, rel.max()
 
 
