@@ -7,6 +7,11 @@ The system's plant and controller run as separate processes that talk over DDS (
 topic of the system into a bag under ``bags/``; a progress bar shows each iteration's figures.
 Then the bag is analysed: the per-iteration table, the paper's claims as measured, a CSV and
 the figure, beside the bag.
+
+Exit codes: 0 every trial completed; 1 some trial did not complete (aborted by the plant,
+stopped by the controller, not learned from) or the plant stopped the run, while at least one
+completed (the last lines give the count and each reason); 2 a user's mistake, or a run in
+which no trial completed (one line naming it); 130 interrupted.
 """
 
 import argparse
@@ -21,7 +26,7 @@ from ilc_ros import systems
 from ilc_ros.cli.common import (choose_domain_id, find_params_file, main_wrapper, output_options,
                                 parse_set, Progress, read_params_file, ros_environment,
                                 ros_options, run_options, split_system, UsageError)
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.systems.base import load
 
 
@@ -169,12 +174,17 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
         exited_at = None
-        while recorder.run_status is None:
+        while True:
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             dead = {exe: p.returncode for exe, p in procs.items() if p.poll() is not None}
             if dead and exited_at is None:
                 exited_at = now           # let its last messages (the run status) arrive
+            if plant_exe in dead and recorder.run_status is not None:
+                # The run ends when its plant has said so and exited (exit_when_done; it waits
+                # for the acknowledgements first): a run status alone could come from another
+                # plant on the same domain.
+                break
             if dead and now - exited_at > 2.0:
                 exe, code = next(iter(dead.items()))
                 raise UsageError(f'{exe} exited with code {code}: '
@@ -222,6 +232,44 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         for f in logs.values():
             f.close()
     return bag_path, run_status
+
+
+def not_completed(system, bag, run_status=None):
+    """Return ``(trials, [(trial, reason)])``: the trials of a run and those that did not complete.
+
+    A trial completed when the plant reported it complete, the controller did not stop it and
+    learned from it (published its figures); the reasons are the plant's abort messages and the
+    controller's stop reports. Trials the plant counted (``run_status``) that left nothing in
+    the bag (aborted before their first sample) are counted too, with the number ``None``.
+    """
+    from ilc_ros.bag.trials import load_trials
+    try:
+        trials = load_trials(bag, allow_truncated=True, sample_topic=system.sample_topic).trials
+    except IlcError as exc:
+        trials, missing = [], [(None, f'the bag is unusable: {exc}')]
+    else:
+        missing = [(t.index, t.reason or 'not learned from by the controller')
+                   for t in trials if t.reason or t.figures is None]
+    ran = int((run_status or {}).get('trials') or 0)
+    missing += [(None, 'a trial the plant ran left no sample in the bag (aborted before it)')
+                ] * max(0, ran - len(trials))
+    return max(ran, len(trials)), missing
+
+
+def outcome_lines(system, bag, run_status):
+    """Return ``(exit code, last lines)``: the count and the reasons of the incomplete trials."""
+    n, missing = not_completed(system, bag, run_status)
+    stopped = run_status.get('level') not in (None, 0) and str(
+        run_status.get('message', '')).startswith('stopped')
+    if not missing and not stopped:
+        return 0, [f'ilc_experiment: all {n} trials completed']
+    lines = [f'ilc_experiment: {len(missing)} of {n} trials did not complete' +
+             (f'; the plant {run_status.get("message")}' if stopped else '') + ':']
+    for index, reason in missing[:20]:
+        lines.append(f'  trial {index}: {reason}' if index is not None else f'  {reason}')
+    if len(missing) > 20:
+        lines.append(f'  ... and {len(missing) - 20} more (table.txt in the bag)')
+    return 1, lines
 
 
 def _last_line(path):
@@ -285,9 +333,15 @@ def _main(argv):
     print(f'run: {status.get("message")} ({status.get("complete", 0)} complete, '
           f'{status.get("aborted", 0)} aborted of {status.get("trials", 0)} trials)')
     from ilc_ros.cli.analyze import analyse
-    analyse(system, bag, figure=not args.no_figure)
+    code, lines = outcome_lines(system, bag, status)
+    try:
+        analyse(system, bag, figure=not args.no_figure)
+    except IlcError:
+        print('\n'.join(lines[1:]), flush=True)   # the reasons, then the one-line error
+        raise
     print(f'bag: {bag}')
-    return 0
+    print('\n'.join(lines))
+    return code
 
 
 def main(argv=None):

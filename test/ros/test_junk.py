@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from ilc_ros.bag.trials import load_trials
 from ilc_ros.core.models.manipulator import PayloadSchedule
 from ilc_ros.ros.recorder import TrialRecorderNode
 from ilc_ros.systems.kuc1991.analysis import load_bag
@@ -159,7 +160,15 @@ def test_experiment_under_a_flood_from_another_process(tmp_path, domain_id):
     finally:
         stray.terminate()
         stray.wait(timeout=10)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    # Every trial completes; if not, say which did not and why (the plant's abort reasons).
+    trials = load_trials(bag, sample_topic='joint_states').trials \
+        if Path(bag, 'metadata.yaml').exists() else []
+    missed = [(t.index, t.reason or 'not learned from') for t in trials
+              if t.reason or t.figures is None]
+    assert out.returncode == 0 and len(trials) == 3 and not missed, (
+        f'exit code {out.returncode}, {len(trials)} of 3 trials in the bag; not completed: '
+        f'{missed}\n{out.stdout[-3000:]}{out.stderr[-2000:]}')
+    assert out.stdout.strip().splitlines()[-1] == 'ilc_experiment: all 3 trials completed'
     done = load_bag(bag).completed()
     batch = run_batch(KucExperiment(n_iterations=3))
     assert [t.iteration for t in done] == [1, 2, 3]
