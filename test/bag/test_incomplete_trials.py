@@ -51,8 +51,8 @@ def stop_in_trial(ctrl, trial_index, at_sample, why):
     seen = []
 
     def patched(k, sample):
-        if k == 0:
-            seen.append(ctrl.trial['start_ns'])
+        if k == 0:                   # each trial's sample 0 is answered once
+            seen.append(k)
         if len(seen) == trial_index and k == at_sample:
             raise StopTrial(why)
         return compute(k, sample)
