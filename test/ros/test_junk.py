@@ -180,20 +180,9 @@ def test_experiment_under_a_flood_from_another_process(tmp_path, domain_id):
     assert log.count('rejected joint_states sample') < 60, log.count('rejected')
 
 
-class CountingLogger:
-    """Stands in for a node's rclpy logger: counts the calls of each level."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def __getattr__(self, level):
-        def log(*args, **kwargs):
-            self.calls += 1
-        return log
-
-
-def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
+def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros, monkeypatch):
     """2000 refused samples and 2000 ignored commands: at most one log call a second each."""
+    from rclpy.impl.rcutils_logger import RcutilsLogger
     from rclpy.serialization import serialize_message
 
     from ilc_ros.ros import conversions as conv
@@ -204,8 +193,13 @@ def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
         k * junk.DT, ['a', 'b', 'c'], [0.0] * 3, [0.0] * 3)) for k in range(2000)]
     junk_commands = [serialize_message(conv.joint_state_msg(
         k * junk.DT + 7, junk.NAMES, effort=[1.0] * 3)) for k in range(2000)]
-    for node in (ctrl, plant):
-        node.get_logger = (lambda logger: lambda: logger)(CountingLogger())
+    calls = {}
+    log = RcutilsLogger.log
+
+    def counting(self, message, severity, **kwargs):     # every call into rclpy's logging
+        calls[self.name] = calls.get(self.name, 0) + 1
+        return log(self, message, severity, **kwargs)
+    monkeypatch.setattr(RcutilsLogger, 'log', counting)
     t0 = time.monotonic()
     for data in junk_states:
         ctrl._on_state(data)
@@ -213,8 +207,8 @@ def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
         plant._on_raw_command(data)
     seconds = time.monotonic() - t0
     assert ctrl.stats['rejected_samples'] == 2000 and plant.n_ignored == 2000
-    assert 1 <= ctrl.get_logger().calls <= 2 + seconds
-    assert 1 <= plant.get_logger().calls <= 2 + seconds
+    assert 1 <= calls.get('kuc1991_controller', 0) <= 2 + seconds, calls
+    assert 1 <= calls.get('kuc1991_plant', 0) <= 2 + seconds, calls
 
 
 def test_log_rate_is_once_per_period_and_kind():
