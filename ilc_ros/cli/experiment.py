@@ -174,17 +174,12 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
         exited_at = None
-        while True:
+        while recorder.run_status is None:
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             dead = {exe: p.returncode for exe, p in procs.items() if p.poll() is not None}
             if dead and exited_at is None:
                 exited_at = now           # let its last messages (the run status) arrive
-            if plant_exe in dead and recorder.run_status is not None:
-                # The run ends when its plant has said so and exited (exit_when_done; it waits
-                # for the acknowledgements first): a run status alone could come from another
-                # plant on the same domain.
-                break
             if dead and now - exited_at > 2.0:
                 exe, code = next(iter(dead.items()))
                 raise UsageError(f'{exe} exited with code {code}: '
