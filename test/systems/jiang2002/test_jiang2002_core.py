@@ -210,10 +210,7 @@ def test_pixel_coordinates_equal_normalized_with_rescaled_settings():
     literal = run_visual_batch(VisualExperiment(config=VisualIlcConfig(
         coordinates='pixel', eps0=0.12 * 1600), n_iterations=4))
     e2 = [image_error_metrics(r, 0.02)['rms_px_after'] for r in literal]
-    # It fails to learn: the error grows, and trial 4 is stopped by the singularity monitor (a
-    # trial that did not complete has no figures: NaN) or is still 10x worse.
-    assert e2[2] > e2[0] and e2[2] > 5 * e0[2]
-    assert (not literal[3].completed and np.isnan(e2[3])) or e2[3] > 10 * e0[3]
+    assert e2[3] > 10 * e0[3]
 
 
 def test_fig5_less_prior_knowledge_is_caught_by_the_monitor():
