@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from ilc_ros.bag.trials import load_trials
 from ilc_ros.core.models.manipulator import PayloadSchedule
 from ilc_ros.ros.recorder import TrialRecorderNode
 from ilc_ros.systems.kuc1991.analysis import load_bag
@@ -159,7 +160,15 @@ def test_experiment_under_a_flood_from_another_process(tmp_path, domain_id):
     finally:
         stray.terminate()
         stray.wait(timeout=10)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    # Every trial completes; if not, say which did not and why (the plant's abort reasons).
+    trials = load_trials(bag, sample_topic='joint_states').trials \
+        if Path(bag, 'metadata.yaml').exists() else []
+    missed = [(t.index, t.reason or 'not learned from') for t in trials
+              if t.reason or t.figures is None]
+    assert out.returncode == 0 and len(trials) == 3 and not missed, (
+        f'exit code {out.returncode}, {len(trials)} of 3 trials in the bag; not completed: '
+        f'{missed}\n{out.stdout[-3000:]}{out.stderr[-2000:]}')
+    assert out.stdout.strip().splitlines()[-1] == 'ilc_experiment: all 3 trials completed'
     done = load_bag(bag).completed()
     batch = run_batch(KucExperiment(n_iterations=3))
     assert [t.iteration for t in done] == [1, 2, 3]
@@ -171,20 +180,9 @@ def test_experiment_under_a_flood_from_another_process(tmp_path, domain_id):
     assert log.count('rejected joint_states sample') < 60, log.count('rejected')
 
 
-class CountingLogger:
-    """Stands in for a node's rclpy logger: counts the calls of each level."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def __getattr__(self, level):
-        def log(*args, **kwargs):
-            self.calls += 1
-        return log
-
-
-def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
+def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros, monkeypatch):
     """2000 refused samples and 2000 ignored commands: at most one log call a second each."""
+    from rclpy.impl.rcutils_logger import RcutilsLogger
     from rclpy.serialization import serialize_message
 
     from ilc_ros.ros import conversions as conv
@@ -195,8 +193,13 @@ def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
         k * junk.DT, ['a', 'b', 'c'], [0.0] * 3, [0.0] * 3)) for k in range(2000)]
     junk_commands = [serialize_message(conv.joint_state_msg(
         k * junk.DT + 7, junk.NAMES, effort=[1.0] * 3)) for k in range(2000)]
-    for node in (ctrl, plant):
-        node.get_logger = (lambda logger: lambda: logger)(CountingLogger())
+    calls = {}
+    log = RcutilsLogger.log
+
+    def counting(self, message, severity, **kwargs):     # every call into rclpy's logging
+        calls[self.name] = calls.get(self.name, 0) + 1
+        return log(self, message, severity, **kwargs)
+    monkeypatch.setattr(RcutilsLogger, 'log', counting)
     t0 = time.monotonic()
     for data in junk_states:
         ctrl._on_state(data)
@@ -204,8 +207,8 @@ def test_refusing_junk_calls_the_logger_only_when_a_line_is_due(ros):
         plant._on_raw_command(data)
     seconds = time.monotonic() - t0
     assert ctrl.stats['rejected_samples'] == 2000 and plant.n_ignored == 2000
-    assert 1 <= ctrl.get_logger().calls <= 2 + seconds
-    assert 1 <= plant.get_logger().calls <= 2 + seconds
+    assert 1 <= calls.get('kuc1991_controller', 0) <= 2 + seconds, calls
+    assert 1 <= calls.get('kuc1991_plant', 0) <= 2 + seconds, calls
 
 
 def test_log_rate_is_once_per_period_and_kind():
