@@ -251,13 +251,15 @@ def test_installed_layout_serves_ros2_run():
     share = get_package_share_directory('ilc_ros')
     assert os.path.exists(os.path.join(share, 'config', 'kuc1991.yaml'))
     assert os.path.exists(os.path.join(share, 'launch', 'kuc1991.launch.py'))
+    assert os.path.exists(os.path.join(share, 'config', 'trajectories', 'ur5_wave.yaml'))
+    assert os.path.exists(os.path.join(share, 'launch', 'system.launch.py'))
     assert os.path.exists(os.path.join(share, 'config', 'fastdds_large_messages.xml'))
     assert os.path.exists(os.path.join(share, 'package.xml'))
     from ilc_ros.systems import all_systems
     exes = ['trial_recorder', 'ilc_experiment', 'ilc_analyze', 'ilc_replay']
     for system in all_systems():
         assert os.path.exists(os.path.join(share, 'config', system.config_file))
-        assert os.path.exists(os.path.join(share, 'launch', f'{system.name}.launch.py'))
+        assert os.path.exists(os.path.join(share, 'launch', 'system.launch.py'))
         exes += [n.executable for n in system.nodes] + list(system.extra_tools)
     for exe in exes:
         path = os.path.join(prefix, 'lib', 'ilc_ros', exe)
