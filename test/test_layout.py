@@ -249,3 +249,36 @@ def test_every_face_name_resolves_and_importing_a_face_stays_cheap():
         package = importlib.import_module(f'ilc_ros.systems.{name}')
         for attr in face_names(SYSTEMS_DIR / name / '__init__.py'):
             assert getattr(package, attr) is not None, f'{name}.{attr}'
+
+
+BASES = ('ros/trial_plant.py', 'ros/trial_controller.py', 'ros/joint_controller.py')
+
+
+def _private_names(tree):
+    """Names ``_x`` a module defines: methods and ``self._x = ...`` attributes."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name.startswith('_') \
+                and not node.name.startswith('__'):
+            out.add(node.name)
+        if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) \
+                and isinstance(node.value, ast.Name) and node.value.id == 'self' \
+                and node.attr.startswith('_') and not node.attr.startswith('__'):
+            out.add(node.attr)
+    return out
+
+
+def test_no_node_reaches_into_a_base_s_private_state():
+    """A system's node uses only the node bases' public members (its own _names are its own)."""
+    base = set()
+    for rel in BASES:
+        base |= _private_names(ast.parse((ROOT / 'ilc_ros' / rel).read_text()))
+    bad = []
+    for path in sorted((ROOT / 'ilc_ros' / 'systems').glob('*/nodes/*.py')):
+        tree = ast.parse(path.read_text())
+        own = _private_names(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.value.id == 'self' and node.attr in base - own:
+                bad.append(f'{path.relative_to(ROOT)}:{node.lineno}: self.{node.attr}')
+    assert not bad, "nodes using a base's private members:\n" + '\n'.join(bad)

@@ -155,6 +155,11 @@ class TrialPlantNode(Node):
         return {}
 
     @property
+    def config(self):
+        """Return the parameter snapshot the running (or next) trial uses (``{name: value}``)."""
+        return self._config
+
+    @property
     def hardware_id(self):
         """Return the ``hardware_id`` of the statuses: the system's name."""
         return self.SYSTEM.name

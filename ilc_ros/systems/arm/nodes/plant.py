@@ -97,7 +97,7 @@ class ArmPlantNode(TrialPlantNode):
 
     def trial_values(self):
         """Return the engine and the robot's digest."""
-        return {'engine': self._config['engine'], 'robot': self.arm.name,
+        return {'engine': self.config['engine'], 'robot': self.arm.name,
                 'robot_digest': self.arm.digest, 'substeps': self.substeps}
 
 

@@ -92,7 +92,7 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def reset_trial(self, trial):
         """Start the tool at the teacher's initial pose plus the trial's random offset."""
-        p = self._config
+        p = self.config
         R0, p0 = teacher_pose(0.0, p['t_f'])
         self.offset = trial_offset(p['seed'], trial, p['initial_error'])
         self.tool.reset(R0, p0 + self.offset)
@@ -115,14 +115,14 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
-        if self._config['publish_features']:
+        if self.config['publish_features']:
             self.pub_features.publish(polygon_msg(ns, self.frame, self._pixels))
         self.pub_pose.publish(pose_msg(ns, self.frame, self.tool.R, self.tool.p))
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
             img = self._render(self.camera, self.tool.R, self.tool.p, self.tool.points_t,
-                               noise_sigma=self._config['image_noise'], rng=self._rng)
+                               noise_sigma=self.config['image_noise'], rng=self._rng)
             self.pub_image.publish(conv.image_msg(ns, self.frame, img))
 
     def parse_command(self, msg):
@@ -132,7 +132,7 @@ class Jiang2002PlantNode(TrialPlantNode):
     def apply_command(self, twist):
         """Move the tool with the twist over one servo period; abort if a point leaves."""
         try:
-            self.tool.step(twist, self._config['dt'])
+            self.tool.step(twist, self.config['dt'])
             self._check_visible()
         except IlcError as exc:
             raise IlcValueError(f'{exc} at sample {self.k + 1}') from None

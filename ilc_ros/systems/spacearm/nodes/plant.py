@@ -118,7 +118,7 @@ class SpaceArmPlantNode(TrialPlantNode):
 
     def trial_values(self):
         """Return the payload and the momentum drift of the trial (conserved: no base force)."""
-        out = {'payload_mass': float(self._config['payload_mass'])}
+        out = {'payload_mass': float(self.config['payload_mass'])}
         if self._momentum_start is not None:
             drift = self.plant.momentum() - self._momentum_start
             out.update(linear_momentum_drift=float(np.linalg.norm(drift[:3])),

@@ -75,7 +75,7 @@ class Tseng1991SceneNode(TrialPlantNode):
 
     def reset_trial(self, trial):
         """Draw and render the pose of this trial (IlcValueError: no usable pose)."""
-        p = self._config
+        p = self.config
         self.scene = None
         self.n_answers = []
         self.scene = draw_scene(p['seed'], trial, self.shape, self.camera, self.projector,
@@ -94,7 +94,7 @@ class Tseng1991SceneNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish frame k of the pose and its ground truth, both stamped ``ns``."""
-        img = frame_image(self.scene, self.noise[self.k], self._config['seed'], self.k)
+        img = frame_image(self.scene, self.noise[self.k], self.config['seed'], self.k)
         self.truth_msg.header.stamp = conv.to_time(ns)
         self.pub_truth.publish(self.truth_msg)
         self.pub_image.publish(conv.mono8_image_msg(ns, self.frame, img))
@@ -120,7 +120,7 @@ class Tseng1991SceneNode(TrialPlantNode):
         if self.scene is None:
             return {}
         return {'pose_R': self.scene.R.reshape(-1).tolist(), 'pose_p': self.scene.p.tolist(),
-                'shape': self._config['shape'], 'noise_sigma': list(self.noise),
+                'shape': self.config['shape'], 'noise_sigma': list(self.noise),
                 'faces_answered': list(self.n_answers), **truth_values(self.scene.truths)}
 
 
