@@ -258,8 +258,8 @@ def _private_names(tree):
     """Names ``_x`` a module defines: methods and ``self._x = ...`` attributes."""
     out = set()
     for node in ast.walk(tree):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name.startswith('_') \
-                and not node.name.startswith('__'):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) \
+                and node.name.startswith('_') and not node.name.startswith('__'):
             out.add(node.name)
         if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) \
                 and isinstance(node.value, ast.Name) and node.value.id == 'self' \
