@@ -80,6 +80,13 @@ arm_controller:
                                   # w^2, L = 2 z m w on the largest inertia of each joint along the
                                   # trajectory), lowered per joint where the sampled loop needs it.
     damping_ratio: 1.0            # Damping ratio z of the sized gains.
+    initial_feedforward: zero     # Feedforward H of the first trial: zero (as Kuc, Nam and Lee
+                                  # start: H^1 = 0), gravity (the gravity torques of the model
+                                  # along the trajectory) or inverse_dynamics (the torques of the
+                                  # model along it, damping included); learning then removes what
+                                  # the model misses. A robot that sags out of its range in the
+                                  # first trial without it needs gravity. One of ['zero',
+                                  # 'gravity', 'inverse_dynamics'].
     learning_enabled: true        # Learn after each trial (false: PD feedback only).
     memory_keep_trials: 0         # Keep per-sample arrays of only the last N trials in the memory
                                   # (0: all).

@@ -95,6 +95,10 @@ class JointControllerNode(TrialControllerNode):
         """Return the gains of the first trial's reference (the given ones by default)."""
         return self.gains
 
+    def initial_feedforward(self, reference):
+        """Return H of the first trial (n_samples, n), or None for zero (the default)."""
+        return None
+
     def law_of(self, values):
         """Build the law settings from parameter values (IlcConfigError names the bad one)."""
         return LawSettings.from_params(values, n=len(self.joint_names(values)))
@@ -161,7 +165,7 @@ class JointControllerNode(TrialControllerNode):
         memory.check_compatible(reference, self.names, self.memory_identity())
         if self.gains is None:
             self.gains = self.gains_for_reference(reference)
-        H = memory.H if memory.n_completed else None
+        H = memory.H if memory.n_completed else self.initial_feedforward(reference)
         law = build_law(self.law_settings, reference, self.gains, self.nominal_model())
         return JointLearningController(reference, self.gains, H=H, iteration=memory.iteration,
                                        law=law)

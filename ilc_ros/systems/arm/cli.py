@@ -25,6 +25,9 @@ def add_arguments(parser):
                         help="relative error of the law's model (every inertia x (1 + X))")
     parser.add_argument('--bandwidth', type=float, metavar='HZ',
                         help='closed-loop bandwidth the gains are sized for (default 2 Hz)')
+    parser.add_argument('--feedforward', choices=('zero', 'gravity', 'inverse_dynamics'),
+                        help='feedforward of the first trial (default zero, as the paper; '
+                        'gravity or inverse_dynamics from the model)')
 
 
 def overrides(args):
@@ -42,7 +45,7 @@ def overrides(args):
     if getattr(args, 'engine', None):
         plant['engine'] = args.engine
     for name, key in (('law', 'law'), ('model_error', 'model_error'),
-                      ('bandwidth', 'bandwidth')):
+                      ('bandwidth', 'bandwidth'), ('feedforward', 'initial_feedforward')):
         if getattr(args, name, None) is not None:
             ctrl[key] = getattr(args, name)
     return {'plant': {**both, **plant}, 'controller': {**both, **ctrl}}

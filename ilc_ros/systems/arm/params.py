@@ -14,6 +14,7 @@ from ilc_ros.core.joint_space.laws import law_rows
 from ilc_ros.core.params import controller_params, ParamSpec, ParamTable, trial_params
 
 ENGINES = ('pinocchio', 'mujoco')
+FEEDFORWARDS = ('zero', 'gravity', 'inverse_dynamics')
 
 
 def _unset(name, text, kind=float, **checks):
@@ -90,6 +91,12 @@ CONTROLLER_PARAMS = ParamTable((
               read_only=True),
     ParamSpec('damping_ratio', SIZED_DAMPING, 'Damping ratio z of the sized gains.', low=0.0,
               open_low=True, high=10.0, read_only=True),
+    ParamSpec('initial_feedforward', 'zero',
+              'Feedforward H of the first trial: zero (as Kuc, Nam and Lee start: H^1 = 0), '
+              'gravity (the gravity torques of the model along the trajectory) or '
+              'inverse_dynamics (the torques of the model along it, damping included); learning '
+              'then removes what the model misses. A robot that sags out of its range in the '
+              'first trial without it needs gravity.', choices=FEEDFORWARDS, read_only=True),
     ParamSpec('learning_enabled', True, 'Learn after each trial (false: PD feedback only).'),
     ParamSpec('memory_keep_trials', 0,
               'Keep per-sample arrays of only the last N trials in the memory (0: all).',

@@ -185,3 +185,14 @@ def test_stacked_runs_equal_the_runs_one_by_one():
         for a, b in zip(rows, run(s, iterations=3)):
             np.testing.assert_allclose(a['rms_e'], b['rms_e'], rtol=1e-12)
             np.testing.assert_allclose(a['sum_Te2'], b['sum_Te2'], rtol=1e-12)
+
+
+def test_initial_feedforward_from_the_model_starts_the_learning_closer():
+    """gravity / inverse_dynamics as H^1: the first trial's error is smaller than with zero."""
+    first = {}
+    for kind in ('zero', 'gravity', 'inverse_dynamics'):
+        rows = run(settings(ctrl={'initial_feedforward': kind},
+                            both={'robot': 'puma560_6dof'}), iterations=2)
+        first[kind] = max(rows[0]['rms_e'])
+    assert first['inverse_dynamics'] < first['gravity'] < first['zero'], first
+    assert first['inverse_dynamics'] < 0.05 * first['zero'], first

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 from ilc_ros.core.joint_space import (JointLearningController, law_figures, LawSettings,
                                       record_metrics, run_trial)
-from ilc_ros.systems.arm.core.setup import gains_for, reference_from, robot_from, substeps_for
+from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, reference_from,
+                                            robot_from, substeps_for)
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class ArmExperiment:
     n_iterations: int
     learning: bool = True
     sizing: dict = None              # how unset gains were sized (None: given)
+    H0: object = None                # the first trial's feedforward (None: zero)
 
     @classmethod
     def from_settings(cls, settings, n_iterations=None):
@@ -34,7 +36,8 @@ class ArmExperiment:
         reference, _ = reference_from(plant, arm)
         gains, sizing = gains_for(ctrl, arm, reference)
         law = LawSettings.from_params(ctrl, n=len(arm.joint_names))
-        return cls(arm=arm, reference=reference, engine=plant['engine'],
+        H0 = initial_feedforward(ctrl, arm, reference)
+        return cls(arm=arm, reference=reference, engine=plant['engine'], H0=H0,
                    substeps=substeps_for(plant, arm), gains=gains, law=law,
                    n_iterations=plant['n_trials'] if n_iterations is None else n_iterations,
                    learning=ctrl['learning_enabled'], sizing=sizing)
@@ -48,7 +51,7 @@ class ArmExperiment:
 def run_batch(exp, progress=None):
     """Run ``exp.n_iterations`` trials; returns a list of per-trial metric dicts."""
     law = exp.law.build(exp.reference, exp.gains, exp.arm.model)
-    controller = JointLearningController(exp.reference, exp.gains, law=law)
+    controller = JointLearningController(exp.reference, exp.gains, H=exp.H0, law=law)
     plant = exp.make_plant()
     results = []
     for trial in range(1, exp.n_iterations + 1):
@@ -92,7 +95,7 @@ def run_batches(exps, progress=None):
     if len(exps) < 2 or not stackable(exps):
         return [run_batch(e) for e in exps]
     laws = [e.law.build(e.reference, e.gains, e.arm.model) for e in exps]
-    controllers = [JointLearningController(e.reference, e.gains, law=law)
+    controllers = [JointLearningController(e.reference, e.gains, H=e.H0, law=law)
                    for e, law in zip(exps, laws)]
     stack = PinocchioStack([e.make_plant() for e in exps])
     results = [[] for _ in exps]

@@ -120,6 +120,27 @@ def validate(settings):
     LawSettings.from_params(ctrl, n=len(arm.joint_names))
 
 
+def initial_feedforward(values, arm, reference):
+    """Return H of the first trial (n_samples, n): zero, gravity or inverse dynamics (N m).
+
+    ``values``: the controller's (``initial_feedforward``). None for zero (the controller's own
+    H^1 = 0, bit for bit as the kuc1991 system).
+    """
+    kind = values.get('initial_feedforward', 'zero')
+    if kind == 'zero':
+        return None
+    import pinocchio as pin
+    model, data = arm.model, arm.model.createData()
+    if kind == 'gravity':
+        return np.array([pin.computeGeneralizedGravity(model, data, q) for q in reference.q])
+    if kind == 'inverse_dynamics':
+        from ilc_ros.core.trajectories import inverse_dynamics
+        return inverse_dynamics(model, reference.q, reference.dq, reference.ddq, arm.damping,
+                                None)
+    raise IlcConfigError(f'initial_feedforward must be zero, gravity or inverse_dynamics; got '
+                         f'{kind!r}')
+
+
 def memory_identity(arm):
     """Return the keys a memory of this robot must match (the model's digest)."""
     return {'robot': arm.digest}

@@ -15,7 +15,8 @@ ROS parameters
 from ilc_ros.ros.joint_controller import JointControllerNode
 from ilc_ros.ros.node import run
 from ilc_ros.systems.arm import SYSTEM
-from ilc_ros.systems.arm.core.setup import gains_for, memory_identity, robot_from
+from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, memory_identity,
+                                            robot_from)
 
 
 class ArmControllerNode(JointControllerNode):
@@ -51,6 +52,10 @@ class ArmControllerNode(JointControllerNode):
             self.publish_report(self.get_clock().now().nanoseconds, 'gains', text,
                                 {**sizing, **gains.as_dict()})
         return gains
+
+    def initial_feedforward(self, reference):
+        """Return the first trial's H: zero, the model's gravity or inverse dynamics."""
+        return initial_feedforward(self.params.values, self.arm, reference)
 
     def nominal_model(self):
         """Return the robot's Pinocchio model (the laws' and the convergence report's)."""
