@@ -829,3 +829,68 @@ def test_reference_learning_removes_the_lag_of_an_emulated_jtc():
     assert rms[0] > 1e-3                  # the drive lags: there is an error to remove
     assert ratio[-1] <= 0.05
     assert np.all(np.diff(rms) < 0)
+
+
+def _session_setup(n_trials=6, t_f=1.0, dt=0.004):
+    from ilc_ros.core.external.session import EffortSession, HomingSettings
+    from ilc_ros.core.joint_space import JointGains, JointLearningController
+    from ilc_ros.core.models.robot import load_arm
+    from ilc_ros.core.trajectories import named_trajectory, sample
+    arm = load_arm(robot='puma560')
+    ref = sample(named_trajectory('kuc1991', arm.joint_names, duration=t_f), dt,
+                 arm.joint_names)
+    gains = JointGains.create([100.0, 200.0, 100.0], [30.0, 70.0, 30.0], [0.6] * 3, n=3)
+    ctrl = JointLearningController(ref, gains)
+    return arm, ref, EffortSession(arm, ctrl, n_trials, HomingSettings(timeout=5.0))
+
+
+def _drive(arm, session, rate_hz=1000, tick_ns=4_000_000, delay_ns=300_000, t_end=120.0,
+           drop=None, start_offset=0.2):
+    """A 1 kHz robot (ManipulatorPlant on the model) and the session ticking at 4 ms."""
+    from ilc_ros.core.engines import make_plant
+    period = int(1e9 / rate_hz)
+    robot = make_plant(arm, 'pinocchio', period / 1e9, 1)
+    robot.reset(session.ctrl.reference.q[0] + start_offset, np.zeros(arm.n))
+    effort, t_ns, ends = np.zeros(arm.n), 0, []
+    while session.phase not in ('holding', 'failed') and t_ns < t_end * 1e9:
+        if drop is None or not drop(t_ns):
+            session.on_state(t_ns, robot.q.copy(), robot.dq.copy(), now_ns=t_ns + 100_000)
+        if t_ns % tick_ns == 0:
+            e, events = session.tick(t_ns + delay_ns)
+            if e is not None:
+                effort = e
+            ends += [ev for ev in events if ev.kind == 'trial_end']
+        robot.step(effort)
+        t_ns += period
+    return ends
+
+
+def test_effort_session_homes_runs_and_learns_on_an_asynchronous_robot():
+    """Homing from 0.2 rad off, 6 trials: each learned, the error shrinking >= 5x by trial 6."""
+    arm, ref, session = _session_setup()
+    ends = _drive(arm, session)
+    assert session.phase == 'holding' and len(ends) == 6
+    rms = [float(np.sqrt(np.mean(ev.values['record'].e ** 2))) for ev in ends]
+    assert all(ev.message == 'complete' for ev in ends)
+    assert rms[-1] < 0.2 * rms[0] and all(b < a for a, b in zip(rms, rms[1:])), rms
+
+
+def test_effort_session_does_not_learn_from_a_gap_and_fails_safely_when_states_stop():
+    """A 30 ms hole in joint_states: that trial is not learned from; silence ends the run."""
+    arm, ref, session = _session_setup(n_trials=3)
+    first = {}
+
+    def drop(t_ns):
+        t0 = session.t0
+        if session.phase == 'trial' and session.trial == 1 and t0 is not None:
+            first.setdefault('t0', t0)
+            return first['t0'] + 300_000_000 <= t_ns < first['t0'] + 330_000_000
+        return False
+    ends = _drive(arm, session, drop=drop)
+    assert ends[0].message.startswith('aborted') and 'no measurements' in ends[0].message
+    assert all(ev.message == 'complete' for ev in ends[1:])
+    arm, ref, session = _session_setup(n_trials=3)
+    ends = _drive(arm, session, drop=lambda t: t > 4e9)
+    assert session.phase == 'failed' and 'joint_states stopped' in session.reason
+    effort = session.tick(6e9)[0]
+    assert effort is not None and np.all(np.isfinite(effort))   # held, never NaN

@@ -179,10 +179,15 @@ class JointLearningController(TrialBookkeeping):
         self._dq[:] = dq
         self._next_k = self.reference.n_samples
 
-    def close_trial(self):
+    def close_trial(self, measured=None):
         """End the completed trial and return its :class:`TrialRecord`; H is not changed yet.
 
         Use :meth:`learn` once the trial is known to be good (e.g. the plant confirmed it).
+
+        ``measured``: ``(q, dq)`` of shape (n_samples, n), the states on the trial's grid to
+        learn from when they are not the ones the commands were computed from (a robot whose
+        samples arrive off the grid: each command used the newest state, learning uses the
+        states interpolated at the grid times). ``T`` stays what was commanded.
         """
         if not self.trial_complete:
             got = (self._next_k or 0) - self.missing_samples
@@ -190,8 +195,14 @@ class JointLearningController(TrialBookkeeping):
                 f'trial {self.iteration} is incomplete ({got} of '
                 f'{self.reference.n_samples} samples); it is not learned from')
         g, ref = self.gains, self.reference
-        e = ref.q - self._q
-        de = ref.dq - self._dq
+        q_used, dq_used = self._q, self._dq
+        if measured is not None:
+            q_used, dq_used = (np.asarray(a, dtype=float) for a in measured)
+            if q_used.shape != self._q.shape or dq_used.shape != self._q.shape or not (
+                    np.all(np.isfinite(q_used)) and np.all(np.isfinite(dq_used))):
+                raise IlcValueError(f'measured states must be finite, shape {self._q.shape}')
+        e = ref.q - q_used
+        de = ref.dq - dq_used
         # The same element-wise operations as command(), so T equals what was commanded.
         T = self._offset - g.K * self._q - g.L * self._dq
         record = TrialRecord(iteration=self.iteration, e=e, de=de, H=self.H,
