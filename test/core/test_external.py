@@ -846,7 +846,7 @@ def _session_setup(n_trials=6, t_f=1.0, dt=0.004):
 
 def _drive(arm, session, rate_hz=1000, tick_ns=4_000_000, delay_ns=300_000, t_end=120.0,
            drop=None, start_offset=0.2):
-    """A 1 kHz robot (ManipulatorPlant on the model) and the session ticking at 4 ms."""
+    """Run a 1 kHz robot (the Pinocchio plant) and the session ticking every 4 ms."""
     from ilc_ros.core.engines import make_plant
     period = int(1e9 / rate_hz)
     robot = make_plant(arm, 'pinocchio', period / 1e9, 1)

@@ -188,7 +188,7 @@ def test_stacked_runs_equal_the_runs_one_by_one():
 
 
 def test_initial_feedforward_from_the_model_starts_the_learning_closer():
-    """gravity / inverse_dynamics as H^1: the first trial's error is smaller than with zero."""
+    """Gravity or inverse dynamics as H^1: the first trial has a smaller error than zero."""
     first = {}
     for kind in ('zero', 'gravity', 'inverse_dynamics'):
         rows = run(settings(ctrl={'initial_feedforward': kind},
