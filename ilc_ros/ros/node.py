@@ -66,6 +66,30 @@ def _node_name(node_class):
     return getattr(node_class, 'NODE_NAME', node_class.__name__)
 
 
+def by_parameter(name, parameter, classes, default):
+    """Return a node factory that picks its class by a start-up parameter (params file or -p).
+
+    A node whose parameter chooses what it is (``arm_controller``'s ``interface``: the trial
+    protocol, or a ros2_control robot) reads it from the start-up arguments with a short-lived
+    node of the same name (so the same YAML section and ``-p`` overrides apply), then builds
+    ``classes[value]``. An unknown value is an IlcConfigError naming the choices.
+    """
+    def factory(**kwargs):
+        probe = rclpy.create_node(name, start_parameter_services=False, **kwargs)
+        try:
+            # Read, never declare: the other overrides are the real node's to check.
+            given = probe._parameter_overrides.get(parameter)
+            value = given.value if given is not None else default
+        finally:
+            probe.destroy_node()
+        if value not in classes:
+            raise IlcError(f'invalid parameter: {parameter} must be one of {list(classes)}; '
+                           f'got {value!r}')
+        return classes[value](**kwargs)
+    factory.NODE_NAME = name
+    return factory
+
+
 def run(node_class, args=None):
     """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
 

@@ -56,6 +56,8 @@ class HomingSettings:
     timeout: float = 10.0
     hold: str = 'hold_position'
     state_timeout: float = 0.5
+    max_skipped: float = 0.02      # fraction of a trial's ticks that may come too late
+    tick_phase: float = 0.25       # ticks fall this fraction of dt after their grid points
 
 
 class EffortSession:
@@ -95,7 +97,8 @@ class EffortSession:
         self.sampler = None
         self.t0 = None
         self._last_k = -1
-        self._last_effort = None
+        self.last_effort = None
+        self.sent_k = -1
         self._hold = None
         self._stale = StaleInput(homing.state_timeout)
         self.stats = {'states': 0, 'rejected_states': 0, 'skipped_ticks': 0}
@@ -151,7 +154,10 @@ class EffortSession:
             if self.homing.state == 'failed':
                 return self._fail(now_ns, events, f'homing failed: {self.homing.reason}')
             if self.homing.state == 'settled':
-                self._begin_trial(now_ns + self.dt_ns, events)
+                # The grid is placed so the ticks (every dt from now) fall a little after
+                # their grid points: a tick's jitter then never moves it to another point.
+                lead = self.dt_ns - int(self.settings.tick_phase * self.dt_ns)
+                self._begin_trial(now_ns + lead, events)
             return effort, events
         return self._trial_tick(now_ns, events)
 
@@ -174,6 +180,7 @@ class EffortSession:
         self.sampler = GridSampler(self.t0, self.dt_ns, ref.n_samples, ref.n_joints,
                                    joint_names=list(self.arm.joint_names))
         self._last_k = -1
+        self.stats['skipped_ticks'] = 0
         self.ctrl.begin_trial()
         self.phase = 'trial'
         events.append(Event('trial_start', self.t0, {'trial': self.trial,
@@ -186,22 +193,30 @@ class EffortSession:
             return self.homing.command(now_ns / 1e9, self.latest[1], self.latest[2]), events
         k = int(min(k, ref.n_samples - 1))
         if k <= self._last_k:           # a tick early within the same grid period
-            return self._last_effort, events
-        if k > self._last_k + 1:
-            self.stats['skipped_ticks'] += k - self._last_k - 1
+            return self.last_effort, events
+        for missed in range(self._last_k + 1, k):
+            # A tick came too late: the robot held the previous command over this point. The
+            # controller still steps through it (its bookkeeping stays whole; learning uses
+            # the grid states), and the trial is learned from only if few were missed.
+            self.stats['skipped_ticks'] += 1
+            self._command_at(missed)
+        effort = self._command_at(k)
+        self._last_k, self.last_effort = k, effort
+        self.sent_k = k
+        if k == ref.n_samples - 1:
+            # The last sample is measured, not applied (as in the lockstep plants): hold the end.
+            self.phase = 'finishing'
+            self._end_hold = make_hold('hold_position', self.arm, ref.q[-1], self.kp, self.kd)
+            return self._end_hold.command(self.latest[1], self.latest[2]), events
+        return effort, events
+
+    def _command_at(self, k):
         newest = self.sampler.latest(self.sampler.t_ns(k))
         if newest is None:
             _, q, dq = self.latest
         else:
             q, dq = newest.q, newest.dq
-        effort = self.ctrl.command(k, q, dq, allow_gap=True)
-        self._last_k, self._last_effort = k, effort
-        if k == ref.n_samples - 1:
-            # The last sample is measured, not applied (as in the lockstep plants): hold the end.
-            self.phase = 'finishing'
-            self._end_hold = make_hold('hold_position', self.arm, ref.q[-1], self.kp, self.kd)
-            return self._end_hold.command(q, dq), events
-        return effort, events
+        return self.ctrl.command(k, q, dq)
 
     def _end_trial(self, now_ns, events):
         sampler = self.sampler
@@ -210,8 +225,10 @@ class EffortSession:
         values = {'trial': self.trial, 'start_ns': self.t0, 'counts': counts,
                   'skipped_ticks': self.stats['skipped_ticks']}
         reason = None
-        if self.ctrl.missing_samples:
-            reason = f'{self.ctrl.missing_samples} ticks were skipped (late controller)'
+        skipped = self.stats['skipped_ticks']
+        if skipped > self.settings.max_skipped * self.ctrl.reference.n_samples:
+            reason = (f'{skipped} of {self.ctrl.reference.n_samples} ticks came too late (more '
+                      f'than {self.settings.max_skipped:.0%}): the robot held stale commands')
         elif not sampler.valid_for_learning:
             missing = int(sampler.missing.sum())
             reason = sampler.reason or f'{missing} grid points had no measurements around them'
@@ -273,3 +290,183 @@ class EffortSession:
         if self.phase in ('done', 'failed', 'holding'):
             return self._hold_effort(), []
         return self._fail(now_ns, [], reason)
+
+
+@dataclass
+class TrajectoryCommand:
+    """One JointTrajectory to send: starts at ``stamp_ns`` (robot clock), points relative to it."""
+
+    stamp_ns: int
+    times: np.ndarray              # (m,) s, time_from_start
+    positions: np.ndarray          # (m, n) rad
+    velocities: np.ndarray         # (m, n) rad/s
+
+
+class JtcSession:
+    """Trials on a position-controlled robot through joint_trajectory_controller (no fast loop).
+
+    Each trial is one trajectory of commanded positions and velocities on the trial's grid (every
+    ``stride``-th point), started ``lead`` s after it is sent; the law learns the reference,
+    ``r_{i+1}(k) = r_i(k) + L e_i(k + shift)`` (:class:`~.reference_ilc.ReferenceIlc`), from the
+    robot's states interpolated onto the grid. Homing is a trajectory to the start (a quintic,
+    sent as points every ``homing_dt``) and the settle test on the measured states. Ticks only
+    sequence the phases; they need not come at the robot's period.
+
+    Parameters
+    ----------
+    arm : ArmModel
+    ilc : ReferenceIlc
+        The law on the trajectory (its ``q_d``, ``dq_d``, ``dt`` define the grid).
+    n_trials : int
+    homing : HomingSettings
+    stride : int
+        Send every ``stride``-th grid point (and the last).
+    lead : float
+        Seconds between sending a trial and its start (the robot's clock).
+    """
+
+    def __init__(self, arm, ilc, n_trials, homing=HomingSettings(), stride=1, lead=0.2,
+                 homing_dt=0.05):
+        from ilc_ros.core.external._arm import sized_pd
+        if int(n_trials) != n_trials or n_trials < 1:
+            raise IlcConfigError(f'n_trials must be an integer >= 1; got {n_trials!r}')
+        if isinstance(stride, bool) or int(stride) != stride or stride < 1:
+            raise IlcConfigError(f'stride must be an integer >= 1; got {stride!r}')
+        self.arm, self.ilc, self.n_trials = arm, ilc, int(n_trials)
+        self.settings, self.stride, self.lead = homing, int(stride), float(lead)
+        self.homing_dt = float(homing_dt)
+        self.dt_ns = int(round(ilc.dt * 1e9))
+        self.kp, self.kd = sized_pd(arm, ilc.q_d[0], bandwidth=homing.bandwidth)
+        self.phase, self.reason = 'waiting', None
+        self.trial = self.learned = self.aborted = 0
+        self.latest = None
+        self.sampler = None
+        self.t0 = None
+        self._until = None              # homing: when the move ends (s); trial: its end (ns)
+        self._settled_since = None
+        self._stale = StaleInput(homing.state_timeout)
+        self.stats = {'states': 0, 'rejected_states': 0}
+
+    def on_state(self, stamp_ns, q, dq, now_ns=None):
+        """Take one measurement; returns the grid points it resolved in the running trial."""
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        n = len(self.arm.joint_names)
+        if q.shape != (n,) or dq.shape != (n,) or not (np.all(np.isfinite(q))
+                                                       and np.all(np.isfinite(dq))):
+            self.stats['rejected_states'] += 1
+            raise IlcValueError(f'joint state must be {n} finite positions and velocities')
+        if self.latest is None or stamp_ns >= self.latest[0]:
+            self.latest = (int(stamp_ns), q, dq)
+        self._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
+        self.stats['states'] += 1
+        if self.phase == 'trial' and self.sampler is not None:
+            return self.sampler.add(int(stamp_ns), q, dq, now_ns=now_ns)
+        return []
+
+    def _hold_here(self, now_ns):
+        q = self.latest[1] if self.latest is not None else self.ilc.q_d[0]
+        return TrajectoryCommand(int(now_ns), np.array([0.1]), q[None].copy(),
+                                 np.zeros((1, len(q))))
+
+    def _fail(self, now_ns, events, reason):
+        if self.phase == 'trial':
+            self.aborted += 1
+            events.append(Event('trial_end', now_ns, {'trial': self.trial, 'start_ns': self.t0,
+                                                      'reason': reason}, f'aborted: {reason}'))
+        self.phase, self.reason = 'failed', reason
+        events.append(Event('run_end', now_ns, {'trials': self.trial, 'complete': self.learned,
+                                                'aborted': self.aborted, 'reason': reason},
+                            f'stopped: {reason}'))
+        return self._hold_here(now_ns), events
+
+    def stop(self, now_ns, reason='stopped by the owner'):
+        """Stop now: hold where the robot is (a one-point trajectory); returns it."""
+        if self.phase in ('holding', 'failed'):
+            return self._hold_here(now_ns), []
+        return self._fail(now_ns, [], reason)
+
+    def tick(self, now_ns):
+        """Return ``(TrajectoryCommand or None, events)`` for a tick at ``now_ns``."""
+        events = []
+        if self.phase in ('holding', 'failed') or self.latest is None:
+            return None, events
+        if self._stale.stale(now_ns / 1e9):
+            age = self._stale.age(now_ns / 1e9)
+            return self._fail(now_ns, events, f'joint_states stopped: none for {age:.2f} s '
+                                              f'(state_timeout {self.settings.state_timeout} s)')
+        _, q, dq = self.latest
+        s = self.settings
+        if self.phase == 'waiting':
+            planner = Homing(self.arm, self.ilc.q_d[0], self.kp, self.kd)
+            duration = max(planner.begin(now_ns / 1e9, q, dq), self.homing_dt)
+            times = np.append(np.arange(0.0, duration, self.homing_dt), duration)
+            from ilc_ros.core.external.homing import quintic
+            pos, vel = zip(*(quintic(q, self.ilc.q_d[0], duration, t)[:2] for t in times))
+            self.phase, self._until, self._settled_since = 'homing', now_ns / 1e9 + duration, None
+            events.append(Event('log', now_ns, {'duration': duration},
+                                f'homing to the start of trial {self.trial + 1} ({duration:.2f} '
+                                's trajectory, then the settle test)'))
+            return TrajectoryCommand(int(now_ns), times, np.array(pos), np.array(vel)), events
+        if self.phase == 'homing':
+            t = now_ns / 1e9
+            if t < self._until:
+                return None, events
+            near = np.all(np.abs(q - self.ilc.q_d[0]) <= s.pos_tol) and np.all(
+                np.abs(dq) <= s.vel_tol)
+            self._settled_since = (self._settled_since or t) if near else None
+            if near and t - self._settled_since >= s.settle_time:
+                return self._send_trial(now_ns, events), events
+            if t > self._until + s.timeout:
+                err = np.abs(q - self.ilc.q_d[0])
+                j = int(np.argmax(err))
+                return self._fail(now_ns, events, f'homing failed: '
+                                  f'{self.arm.joint_names[j]} did not settle within '
+                                  f'{s.timeout:g} s: {err[j]:.3g} rad from the start')
+            return None, events
+        if self.phase == 'trial':
+            if self.sampler.complete or now_ns > self.sampler.end_ns + self.sampler.max_gap_ns:
+                self._end_trial(now_ns, events)
+            return None, events
+        return None, events
+
+    def _send_trial(self, now_ns, events):
+        from ilc_ros.core.external.reference_ilc import subsample
+        ilc = self.ilc
+        self.trial += 1
+        self.t0 = int(now_ns + self.lead * 1e9)
+        self.t0 -= self.t0 % 1000           # whole microseconds: exact in a ROS stamp
+        self.sampler = GridSampler(self.t0, self.dt_ns, ilc.n_samples, ilc.n,
+                                   joint_names=list(self.arm.joint_names))
+        pos, vel = ilc.commanded()
+        times, p, v = subsample(pos, vel, self.stride, ilc.dt)
+        self.phase = 'trial'
+        self.commanded = (pos, vel)
+        events.append(Event('trial_start', self.t0, {'trial': self.trial,
+                                                     'iteration': ilc.iteration + 1}))
+        return TrajectoryCommand(self.t0, times, p, v)
+
+    def _end_trial(self, now_ns, events):
+        sampler = self.sampler
+        sampler.finish()
+        values = {'trial': self.trial, 'start_ns': self.t0, 'counts': sampler.counts()}
+        if not sampler.valid_for_learning:
+            missing = int(sampler.missing.sum())
+            reason = sampler.reason or f'{missing} grid points had no measurements around them'
+            self.aborted += 1
+            events.append(Event('trial_end', now_ns, {**values, 'reason': reason},
+                                f'aborted: {reason}'))
+        else:
+            e = self.ilc.q_d - sampler.q
+            de = self.ilc.dq_d - sampler.dq
+            figures = self.ilc.learn(sampler.q, sampler.dq)
+            self.learned += 1
+            events.append(Event('trial_end', now_ns, {
+                **values, 'figures': figures, 'e': e, 'de': de, 'q': sampler.q.copy(),
+                'dq': sampler.dq.copy(), 'commanded': self.commanded}, 'complete'))
+        if self.trial >= self.n_trials:
+            self.phase = 'holding'
+            events.append(Event('run_end', now_ns, {'trials': self.trial,
+                                                    'complete': self.learned,
+                                                    'aborted': self.aborted}, 'done'))
+        else:
+            self.phase = 'waiting'

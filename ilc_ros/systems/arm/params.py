@@ -14,6 +14,8 @@ from ilc_ros.core.joint_space.laws import law_rows
 from ilc_ros.core.params import controller_params, ParamSpec, ParamTable, trial_params
 
 ENGINES = ('pinocchio', 'mujoco')
+INTERFACES = ('trial', 'ros2_control', 'jtc')
+HOLDS = ('hold_position', 'zero_effort')
 FEEDFORWARDS = ('zero', 'gravity', 'inverse_dynamics')
 
 
@@ -61,8 +63,88 @@ def _per_joint(values):
 
 _TRIAL = {s.name: s for s in trial_params(6.0, 0.005, 30, 'joint_states', 'joint_commands')}
 
+_INTERFACE = ParamSpec(
+    'interface', 'trial',
+    "trial: the package's trial protocol (the lockstep plant sends references and verdicts); "
+    'ros2_control: a robot that knows nothing of trials, effort commands on '
+    '<command_controller>/commands (std_msgs/Float64MultiArray, forward_command_controller); '
+    'jtc: a position-controlled robot, one trajectory_msgs/JointTrajectory per trial on '
+    '<jtc_controller>/joint_trajectory (joint_trajectory_controller).',
+    choices=INTERFACES, read_only=True)
+_CONTROLLER_NAMES = (
+    ParamSpec('command_controller', 'effort_controller',
+              'ros2_control: the forward_command_controller whose <name>/commands takes the '
+              'efforts (one value per controlled joint, in the order of joints).',
+              read_only=True),
+    ParamSpec('jtc_controller', 'joint_trajectory_controller',
+              'jtc: the joint_trajectory_controller whose <name>/joint_trajectory takes the '
+              'trials.', read_only=True),
+)
+
+#: The controller's rows for a robot without the trial protocol (interface ros2_control, jtc):
+#: it frames the trials itself, so it needs the trajectory and the run's settings.
+EXTERNAL_ROWS = (
+    _INTERFACE,
+    *_CONTROLLER_NAMES,
+    ParamSpec('trajectory', 'default',
+              'ros2_control/jtc: the desired trajectory (as the plant parameter of that name).',
+              read_only=True),
+    ParamSpec('dt', 0.004, "ros2_control/jtc: the controller's period and the trial grid (s).",
+              low=0.0, open_low=True, high=1.0, read_only=True),
+    ParamSpec('t_f', 0.0, 'ros2_control/jtc: trial duration (s); 0: that of the trajectory.',
+              low=0.0, high=3600.0, read_only=True),
+    ParamSpec('n_trials', 10, 'ros2_control/jtc: trials to run, then hold and exit.', low=1,
+              high=1000000),
+    ParamSpec('home_bandwidth', 2.0,
+              'ros2_control/jtc: bandwidth (Hz) of the PD + gravity loop that moves the robot to '
+              'the start between trials and holds it.', low=0.0, open_low=True, high=100.0),
+    ParamSpec('settle_position_tolerance', 0.002,
+              'ros2_control/jtc: the robot is at the start when every joint is this close (rad '
+              'or m) ...', low=0.0, open_low=True, high=1.0),
+    ParamSpec('settle_velocity_tolerance', 0.01,
+              '... and this slow (rad/s or m/s) ...', low=0.0, open_low=True, high=10.0),
+    ParamSpec('settle_time', 0.5, '... continuously for this long (s).', low=0.0, high=60.0),
+    ParamSpec('home_timeout', 10.0,
+              'ros2_control/jtc: a robot not settled this long (s) after the move ends stops '
+              'the run (held as on_stop says).', low=0.0, open_low=True, high=3600.0),
+    ParamSpec('state_timeout', 0.5,
+              'ros2_control/jtc: joint_states silent this long (s) stops the run safely.',
+              low=0.0, open_low=True, high=60.0),
+    ParamSpec('on_stop', 'hold_position',
+              'ros2_control: after the last trial, on a fault or on SIGINT: hold_position (PD + '
+              'gravity compensation about where the robot is; the last command sent holds it) '
+              'or zero_effort.', choices=HOLDS),
+    ParamSpec('jtc_stride', 1, 'jtc: send every n-th grid point of a trial (and the last).',
+              low=1, high=1000, read_only=True),
+    ParamSpec('reference_gain', 0.8,
+              'jtc: learning gain L of r_(i+1)(k) = r_i(k) + L e_i(k + shift), in (0, 1].',
+              low=0.0, open_low=True, high=1.0, read_only=True),
+    ParamSpec('reference_cutoff', 0.0,
+              'jtc: cutoff (Hz) of a zero-phase Q-filter on the learned offset (0: none).',
+              low=0.0, high=1.0e4, read_only=True),
+    ParamSpec('exit_when_done', True, 'ros2_control/jtc: exit after the run (held).'),
+)
+
+#: The plant's rows when it plays a robot that knows nothing of trials.
+ROBOT_ROWS_EXTRA = (
+    _INTERFACE,
+    *_CONTROLLER_NAMES,
+    ParamSpec('rate', 250.0,
+              'ros2_control/jtc: the robot free-runs on the wall clock at this rate (Hz): '
+              'joint_states, the held command, the JTC emulation.', low=1.0, high=10000.0,
+              read_only=True),
+    ParamSpec('initial_positions', [], 'ros2_control/jtc: where the robot starts (rad or m, '
+              'per controlled joint). Unset: its home pose, else the middle of the ranges.',
+              read_only=True, element_kind=float),
+    ParamSpec('jtc_bandwidth', 4.0,
+              "jtc: bandwidth (Hz) of the emulated drive's PD + gravity position loop (its "
+              'lag is what the learning removes).', low=0.0, open_low=True, high=100.0,
+              read_only=True),
+)
+
 PLANT_PARAMS = ParamTable((
     *ROBOT_ROWS,
+    *ROBOT_ROWS_EXTRA,
     ParamSpec('trajectory', 'default',
               'Desired trajectory: a named one (default: a smooth excitation within the '
               "robot's limits; kuc1991: the Kuc-Nam-Lee cosines, for joints 1-3), a "
@@ -108,4 +190,5 @@ CONTROLLER_PARAMS = ParamTable((
               'start and on gain changes.'),
     *law_rows(model='the robot'),
     *controller_params(),
+    *EXTERNAL_ROWS,
 ), cross_check=_per_joint)

@@ -13,7 +13,7 @@ ROS parameters
 """
 
 from ilc_ros.ros.joint_controller import JointControllerNode
-from ilc_ros.ros.node import run
+from ilc_ros.ros.node import by_parameter, run
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, memory_identity,
                                             robot_from)
@@ -71,8 +71,11 @@ class ArmControllerNode(JointControllerNode):
 
 
 def main(args=None):
-    """Console script ``arm_controller``."""
-    return run(ArmControllerNode, args)
+    """Console script ``arm_controller`` (its ``interface`` parameter picks the node)."""
+    from ilc_ros.systems.arm.nodes.external import ExternalControllerNode
+    return run(by_parameter('arm_controller', 'interface', {
+        'trial': ArmControllerNode, 'ros2_control': ExternalControllerNode,
+        'jtc': ExternalControllerNode}, 'trial'), args)
 
 
 if __name__ == '__main__':

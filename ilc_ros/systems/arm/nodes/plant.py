@@ -27,7 +27,7 @@ from ilc_ros.core.errors import IlcValueError
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run
+from ilc_ros.ros.node import by_parameter, run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import reference_from, robot_from, substeps_for
@@ -102,8 +102,11 @@ class ArmPlantNode(TrialPlantNode):
 
 
 def main(args=None):
-    """Console script ``arm_plant``."""
-    return run(ArmPlantNode, args)
+    """Console script ``arm_plant`` (its ``interface`` parameter picks the node)."""
+    from ilc_ros.systems.arm.nodes.robot import ArmRobotNode
+    return run(by_parameter('arm_plant', 'interface', {
+        'trial': ArmPlantNode, 'ros2_control': ArmRobotNode, 'jtc': ArmRobotNode}, 'trial'),
+        args)
 
 
 if __name__ == '__main__':
