@@ -131,8 +131,9 @@ def load_bag(path, system, limits, allow_truncated=False):
     controller's figures, else the recorded settings).
     """
     bag = load_trials(path, allow_truncated=allow_truncated, expect_system=system.name,
-                      sample_topic=system.sample_topic)
-    needed = [bag.topic(system.sample_topic), bag.topic(system.command_topic)]
+                      sample_topic=system.sample_topics)
+    sample_topic = bag.sample_topic
+    needed = [bag.topic(sample_topic), bag.topic(system.command_topic)]
     missing = [t for t in needed if t not in bag.reader.topics]
     if missing:
         raise BagError(f'{path} is not a {system.name} bag: topics {missing} are missing')
@@ -148,11 +149,11 @@ def load_bag(path, system, limits, allow_truncated=False):
             T=np.full(shape, np.nan), applied=np.full(shape, np.nan), status=tr.status,
             payload_mass=_number(tr.status_values.get('payload_mass'))))
     by_index = {t.index: t for t in trials}
-    for tr, k, (q, dq) in bag.samples(system.sample_topic,
+    for tr, k, (q, dq) in bag.samples(sample_topic,
                                       joint_state_parser(names, ('position', 'velocity'))):
         by_index[tr.index].q[k] = q
         by_index[tr.index].dq[k] = dq
-    for tr, k, (eff,) in bag.samples(system.sample_topic, joint_state_parser(names, ('effort',))):
+    for tr, k, (eff,) in bag.samples(sample_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].applied[k] = eff
     for tr, k, (eff,) in bag.samples(system.command_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].T[k] = eff

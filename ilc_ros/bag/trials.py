@@ -111,6 +111,7 @@ class BagTrials:
     system: str
     namespace: str
     run: dict = None
+    sample_topic: str = None      # the topic whose samples confirmed the trials
 
     def topic(self, name):
         """Resolve a declared topic name as recorded (relative names: in the namespace)."""
@@ -290,8 +291,10 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
         Read a killed recording up to its last complete chunk.
     expect_system : str, optional
         Raise BagError if the bag records another system.
-    sample_topic : str, optional
-        Declared name of the plant's sample topic (default: keep every well-formed reference).
+    sample_topic : str or tuple of str, optional
+        Declared name of the plant's sample topic (default: keep every well-formed reference);
+        several: the first one the bag records (a controller that frames its own trials
+        records its on-grid states on a topic of its own; the robot's samples are off-grid).
     """
     reader = open_bag(path, allow_truncated=allow_truncated)
     custom = dict(reader.custom_data or {})
@@ -337,6 +340,10 @@ def load_trials(path, allow_truncated=False, expect_system=None, sample_topic=No
                 stops.setdefault(start, dict(values, message=status.message))
             elif kind == interface.RUN:
                 bag.run = dict(values, message=status.message)
+    if isinstance(sample_topic, (tuple, list)):
+        present = [t for t in sample_topic if bag.topic(t) in reader.topics]
+        sample_topic = present[0] if present else sample_topic[-1]
+    bag.sample_topic = sample_topic
     stamps = None if sample_topic is None else _sample_stamps(reader, bag.topic(sample_topic))
     end_of_last = None
     for start in sorted(refs):

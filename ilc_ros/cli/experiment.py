@@ -85,7 +85,7 @@ def check_settings(system, file_params, overrides):
 
 
 def run_experiment(system, params_file, bag_path, overrides, domain_id, progress=True,
-                   namespace=None, timeout_per_trial=60.0, custom_data=None):
+                   namespace=None, timeout_per_trial=60.0, custom_data=None, roles=None):
     """Run the system's nodes as processes and record the bag.
 
     Parameters
@@ -108,6 +108,10 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         Wall seconds without a finished trial after which the run is given up.
     custom_data : dict, optional
         Extra ``custom_data`` entries for the bag's metadata.
+    roles : sequence of str, optional
+        Start only the nodes of these roles (default: every experiment node). Without the
+        plant the controller frames the trials itself (a robot that knows nothing of trials);
+        its ``n_trials`` counts them.
 
     Returns
     -------
@@ -124,7 +128,10 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         system = systems.get(system)
     per_exe = _by_executable(system, overrides)
     plant_exe = system.node('plant').executable
-    n_trials = int(per_exe.get(plant_exe, {}).get('n_trials', 0))
+    nodes = [n for n in system.experiment_nodes if roles is None or n.role in roles]
+    counter = plant_exe if any(n.role == 'plant' for n in nodes) and (
+        roles is None) else system.node('controller').executable
+    n_trials = int(per_exe.get(counter, {}).get('n_trials', 0))
     with open(params_file, encoding='utf-8') as f:
         params_text = f.read()
     custom = {
@@ -156,10 +163,11 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
         recorder.on_status = bar.on_status
         executor = make_executor(context)
         executor.add_node(recorder)
-        per_exe[plant_exe] = dict(per_exe.get(plant_exe, {}), exit_when_done=True,
-                                  min_subscribers=2)
+        if roles is None:
+            per_exe[plant_exe] = dict(per_exe.get(plant_exe, {}), exit_when_done=True,
+                                      min_subscribers=2)
         command_topic = system.command_topic
-        for node in system.experiment_nodes:
+        for node in nodes:
             logs[node.executable] = open(os.path.join(bag_path, f'{node.executable}.log'), 'w',
                                          encoding='utf-8')
             procs[node.executable] = subprocess.Popen(
@@ -169,10 +177,12 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
                 # The recorder must have matched the controller's publishers (DDS-level, not
                 # only seen them in the graph) before the first sample, or the first commands
                 # (volatile) and figures never reach the bag.
+                # A controller that frames its own trials records the grid states as well.
+                watched = [command_topic, 'ilc/metrics'] + (
+                    [system.grid_topic] if roles is not None and system.grid_topic else [])
                 t_wait = time.monotonic() + 60.0
                 while time.monotonic() < t_wait and procs[node.executable].poll() is None and (
-                        recorder.matched(command_topic) < 1
-                        or recorder.matched('ilc/metrics') < 1):
+                        any(recorder.matched(t) < 1 for t in watched)):
                     executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
@@ -242,7 +252,8 @@ def not_completed(system, bag, run_status=None):
     """
     from ilc_ros.bag.trials import load_trials
     try:
-        trials = load_trials(bag, allow_truncated=True, sample_topic=system.sample_topic).trials
+        trials = load_trials(bag, allow_truncated=True,
+                             sample_topic=system.sample_topics).trials
     except IlcError as exc:
         trials, missing = [], [(None, f'the bag is unusable: {exc}')]
     else:
@@ -322,12 +333,16 @@ def _main(argv):
     if any(s.name == 'memory_path' for s in system.node('controller').table):
         overrides.setdefault('controller', {})['memory_path'] = os.path.join(bag, 'memory.npz')
     settings = check_settings(system, file_params, overrides)
-    n = settings[system.node('plant').executable]['n_trials']
+    cli = load(system.cli)
+    roles = cli.roles(args) if hasattr(cli, 'roles') else None
+    counter = system.node('plant' if roles is None else 'controller').executable
+    n = settings[counter]['n_trials']
     domain = choose_domain_id(args.domain_id)
     print(f'ilc_experiment: {system.name}, {n} trials, parameters {params_file}, '
           f'ROS_DOMAIN_ID={domain}, bag {bag}', flush=True)
     bag, status = run_experiment(system, params_file, bag, overrides, domain,
-                                 progress=not args.no_progress, namespace=args.namespace)
+                                 progress=not args.no_progress, namespace=args.namespace,
+                                 roles=roles)
     print(f'run: {status.get("message")} ({status.get("complete", 0)} complete, '
           f'{status.get("aborted", 0)} aborted of {status.get("trials", 0)} trials)')
     from ilc_ros.cli.analyze import analyse

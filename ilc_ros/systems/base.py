@@ -249,6 +249,10 @@ class SystemSpec:
     ros_batch_rtol : float
         How closely a lockstep run over ROS reproduces the batch run's figures (relative): the
         messages' precision (float64 everywhere: rounding only; float32 fields: more).
+    grid_topic : str or None
+        Where a controller that frames its own trials (on a robot without the trial protocol)
+        records the robot's states on the trials' grid; bags that have it are read from it,
+        others from ``sample_topic``.
     validate : str or None
         ``'module:function'`` of ``validate(settings)``: the checks beyond the tables (a robot
         and a trajectory that load and fit each other), run by the tools before any node
@@ -276,6 +280,7 @@ class SystemSpec:
     batch_many: str = None
     extra_tools: dict = field(default_factory=dict)
     ros_batch_rtol: float = 1e-9
+    grid_topic: str = None
     validate: str = None
     cores: tuple = ()
     memories: tuple = ()
@@ -330,6 +335,11 @@ class SystemSpec:
             raise IlcConfigError(f'system {self.name} does not meet the contract: '
                                  + '; '.join(problems))
         return self
+
+    @property
+    def sample_topics(self):
+        """Return the topics a bag's on-grid samples may be on, the first one present wins."""
+        return (self.grid_topic, self.sample_topic) if self.grid_topic else self.sample_topic
 
     def topic_type(self, name):
         """Return the message type of topic ``name`` (``pkg/msg/Type``)."""

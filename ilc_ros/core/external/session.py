@@ -22,6 +22,7 @@ with the verdict, the figures) comes back from :meth:`tick` as events; times are
 nanoseconds of the robot's clock.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,7 @@ class HomingSettings:
     state_timeout: float = 0.5
     max_skipped: float = 0.02      # fraction of a trial's ticks that may come too late
     tick_phase: float = 0.25       # ticks fall this fraction of dt after their grid points
+    start_lead: float = 0.05       # s between the settle and t_0 (the owner announces the trial)
 
 
 class EffortSession:
@@ -93,12 +95,14 @@ class EffortSession:
         self.learned = 0
         self.aborted = 0
         self.latest = None             # (stamp_ns, q, dq) of the newest measurement
+        self._recent = deque(maxlen=8)  # the last measurements (before a trial's first point)
         self.homing = None
         self.sampler = None
         self.t0 = None
         self._last_k = -1
         self.last_effort = None
         self.sent_k = -1
+        self.in_effect = []
         self._hold = None
         self._stale = StaleInput(homing.state_timeout)
         self.stats = {'states': 0, 'rejected_states': 0, 'skipped_ticks': 0}
@@ -118,6 +122,7 @@ class EffortSession:
             raise IlcValueError(f'joint state must be {n} finite positions and velocities')
         if self.latest is None or stamp_ns >= self.latest[0]:
             self.latest = (int(stamp_ns), q, dq)
+        self._recent.append((int(stamp_ns), q, dq, now_ns))
         self._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
         self.stats['states'] += 1
         if self.phase in ('trial', 'finishing') and self.sampler is not None:
@@ -151,12 +156,15 @@ class EffortSession:
             self._begin_homing(now_ns, events)
         if self.phase == 'homing':
             effort = self.homing.command(t, q, dq)
+            self.last_effort = effort
             if self.homing.state == 'failed':
                 return self._fail(now_ns, events, f'homing failed: {self.homing.reason}')
             if self.homing.state == 'settled':
-                # The grid is placed so the ticks (every dt from now) fall a little after
-                # their grid points: a tick's jitter then never moves it to another point.
-                lead = self.dt_ns - int(self.settings.tick_phase * self.dt_ns)
+                # t_0 a few periods ahead (the owner announces the trial meanwhile; the start is
+                # held), placed so the ticks (every dt from now) fall a little after their grid
+                # points: a tick's jitter then never moves it to another point.
+                periods = max(1, int(np.ceil(self.settings.start_lead * 1e9 / self.dt_ns)))
+                lead = periods * self.dt_ns - int(self.settings.tick_phase * self.dt_ns)
                 self._begin_trial(now_ns + lead, events)
             return effort, events
         return self._trial_tick(now_ns, events)
@@ -179,8 +187,12 @@ class EffortSession:
         self.t0 = int(t0_ns)
         self.sampler = GridSampler(self.t0, self.dt_ns, ref.n_samples, ref.n_joints,
                                    joint_names=list(self.arm.joint_names))
+        for stamp, q, dq, arrived in self._recent:
+            # The measurements just before t_0 bracket the first grid point.
+            self.sampler.add(stamp, q, dq, now_ns=arrived)
         self._last_k = -1
         self.stats['skipped_ticks'] = 0
+        self.in_effect = []            # (k, the effort acting over grid point k), in order
         self.ctrl.begin_trial()
         self.phase = 'trial'
         events.append(Event('trial_start', self.t0, {'trial': self.trial,
@@ -190,7 +202,8 @@ class EffortSession:
         ref = self.ctrl.reference
         k = (now_ns - self.t0) // self.dt_ns
         if k < 0:                       # the first grid point is not due yet: hold the start
-            return self.homing.command(now_ns / 1e9, self.latest[1], self.latest[2]), events
+            self.last_effort = self.homing.command(now_ns / 1e9, self.latest[1], self.latest[2])
+            return self.last_effort, events
         k = int(min(k, ref.n_samples - 1))
         if k <= self._last_k:           # a tick early within the same grid period
             return self.last_effort, events
@@ -200,7 +213,9 @@ class EffortSession:
             # the grid states), and the trial is learned from only if few were missed.
             self.stats['skipped_ticks'] += 1
             self._command_at(missed)
+            self.in_effect.append((missed, self.last_effort))
         effort = self._command_at(k)
+        self.in_effect.append((k, effort))
         self._last_k, self.last_effort = k, effort
         self.sent_k = k
         if k == ref.n_samples - 1:
@@ -340,6 +355,7 @@ class JtcSession:
         self.phase, self.reason = 'waiting', None
         self.trial = self.learned = self.aborted = 0
         self.latest = None
+        self._recent = deque(maxlen=8)
         self.sampler = None
         self.t0 = None
         self._until = None              # homing: when the move ends (s); trial: its end (ns)
@@ -357,6 +373,7 @@ class JtcSession:
             raise IlcValueError(f'joint state must be {n} finite positions and velocities')
         if self.latest is None or stamp_ns >= self.latest[0]:
             self.latest = (int(stamp_ns), q, dq)
+        self._recent.append((int(stamp_ns), q, dq, now_ns))
         self._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
         self.stats['states'] += 1
         if self.phase == 'trial' and self.sampler is not None:
@@ -437,6 +454,8 @@ class JtcSession:
         self.t0 -= self.t0 % 1000           # whole microseconds: exact in a ROS stamp
         self.sampler = GridSampler(self.t0, self.dt_ns, ilc.n_samples, ilc.n,
                                    joint_names=list(self.arm.joint_names))
+        for stamp, q, dq, arrived in self._recent:
+            self.sampler.add(stamp, q, dq, now_ns=arrived)
         pos, vel = ilc.commanded()
         times, p, v = subsample(pos, vel, self.stride, ilc.dt)
         self.phase = 'trial'

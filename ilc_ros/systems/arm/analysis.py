@@ -22,6 +22,15 @@ from ilc_ros.core.errors import BagError, IlcConfigError
 from ilc_ros.systems.arm import SYSTEM
 
 PLANT = SYSTEM.node('plant').executable
+CONTROLLER = SYSTEM.node('controller').executable
+
+
+def _robot_settings(bag):
+    """Return the settings that named the robot (the controller's, if it framed the trials)."""
+    ctrl = bag.settings(CONTROLLER)
+    if ctrl.get('interface', 'trial') != 'trial' or not bag.settings(PLANT):
+        return ctrl
+    return bag.settings(PLANT)
 
 
 def robot_of(bag):
@@ -34,7 +43,7 @@ def robot_of(bag):
     """
     from ilc_ros.core.models.robot import load_arm, ROBOTS
     from ilc_ros.systems.arm.core.setup import robot_from
-    settings = dict(bag.settings(PLANT))
+    settings = dict(_robot_settings(bag))
     digests = {t.status_values.get('robot_digest') for t in bag.trials} - {None}
     try:
         arm = robot_from(settings)
@@ -73,7 +82,8 @@ def load_bag(path, allow_truncated=False):
     def limits(bag, names):
         arm = robot_of(bag)
         holder['arm'] = arm
-        holder['settings'] = bag.settings(PLANT)
+        holder['settings'] = _robot_settings(bag)
+        holder['interface'] = bag.settings(CONTROLLER).get('interface', 'trial')
         if list(arm.joint_names) != list(names):
             raise BagError(f'{path}: the recorded robot has joints {list(arm.joint_names)}, '
                            f'the reference {list(names)}')
@@ -81,14 +91,17 @@ def load_bag(path, allow_truncated=False):
     analysis = joint_space.load_bag(path, SYSTEM, limits, allow_truncated)
     analysis.arm = holder['arm']
     analysis.plant_settings = holder['settings']
+    analysis.interface = holder['interface']
     return analysis
 
 
 def format_table(analysis):
     """Per-trial table (text), with the robot and the engine first."""
     s = analysis.plant_settings
+    where = (f'engine {s.get("engine", "?")}' if analysis.interface == 'trial' else
+             f'an external robot ({analysis.interface} interface)')
     head = (f'robot {analysis.arm.name} ({analysis.arm.source}), joints '
-            f'{", ".join(analysis.joint_names)}; engine {s.get("engine", "?")}; trajectory '
+            f'{", ".join(analysis.joint_names)}; {where}; trajectory '
             f'{s.get("trajectory", "?")}')
     return head + '\n' + joint_space.format_table(analysis)
 
@@ -117,7 +130,8 @@ def effort_consistency(analysis):
 def claims(analysis):
     """Return the learning as measured (a dict of numbers and lists)."""
     out = {'law': analysis.law(), 'skipped': analysis.skipped(), 'robot': analysis.arm.name,
-           'engine': analysis.plant_settings.get('engine'),
+           'engine': (analysis.plant_settings.get('engine') if analysis.interface == 'trial'
+                      else f'external robot ({analysis.interface})'),
            'joints': list(analysis.joint_names)}
     done = analysis.completed()
     if not done:
@@ -161,9 +175,10 @@ def format_claims(c):
     lines.append(f'peak |T| / effort limit per joint: {peak}; samples over a limit: '
                  f'{c["saturated"]}')
     gap = c['effort_consistency']
-    verdict = 'the torque that acted' if gap <= 1e-9 else 'NOT the torque that acted'
-    lines.append(f'recorded effort vs the clipped command of the sample before: max gap '
-                 f'{gap:.3g} N m ({verdict})')
+    if gap == gap:                 # not NaN: the plant recorded the torques it applied
+        verdict = 'the torque that acted' if gap <= 1e-9 else 'NOT the torque that acted'
+        lines.append(f'recorded effort vs the clipped command of the sample before: max gap '
+                     f'{gap:.3g} N m ({verdict})')
     return '\n'.join(lines)
 
 

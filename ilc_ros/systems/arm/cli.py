@@ -25,6 +25,21 @@ def add_arguments(parser):
                         help="relative error of the law's model (every inertia x (1 + X))")
     parser.add_argument('--bandwidth', type=float, metavar='HZ',
                         help='closed-loop bandwidth the gains are sized for (default 2 Hz)')
+    parser.add_argument('--external', nargs='?', const='ros2_control',
+                        choices=('ros2_control', 'jtc'),
+                        help='learn on a robot that knows nothing of trials, already on the '
+                        'domain (a ros2_control driver or simulator): only the controller and '
+                        'the recorder start; it homes the robot and frames each trial itself. '
+                        'ros2_control (default): efforts on effort_controller/commands; jtc: a '
+                        'trajectory per trial on joint_trajectory_controller/joint_trajectory')
+    parser.add_argument('--simulate-robot', action='store_true',
+                        help='with --external: also start arm_plant as that robot (free-running '
+                        'on the wall clock, no trial protocol)')
+    parser.add_argument('--rate', type=float, metavar='HZ',
+                        help='with --simulate-robot: the rate of the robot (default 250 Hz)')
+    parser.add_argument('--dt', type=float, metavar='S',
+                        help="with --external: the controller's period and grid (default "
+                        '0.004 s)')
     parser.add_argument('--feedforward', choices=('zero', 'gravity', 'inverse_dynamics'),
                         help='feedforward of the first trial (default zero, as the paper; '
                         'gravity or inverse_dynamics from the model)')
@@ -39,9 +54,21 @@ def overrides(args):
         both['urdf_path'] = os.path.abspath(args.urdf)
     if getattr(args, 'joints', None):
         both['joints'] = [j.strip() for j in args.joints.split(',') if j.strip()]
+    external = getattr(args, 'external', None)
     if getattr(args, 'trajectory', None):
         t = args.trajectory
-        plant['trajectory'] = os.path.abspath(t) if os.path.exists(t) else t
+        (ctrl if external else plant)['trajectory'] = os.path.abspath(t) if os.path.exists(
+            t) else t
+    if external:
+        ctrl['interface'] = external
+        if getattr(args, 'iterations', None) is not None:
+            ctrl['n_trials'] = args.iterations
+        if getattr(args, 'dt', None) is not None:
+            ctrl['dt'] = args.dt
+        if getattr(args, 'simulate_robot', False):
+            plant['interface'] = external
+            if getattr(args, 'rate', None) is not None:
+                plant['rate'] = args.rate
     if getattr(args, 'engine', None):
         plant['engine'] = args.engine
     for name, key in (('law', 'law'), ('model_error', 'model_error'),
@@ -49,6 +76,14 @@ def overrides(args):
         if getattr(args, name, None) is not None:
             ctrl[key] = getattr(args, name)
     return {'plant': {**both, **plant}, 'controller': {**both, **ctrl}}
+
+
+def roles(args):
+    """Return the roles ilc_experiment starts: with --external the controller (and robot)."""
+    if not getattr(args, 'external', None):
+        return None
+    return ('controller', 'plant') if getattr(args, 'simulate_robot', False) else (
+        'controller',)
 
 
 def progress_text(values):

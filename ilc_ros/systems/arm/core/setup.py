@@ -110,11 +110,16 @@ def validate(settings):
     (the experiment refuses to start, no bag is created).
     """
     plant, ctrl = settings['arm_plant'], settings['arm_controller']
-    arm = robot_from(plant)
-    if robot_from(ctrl).digest != arm.digest:
+    arm = robot_from(ctrl)
+    external = ctrl.get('interface', 'trial') != 'trial'
+    if (not external or plant.get('interface', 'trial') != 'trial') \
+            and robot_from(plant).digest != arm.digest:
         raise IlcConfigError('arm_plant and arm_controller name different robots (robot, '
                              'urdf_path, robot_description, joints, ... must agree)')
-    reference, _ = reference_from(plant, arm)
+    if external and plant.get('interface', 'trial') not in ('trial', ctrl['interface']):
+        raise IlcConfigError(f'the simulated robot speaks {plant["interface"]}, the controller '
+                             f'{ctrl["interface"]}')
+    reference, _ = reference_from(ctrl if external else plant, arm)
     gains_for(ctrl, arm, reference)
     from ilc_ros.core.joint_space.laws import LawSettings
     LawSettings.from_params(ctrl, n=len(arm.joint_names))

@@ -132,7 +132,8 @@ class ExternalControllerNode(Node):
         self._order = JointOrder(self.names)
         self._log_due = LogRate(1.0)
         self.rejected = 0
-        self._commanded_k = -1
+        self._mirrored = 0
+        self._ref_msg = None
         self.create_subscription(JointState, 'joint_states', self._on_state, qos.STREAM,
                                  raw=True)
         self._timer = self.create_timer(period, self._tick)
@@ -200,10 +201,10 @@ class ExternalControllerNode(Node):
             effort = np.asarray(command, dtype=float)
             self.pub_cmd.publish(Float64MultiArray(data=effort[self._out].tolist()))
             s = self.session
-            if s.phase in ('trial', 'finishing') and s.sent_k != self._commanded_k:
-                self._commanded_k = s.sent_k
-                self.pub_mirror.publish(self._mirror(s.t0 + s.sent_k * s.dt_ns,
-                                                     effort=s.last_effort))
+            for k, acting in s.in_effect[self._mirrored:]:
+                # The record of what acted over each grid point (a late tick: the held one).
+                self.pub_mirror.publish(self._mirror(s.t0 + k * s.dt_ns, effort=acting))
+            self._mirrored = len(s.in_effect)
         else:
             msg = JointTrajectory()
             msg.header.stamp = conv.to_time(command.stamp_ns)
@@ -224,7 +225,11 @@ class ExternalControllerNode(Node):
         if event.kind == 'log':
             log.info(event.message)
         elif event.kind == 'trial_start':
-            self.pub_ref.publish(conv.reference_msg(event.t_ns, self.names, self.reference))
+            self._mirrored = 0
+            if self._ref_msg is None:          # built once (1000s of points: tens of ms)
+                self._ref_msg = conv.reference_msg(event.t_ns, self.names, self.reference)
+            self._ref_msg.header.stamp = conv.to_time(event.t_ns)
+            self.pub_ref.publish(self._ref_msg)
             log.info(f'trial {event.values["trial"]} starts (iteration '
                      f'{event.values["iteration"]})')
         elif event.kind == 'trial_end':
