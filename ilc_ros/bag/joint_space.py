@@ -41,11 +41,13 @@ class TrialData:
     reported: dict = None         # the controller's own figures (from /ilc/metrics)
     metrics: dict = field(default_factory=dict)
     stop: dict = None             # the controller's stop report, if it stopped the trial
+    r: np.ndarray = None          # commanded positions (a position-controlled robot), else None
 
     @property
     def reason(self):
         """Why the trial did not complete (``''`` if it did): the plant's abort, missing data."""
-        missing = int(np.sum(np.isnan(self.q).any(axis=1) | np.isnan(self.T).any(axis=1)))
+        commands = self.T if self.r is None else self.r
+        missing = int(np.sum(np.isnan(self.q).any(axis=1) | np.isnan(commands).any(axis=1)))
         return incomplete_reason(self.status, self.stop, missing, len(self.q))
 
     @property
@@ -112,7 +114,7 @@ class BagAnalysis:
                 for t in self.trials if not (t.complete and t.iteration is not None)]
 
 
-def load_bag(path, system, limits, allow_truncated=False):
+def load_bag(path, system, limits, allow_truncated=False, commands='effort'):
     """Read a joint-space bag and rebuild every trial; :class:`BagError` on unusable input.
 
     Parameters
@@ -126,6 +128,10 @@ def load_bag(path, system, limits, allow_truncated=False):
         which the figures count saturated samples.
     allow_truncated : bool
         Read a bag whose recorder was killed, up to its last complete chunk.
+    commands : str
+        ``effort`` (torque commands: the figures of the joint-space controller) or
+        ``position`` (a position-controlled robot: the commands are the learned reference
+        positions; the torque figures are NaN, ``rms_offset`` is the rms of r - q_d).
 
     The feedback torque is recomputed with the gains each trial ran with (from the
     controller's figures, else the recorded settings).
@@ -155,8 +161,16 @@ def load_bag(path, system, limits, allow_truncated=False):
         by_index[tr.index].dq[k] = dq
     for tr, k, (eff,) in bag.samples(sample_topic, joint_state_parser(names, ('effort',))):
         by_index[tr.index].applied[k] = eff
-    for tr, k, (eff,) in bag.samples(system.command_topic, joint_state_parser(names, ('effort',))):
-        by_index[tr.index].T[k] = eff
+    if commands == 'position':
+        for t in trials:
+            t.r = np.full(t.q.shape, np.nan)
+        for tr, k, (pos,) in bag.samples(system.command_topic,
+                                         joint_state_parser(names, ('position',))):
+            by_index[tr.index].r[k] = pos
+    else:
+        for tr, k, (eff,) in bag.samples(system.command_topic,
+                                         joint_state_parser(names, ('effort',))):
+            by_index[tr.index].T[k] = eff
     last_gains = _gains_of(bag.settings(system.node('controller').executable))
     for raw, tr in zip(bag.trials, trials):
         rep = raw.figures
@@ -166,7 +180,16 @@ def load_bag(path, system, limits, allow_truncated=False):
             last_gains = _gains_of(rep) or last_gains
         tr.stop = raw.stop
         tr.gains = last_gains
-        if tr.gains is not None and not np.isnan(tr.q).all():
+        if tr.r is not None and not np.isnan(tr.q).all():
+            e = tr.q_d - tr.q
+            de = tr.dq_d - tr.dq
+            nan = np.full(n, np.nan)
+            tr.metrics = {'rms_e': np.sqrt(np.mean(e ** 2, axis=0)),
+                          'rms_de': np.sqrt(np.mean(de ** 2, axis=0)),
+                          'rms_offset': np.sqrt(np.nanmean((tr.r - tr.q_d) ** 2, axis=0)),
+                          **{m: nan for m in METRIC_NAMES if m not in ('rms_e', 'rms_de')},
+                          'e': e, 'de': de}
+        elif tr.gains is not None and not np.isnan(tr.q).all():
             e = tr.q_d - tr.q
             de = tr.dq_d - tr.dq
             Te = tr.gains['K'] * e + tr.gains['L'] * de
@@ -200,6 +223,8 @@ def format_table(analysis, wide=None):
     n = len(names)
     wide = n <= 3 if wide is None else wide
     j = ' '.join
+    if any(t.r is not None for t in analysis.trials):
+        return _position_table(analysis)
     head = (f'{"trial":>5} {"iter":>4} {"load":>4} {"status":<9} '
             + j(f'{"rms_e" + str(i + 1):>9}' for i in range(n)) + ' '
             + j(f'{"rms_de" + str(i + 1):>9}' for i in range(n)) + ' '
@@ -228,6 +253,29 @@ def format_table(analysis, wide=None):
                      + j(f'{v:7.2f}' for v in m['peak_torque'])
                      + (' ' + j(f'{int(v):5d}' for v in m['saturated_samples'])
                         if wide else ''))
+    return '\n'.join(lines)
+
+
+def _position_table(analysis):
+    """Return the table of a position-controlled robot: rms e and de, the reference offset."""
+    n = len(analysis.joint_names)
+    j = ' '.join
+    lines = ['units: rms_e, rms_off (r - q_d) rad, rms_de rad/s',
+             f'{"trial":>5} {"iter":>4} {"status":<9} '
+             + j(f'{"rms_e" + str(i + 1):>9}' for i in range(n)) + ' '
+             + j(f'{"rms_de" + str(i + 1):>9}' for i in range(n)) + ' '
+             + j(f'{"rms_off" + str(i + 1):>9}' for i in range(n))]
+    for tr in analysis.trials:
+        it = '-' if tr.iteration is None else str(tr.iteration)
+        m = tr.metrics
+        if not m or not tr.complete:
+            why = tr.reason or 'not learned from by the controller'
+            lines.append(f'{tr.index:>5} {it:>4} {"partial":<9} no figures: {why}')
+            continue
+        lines.append(f'{tr.index:>5} {it:>4} {"complete":<9} '
+                     + j(f'{v:9.3e}' for v in m['rms_e']) + ' '
+                     + j(f'{v:9.3e}' for v in m['rms_de']) + ' '
+                     + j(f'{v:9.3e}' for v in m['rms_offset']))
     return '\n'.join(lines)
 
 

@@ -12,6 +12,7 @@ command of sample k clipped to the effort limits: what a user re-simulating the 
 on).
 """
 
+import json
 import os
 
 import numpy as np
@@ -88,7 +89,15 @@ def load_bag(path, allow_truncated=False):
             raise BagError(f'{path}: the recorded robot has joints {list(arm.joint_names)}, '
                            f'the reference {list(names)}')
         return arm.effort_limits
-    analysis = joint_space.load_bag(path, SYSTEM, limits, allow_truncated)
+    from ilc_ros.bag.reader import open_bag
+    try:
+        ctrl = json.loads(open_bag(path, allow_truncated=allow_truncated).custom_data.get(
+            f'{CONTROLLER}.parameters', '{}'))
+    except ValueError:
+        ctrl = {}
+    commands = 'position' if isinstance(ctrl, dict) and ctrl.get('interface') == 'jtc' \
+        else 'effort'
+    analysis = joint_space.load_bag(path, SYSTEM, limits, allow_truncated, commands=commands)
     analysis.arm = holder['arm']
     analysis.plant_settings = holder['settings']
     analysis.interface = holder['interface']
@@ -144,6 +153,10 @@ def claims(analysis):
     for pct in (5, 1):
         below = np.all(e <= pct / 100 * e[0], axis=1) & np.all(de <= pct / 100 * de[0], axis=1)
         out[f'first_below_{pct}pct'] = int(it[np.argmax(below)]) if below.any() else None
+    if analysis.interface == 'jtc':
+        _, offset = analysis.series('rms_offset')
+        out.update(rms_offset=offset[-1].tolist())
+        return out
     _, peak = analysis.series('peak_torque')
     _, sat = analysis.series('saturated_samples')
     out.update(peak_torque=np.nanmax(peak, axis=0).tolist(), saturated=int(np.nansum(sat)),
@@ -156,8 +169,9 @@ def format_claims(c):
     """Format the claims, measured."""
     lines = []
     law = c.get('law') or {}
-    lines.append(f'robot {c.get("robot")}, engine {c.get("engine")}, law '
-                 f'{law.get("law", "kuc")}')
+    name = ('the reference (r += L e, joint_trajectory_controller)' if 'jtc' in str(
+        c.get('engine')) else law.get('law', 'kuc'))
+    lines.append(f'robot {c.get("robot")}, engine {c.get("engine")}, law {name}')
     if c.get('skipped'):
         lines.append(skipped_line(c['skipped']))
     if 'ratio_e' not in c:
@@ -170,6 +184,10 @@ def format_claims(c):
         hit = c.get(f'first_below_{p}pct')
         lines.append(f'first iteration with every rms error <= {p}% of the first: '
                      + (str(hit) if hit else 'none in this run'))
+    if 'rms_offset' in c:
+        lines.append('learned reference offset r - q_d of the last trial, rms per joint: ['
+                     + ', '.join(f'{x:.3g}' for x in c['rms_offset']) + '] rad')
+        return '\n'.join(lines)
     peak = ', '.join(f'{x:.3g}/{lim:.3g}' for x, lim in zip(c['peak_torque'],
                                                             c['effort_limits']))
     lines.append(f'peak |T| / effort limit per joint: {peak}; samples over a limit: '
@@ -235,6 +253,17 @@ def plot(analysis, path, title=None):
         if j == 0:
             ax.legend(fontsize=7)
         ax = fig.add_subplot(grid[1 + rows_j + r, c])
+        if last.r is not None:          # a position-controlled robot: the learned reference
+            ax.plot(t_s, np.degrees(last.r[:, j] - last.q_d[:, j]), color=colors[2], lw=1.0,
+                    label='r - q_d (learned)')
+            ax.set_title(f'{names[j]}: reference offset, iteration {last.iteration}',
+                         fontsize=9)
+            ax.set_xlabel('t (s)')
+            ax.set_ylabel('deg')
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.legend(fontsize=7)
+            continue
         ax.plot(t_s, last.T[:, j], color=colors[0], lw=1.0, label='T (last)')
         ax.plot(t_s, last.metrics['H'][:, j], color=colors[2], lw=1.0, ls='--',
                 label='H (learned)')

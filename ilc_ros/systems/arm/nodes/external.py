@@ -186,6 +186,11 @@ class ExternalControllerNode(Node):
         if self.done:
             return
         now = self._now()
+        pub = self.pub_cmd if self.mode == 'ros2_control' else self.pub_traj
+        if pub.get_subscription_count() == 0 and self._log_due('no_robot'):
+            which = 'command_controller' if self.mode == 'ros2_control' else 'jtc_controller'
+            self.get_logger().warning(f'nobody subscribes to {pub.topic_name}: is the robot '
+                                      f'controller {self.params[which]} loaded and active?')
         try:
             command, events = self.session.tick(now)
         except IlcError as exc:     # a state the model cannot take: stop, held
@@ -230,6 +235,11 @@ class ExternalControllerNode(Node):
                 self._ref_msg = conv.reference_msg(event.t_ns, self.names, self.reference)
             self._ref_msg.header.stamp = conv.to_time(event.t_ns)
             self.pub_ref.publish(self._ref_msg)
+            if self.mode == 'jtc':             # the record of the commanded reference
+                pos, vel = self.session.commanded
+                dt_ns = self.session.dt_ns
+                for k in range(len(pos)):
+                    self.pub_mirror.publish(self._mirror(event.t_ns + k * dt_ns, pos[k], vel[k]))
             log.info(f'trial {event.values["trial"]} starts (iteration '
                      f'{event.values["iteration"]})')
         elif event.kind == 'trial_end':
