@@ -79,7 +79,7 @@ class EffortSession:
     """
 
     def __init__(self, arm, controller, n_trials, homing=HomingSettings(), learning=True):
-        from ilc_ros.core.external._arm import sized_pd
+        from ilc_ros.core.joint_space.gains import sized_pd_gains
         if homing.hold not in HOLDS:
             raise IlcConfigError(f'hold must be one of {list(HOLDS)}; got {homing.hold!r}')
         if int(n_trials) != n_trials or n_trials < 1:
@@ -88,7 +88,9 @@ class EffortSession:
         self.settings, self.learning = homing, bool(learning)
         ref = controller.reference
         self.dt_ns = int(round(ref.dt * 1e9))
-        self.kp, self.kd = sized_pd(arm, ref.q[0], bandwidth=homing.bandwidth)
+        # Homing and hold: a PD loop at the start, within the sampled loop's stability.
+        self.kp, self.kd = sized_pd_gains(arm.model, ref.q[0], ref.dt,
+                                          bandwidth=homing.bandwidth)
         self.phase = 'waiting'
         self.reason = None
         self.trial = 0                 # number of the running (or last) trial

@@ -190,6 +190,28 @@ def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
     n = reference.n_joints
     stride = stride or max(1, reference.n_samples // 100)
     masses = mass_diagonals(model, reference.q, stride)
+    K, L, f, rate = _sized(masses, reference.dt, bandwidth, damping, rate_limit)
+    m = np.max([np.diag(M) for M in masses], axis=0)
+    return (JointGains.create(K, L, np.full(n, float(beta)), shift, n=n),
+            {'bandwidth_hz': f.tolist(), 'damping': float(damping), 'm_max': m.tolist(),
+             'sampled_rate': rate})
+
+
+def sized_pd_gains(model, q, dt, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPING,
+                   rate_limit=SAMPLED_RATE_LIMIT):
+    """Return ``(kp, kd)`` sized as :func:`size_gains` does, at the poses ``q`` (k, n) only.
+
+    For a PD loop about a few poses (a drive holding a robot, homing): each joint's largest
+    inertia at those poses, the bandwidth lowered where the sampled loop at ``dt`` needs it.
+    """
+    masses = mass_diagonals(model, np.atleast_2d(np.asarray(q, dtype=float)))
+    K, L, _, _ = _sized(masses, dt, bandwidth, damping, rate_limit)
+    return K, L
+
+
+def _sized(masses, dt, bandwidth, damping, rate_limit):
+    """K, L, the per-joint bandwidths and the sampled rate (see :func:`size_gains`)."""
+    n = masses[0].shape[0]
     m = np.max([np.diag(M) for M in masses], axis=0)
     inv_diag = np.max([np.diag(np.linalg.inv(M)) for M in masses], axis=0)
     f = np.full(n, float(bandwidth))
@@ -198,14 +220,12 @@ def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
         w = 2.0 * np.pi * freq
         return m * w * w, 2.0 * damping * m * w
     K, L = gains(f)
-    rate = sampled_rate(masses, L, reference.dt)
+    rate = sampled_rate(masses, L, dt)
     for _ in range(1000):
         if rate <= rate_limit:
             break
         j = int(np.argmax(L * inv_diag))
         f[j] *= 0.8
         K, L = gains(f)
-        rate = sampled_rate(masses, L, reference.dt)
-    return (JointGains.create(K, L, np.full(n, float(beta)), shift, n=n),
-            {'bandwidth_hz': f.tolist(), 'damping': float(damping), 'm_max': m.tolist(),
-             'sampled_rate': rate})
+        rate = sampled_rate(masses, L, dt)
+    return K, L, f, rate

@@ -83,9 +83,11 @@ class ArmRobotNode(Node):
             self.create_subscription(Float64MultiArray, f'{v["command_controller"]}/commands',
                                      self._on_effort, qos.STREAM)
         else:
-            from ilc_ros.core.external._arm import sized_pd
             from ilc_ros.core.external.jtc import JtcEmulator
-            kp, kd = sized_pd(self.arm, q0, bandwidth=v['jtc_bandwidth'])
+            from ilc_ros.core.joint_space.gains import sized_pd_gains
+            # The drive's PD, sized on the robot's inertia within its sampled loop's stability
+            # (a light, coupled wrist gets a lower bandwidth than asked).
+            kp, kd = sized_pd_gains(self.arm.model, q0, period, bandwidth=v['jtc_bandwidth'])
             self.jtc = JtcEmulator(self.arm, kp, kd, lookahead=period)
             self.create_subscription(JointTrajectory, f'{v["jtc_controller"]}/joint_trajectory',
                                      self._on_trajectory, qos.REFERENCE_READER)
