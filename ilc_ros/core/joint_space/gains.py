@@ -156,7 +156,8 @@ def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
     For each joint j, with ``m_j`` the largest diagonal entry of the mass matrix (armature
     included) along the reference and ``w = 2 pi bandwidth``: ``K_j = m_j w^2`` and
     ``L_j = 2 damping m_j w`` (a second-order loop of that bandwidth and damping ratio on the
-    joint's largest inertia). Then, while the sampled velocity loop's fastest mode
+    joint's largest inertia); where the joint's own viscous damping ``D_j`` (``model.damping``,
+    the URDF's) dominates, ``K_j = w D_j`` (the first-order loop ``K / D = w`` it then is). Then, while the sampled velocity loop's fastest mode
     ``lambda_max(M^-1 L) dt`` along the reference exceeds ``rate_limit``, the bandwidth of the
     joint with the largest ``L_j (M^-1)_jj`` is lowered by 20 % (its K and L recomputed).
     Deterministic.
@@ -190,7 +191,8 @@ def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
     n = reference.n_joints
     stride = stride or max(1, reference.n_samples // 100)
     masses = mass_diagonals(model, reference.q, stride)
-    K, L, f, rate = _sized(masses, reference.dt, bandwidth, damping, rate_limit)
+    K, L, f, rate = _sized(masses, reference.dt, bandwidth, damping, rate_limit,
+                           np.asarray(getattr(model, 'damping', np.zeros(n)), dtype=float))
     m = np.max([np.diag(M) for M in masses], axis=0)
     return (JointGains.create(K, L, np.full(n, float(beta)), shift, n=n),
             {'bandwidth_hz': f.tolist(), 'damping': float(damping), 'm_max': m.tolist(),
@@ -209,16 +211,21 @@ def sized_pd_gains(model, q, dt, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
     return K, L
 
 
-def _sized(masses, dt, bandwidth, damping, rate_limit):
-    """K, L, the per-joint bandwidths and the sampled rate (see :func:`size_gains`)."""
+def _sized(masses, dt, bandwidth, damping, rate_limit, viscous=None):
+    """K, L, the per-joint bandwidths and the sampled rate (see :func:`size_gains`).
+
+    ``viscous``: the joints' own damping (N m s/rad); where it dominates the inertia's share,
+    ``K = w D`` keeps the loop's bandwidth (a first-order joint: K / D = w).
+    """
     n = masses[0].shape[0]
+    viscous = np.zeros(n) if viscous is None else np.asarray(viscous, dtype=float)
     m = np.max([np.diag(M) for M in masses], axis=0)
     inv_diag = np.max([np.diag(np.linalg.inv(M)) for M in masses], axis=0)
     f = np.full(n, float(bandwidth))
 
     def gains(freq):
         w = 2.0 * np.pi * freq
-        return m * w * w, 2.0 * damping * m * w
+        return np.maximum(m * w * w, w * viscous), 2.0 * damping * m * w
     K, L = gains(f)
     rate = sampled_rate(masses, L, dt)
     for _ in range(1000):

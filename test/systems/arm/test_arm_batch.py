@@ -72,7 +72,7 @@ def test_both_engines_give_the_same_learning_curve():
 
 @pytest.mark.parametrize('robot', ['puma560', 'puma560_6dof', 'planar3', 'panda', 'ur5'])
 def test_sized_gains_keep_the_sampled_loop_stable(robot):
-    """K = m w^2, L = 2 z m w on the largest inertia; lambda_max(M^-1 L) dt <= 1 along the path."""
+    """K = m w^2 (w D where damping dominates), L = 2 z m w; lambda_max(M^-1 L) dt <= 1."""
     ok, why = robot_available(robot)
     if not ok:
         pytest.skip(why)
@@ -82,7 +82,7 @@ def test_sized_gains_keep_the_sampled_loop_stable(robot):
     assert sampled_rate(masses, g.L, exp.reference.dt) <= 1.0 + 1e-12
     w = 2 * np.pi * np.asarray(sizing['bandwidth_hz'])
     m = np.asarray(sizing['m_max'])
-    np.testing.assert_allclose(g.K, m * w ** 2, rtol=1e-12)
+    np.testing.assert_allclose(g.K, np.maximum(m * w ** 2, w * exp.arm.damping), rtol=1e-12)
     np.testing.assert_allclose(g.L, 2 * sizing['damping'] * m * w, rtol=1e-12)
     assert np.all(np.asarray(sizing['bandwidth_hz']) <= 2.0)
 
@@ -196,3 +196,17 @@ def test_initial_feedforward_from_the_model_starts_the_learning_closer():
         first[kind] = max(rows[0]['rms_e'])
     assert first['inverse_dynamics'] < first['gravity'] < first['zero'], first
     assert first['inverse_dynamics'] < 0.05 * first['zero'], first
+
+
+def test_a_joint_dominated_by_its_damping_still_learns():
+    """z1 (URDF damping 1 N m s/rad and friction 1 N m on a 0.001 kg m^2 wrist): K = w D there.
+
+    Sized on the inertia alone the wrist learned 7 % in 10 trials (ratio 0.935); with K = w D
+    it is 0.027. Every joint by trial 10 below 0.1 of trial 1 (worst measured: 0.085).
+    """
+    ok, why = robot_available('z1')
+    if not ok:
+        pytest.skip(why)
+    rows = run(settings(both={'robot': 'z1'}), iterations=10)
+    e = np.array([r['rms_e'] for r in rows])
+    assert np.all(e[-1] < 0.1 * e[0]), e[-1] / e[0]
