@@ -58,7 +58,14 @@ def main(argv=None):
     p.add_argument('--rates', default='250,1000')
     p.add_argument('--laws', default='kuc,pd_q,norm_optimal')
     p.add_argument('--out', default=None)
+    p.add_argument('--from-bags', metavar='DIR',
+                   help='print the table of an earlier run from its bags (runs nothing)')
     a = p.parse_args(argv)
+    if a.from_bags:
+        for name in sorted(os.listdir(a.from_bags)):
+            bag = os.path.join(a.from_bags, name)
+            report(name, '-', bag, not name.startswith('lockstep'), name.startswith('jtc'))
+        return 0
     out = a.out or tempfile.mkdtemp(prefix='bench_external-')
     print(f'robot {a.robot}, {a.trials} trials per run, bags in {out}', flush=True)
     print(f'{"run":<34} {"rc":>2}  {"trial 2":>8} {"trial 5":>8} {"trial 8":>8} '
@@ -90,7 +97,9 @@ def report(name, code, bag, timing, absolute=False):
     except Exception as exc:  # noqa: B902 -- a failed run is a row with its error
         print(f'{name:<34} {code:>2}  unusable bag: {exc}', flush=True)
         return
-    ratio = rms / rms[0] if rms.size and np.isfinite(rms[0]) else rms * np.nan
+    finite = np.nonzero(np.isfinite(rms))[0]
+    # Relative to trial 1, or to the first trial learned from when trial 1 was not.
+    ratio = rms / rms[finite[0]] if finite.size else rms * np.nan
 
     def at(i):
         return f'{ratio[i]:8.4f}' if i < len(ratio) else f'{"-":>8}'

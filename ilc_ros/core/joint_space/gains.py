@@ -157,7 +157,8 @@ def size_gains(model, reference, bandwidth=SIZED_BANDWIDTH, damping=SIZED_DAMPIN
     included) along the reference and ``w = 2 pi bandwidth``: ``K_j = m_j w^2`` and
     ``L_j = 2 damping m_j w`` (a second-order loop of that bandwidth and damping ratio on the
     joint's largest inertia); where the joint's own viscous damping ``D_j`` (``model.damping``,
-    the URDF's) dominates, ``K_j = w D_j`` (the first-order loop ``K / D = w`` it then is). Then, while the sampled velocity loop's fastest mode
+    the URDF's) dominates, ``K_j = w D_j`` (the first-order loop ``K / D = w`` it then is).
+    Then, while the sampled velocity loop's fastest mode
     ``lambda_max(M^-1 L) dt`` along the reference exceeds ``rate_limit``, the bandwidth of the
     joint with the largest ``L_j (M^-1)_jj`` is lowered by 20 % (its K and L recomputed).
     Deterministic.
