@@ -21,6 +21,27 @@ arm_plant:
                                   # Kuc-Nam-Lee's), else 0.
     effort_limits: []             # Effort limit per controlled joint (N m or N). Unset: the limits
                                   # of the URDF.
+    interface: trial              # trial: the package's trial protocol (the lockstep plant sends
+                                  # references and verdicts); ros2_control: a robot that knows
+                                  # nothing of trials, effort commands on
+                                  # <command_controller>/commands (std_msgs/Float64MultiArray,
+                                  # forward_command_controller); jtc: a position-controlled robot,
+                                  # one trajectory_msgs/JointTrajectory per trial on
+                                  # <jtc_controller>/joint_trajectory
+                                  # (joint_trajectory_controller). One of ['trial', 'ros2_control',
+                                  # 'jtc'].
+    command_controller: effort_controller  # ros2_control: the forward_command_controller whose
+                                           # <name>/commands takes the efforts (one value per
+                                           # controlled joint, in the order of joints).
+    jtc_controller: joint_trajectory_controller  # jtc: the joint_trajectory_controller whose
+                                                 # <name>/joint_trajectory takes the trials.
+    rate: 250.0                   # ros2_control/jtc: the robot free-runs on the wall clock at this
+                                  # rate (Hz): joint_states, the held command, the JTC emulation.
+    initial_positions: []         # ros2_control/jtc: where the robot starts (rad or m, per
+                                  # controlled joint). Unset: its home pose, else the middle of the
+                                  # ranges.
+    jtc_bandwidth: 4.0            # jtc: bandwidth (Hz) of the emulated drive's PD + gravity
+                                  # position loop (its lag is what the learning removes).
     trajectory: default           # Desired trajectory: a named one (default: a smooth excitation
                                   # within the robot's limits; kuc1991: the Kuc-Nam-Lee cosines,
                                   # for joints 1-3), a trajectory_msgs/JointTrajectory YAML file
@@ -134,6 +155,50 @@ arm_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
+    interface: trial              # trial: the package's trial protocol (the lockstep plant sends
+                                  # references and verdicts); ros2_control: a robot that knows
+                                  # nothing of trials, effort commands on
+                                  # <command_controller>/commands (std_msgs/Float64MultiArray,
+                                  # forward_command_controller); jtc: a position-controlled robot,
+                                  # one trajectory_msgs/JointTrajectory per trial on
+                                  # <jtc_controller>/joint_trajectory
+                                  # (joint_trajectory_controller). One of ['trial', 'ros2_control',
+                                  # 'jtc'].
+    command_controller: effort_controller  # ros2_control: the forward_command_controller whose
+                                           # <name>/commands takes the efforts (one value per
+                                           # controlled joint, in the order of joints).
+    jtc_controller: joint_trajectory_controller  # jtc: the joint_trajectory_controller whose
+                                                 # <name>/joint_trajectory takes the trials.
+    trajectory: default           # ros2_control/jtc: the desired trajectory (as the plant
+                                  # parameter of that name).
+    dt: 0.004                     # ros2_control/jtc: the controller's period and the trial grid
+                                  # (s).
+    t_f: 0.0                      # ros2_control/jtc: trial duration (s); 0: that of the
+                                  # trajectory.
+    n_trials: 10                  # ros2_control/jtc: trials to run, then hold and exit.
+    home_bandwidth: 2.0           # ros2_control/jtc: bandwidth (Hz) of the PD + gravity loop that
+                                  # moves the robot to the start between trials and holds it.
+    settle_position_tolerance: 0.002  # ros2_control/jtc: the robot is at the start when every
+                                      # joint is this close (rad or m) ...
+    settle_velocity_tolerance: 0.01  # ... and this slow (rad/s or m/s) ...
+    settle_time: 0.5              # ... continuously for this long (s).
+    home_timeout: 10.0            # ros2_control/jtc: a robot not settled this long (s) after the
+                                  # move ends stops the run (held as on_stop says).
+    max_late_ticks: 0.02          # ros2_control: a trial is learned from only if at most this
+                                  # fraction of the controller's ticks came too late (the robot
+                                  # held the previous command over those grid points).
+    state_timeout: 0.5            # ros2_control/jtc: joint_states silent this long (s) stops the
+                                  # run safely.
+    on_stop: hold_position        # ros2_control: after the last trial, on a fault or on SIGINT:
+                                  # hold_position (PD + gravity compensation about where the robot
+                                  # is; the last command sent holds it) or zero_effort. One of
+                                  # ['hold_position', 'zero_effort'].
+    jtc_stride: 1                 # jtc: send every n-th grid point of a trial (and the last).
+    reference_gain: 0.8           # jtc: learning gain L of r_(i+1)(k) = r_i(k) + L e_i(k + shift),
+                                  # in (0, 1].
+    reference_cutoff: 0.0         # jtc: cutoff (Hz) of a zero-phase Q-filter on the learned offset
+                                  # (0: none).
+    exit_when_done: true          # ros2_control/jtc: exit after the run (held).
 trial_recorder:
   ros__parameters:
     system: arm                   # System whose topics and node settings are recorded (a name of

@@ -208,3 +208,15 @@ class JointStateDecoder:
         effort = r.doubles('effort')
         return JointStateView(_Header(_Stamp(sec, nanosec), frame_id), names, position,
                               velocity, effort)
+
+
+def float_array_bytes(values):
+    """std_msgs/Float64MultiArray (no layout dimensions) holding ``values``, as CDR bytes.
+
+    The ros2_control forward-command form: ``layout.dim`` empty, ``layout.data_offset`` 0,
+    ``data`` the float64 values (aligned to 8 relative to the byte after the header).
+    """
+    arr = np.ascontiguousarray(values, dtype='<f8').reshape(-1)
+    # dim count (u32), data_offset (u32), data count (u32): 12 bytes, then 4 to align to 8.
+    head = ENCAPSULATION + _U32.pack(0) + _U32.pack(0) + _U32.pack(arr.size)
+    return head + (b'\x00' * 4 if arr.size else b'') + arr.tobytes()

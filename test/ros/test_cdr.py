@@ -102,3 +102,19 @@ def test_clock_bytes_are_what_rclpy_reads():
     for ns in (0, 1, 999_999_999, 1_000_000_000, 6_005_000_000, (2**31 - 1) * 10**9 + 7):
         msg = deserialize_message(clock_bytes(ns), Clock)
         assert msg.clock.sec * 10**9 + msg.clock.nanosec == ns
+
+
+@pytest.mark.parametrize('values', [[], [1.5], [0.1, -2.0, 3e300, 4.0, 5.0, 6.0, 7.0]])
+def test_float_array_bytes_decode_as_rclpy_reads_them(values):
+    """Float64MultiArray bytes: what rclpy deserializes, and rclpy's own bytes (prefix)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray
+    from ilc_ros.ros.cdr import float_array_bytes
+    data = float_array_bytes(values)
+    msg = deserialize_message(data, Float64MultiArray)
+    assert list(msg.data) == values and not msg.layout.dim and msg.layout.data_offset == 0
+    theirs = serialize_message(Float64MultiArray(data=values))
+    # Equal but for the 4 alignment bytes before the doubles (rclpy leaves them uninitialised).
+    pad = slice(16, 20) if values else slice(16, 16)
+    mask = lambda b: b[:pad.start] + b[pad.stop:len(data)]  # noqa: E731
+    assert mask(theirs) == mask(data)

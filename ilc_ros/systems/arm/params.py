@@ -107,6 +107,10 @@ EXTERNAL_ROWS = (
     ParamSpec('home_timeout', 10.0,
               'ros2_control/jtc: a robot not settled this long (s) after the move ends stops '
               'the run (held as on_stop says).', low=0.0, open_low=True, high=3600.0),
+    ParamSpec('max_late_ticks', 0.02,
+              'ros2_control: a trial is learned from only if at most this fraction of the '
+              "controller's ticks came too late (the robot held the previous command over "
+              'those grid points).', low=0.0, high=1.0),
     ParamSpec('state_timeout', 0.5,
               'ros2_control/jtc: joint_states silent this long (s) stops the run safely.',
               low=0.0, open_low=True, high=60.0),

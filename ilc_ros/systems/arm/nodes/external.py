@@ -76,7 +76,8 @@ class ExternalControllerNode(Node):
                                 pos_tol=v['settle_position_tolerance'],
                                 vel_tol=v['settle_velocity_tolerance'],
                                 settle_time=v['settle_time'], timeout=v['home_timeout'],
-                                hold=v['on_stop'], state_timeout=v['state_timeout'])
+                                hold=v['on_stop'], state_timeout=v['state_timeout'],
+                                max_skipped=v['max_late_ticks'])
         self.identity = {**memory_identity(self.arm), 'interface': self.mode}
         if self.mode == 'ros2_control':
             self.store = MemoryStore(v['memory_path'], v['memory_mode'], load_memory,
@@ -204,7 +205,7 @@ class ExternalControllerNode(Node):
             return
         if self.mode == 'ros2_control':
             effort = np.asarray(command, dtype=float)
-            self.pub_cmd.publish(Float64MultiArray(data=effort[self._out].tolist()))
+            self.pub_cmd.publish(cdr.float_array_bytes(effort[self._out]))
             s = self.session
             for k, acting in s.in_effect[self._mirrored:]:
                 # The record of what acted over each grid point (a late tick: the held one).

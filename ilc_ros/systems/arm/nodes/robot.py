@@ -21,6 +21,7 @@ stopped there (its velocity zeroed), as a driver's safety would, and logged. It 
 teleported: a controller must home it.
 """
 
+from collections import deque
 import time
 
 import numpy as np
@@ -78,7 +79,7 @@ class ArmRobotNode(Node):
         self.pub_desc.publish(String(data=self.arm.description or self.arm.urdf))
         self._log_due = LogRate(1.0)
         self.stats = {'commands': 0, 'refused_commands': 0, 'limit_stops': 0, 'ticks': 0}
-        self.tick_times = []
+        self.tick_times = deque(maxlen=100_000)     # the last ticks (wall s), for benches
         if self.mode == 'ros2_control':
             self.create_subscription(Float64MultiArray, f'{v["command_controller"]}/commands',
                                      self._on_effort, qos.STREAM)
