@@ -101,3 +101,13 @@ def ros():
         yield graph
     finally:
         graph.close()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip the ``long`` tests unless ILC_LONG_TESTS=1 or ``-m`` names what to run."""
+    if os.environ.get('ILC_LONG_TESTS') == '1' or config.getoption('markexpr'):
+        return
+    skip = pytest.mark.skip(reason='long: ILC_LONG_TESTS=1 (or -m long) runs it')
+    for item in items:
+        if 'long' in item.keywords:
+            item.add_marker(skip)

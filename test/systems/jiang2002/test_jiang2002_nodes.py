@@ -177,14 +177,14 @@ def test_visual_realtime_mode_runs_and_learns(ros):
 
 
 @pytest.mark.slow
-def test_visual_variant_over_ros_matches_the_batch_for_60_trials(ros):
-    """Issue 9: the recommended variant (--robust) over DDS, 60 trials, float32 features.
+@pytest.mark.parametrize('n', [15, pytest.param(60, marks=pytest.mark.long)])
+def test_visual_variant_over_ros_matches_the_batch(ros, n):
+    """Issue 9: the recommended variant (--robust) over DDS, float32 features (60 trials: long).
 
     Equal to the batch run with float32 features (1e-6), and within 5 % per trial of the
     batch run with exact features.
     """
     variant = {'feedforward': 'reference', 'learning_shift': 1, 'delta_smooth': 1e-5}
-    n = 60
     ros.add(Jiang2002PlantNode(context=ros.context, parameter_overrides=params(n_trials=n)))
     ctrl = ros.add(Jiang2002ControllerNode(context=ros.context,
                                            parameter_overrides=params(**variant)))

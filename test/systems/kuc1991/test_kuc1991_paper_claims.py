@@ -1,11 +1,14 @@
 """The paper's claims, measured from a recorded bag (and the same-sample variant in batch).
 
-The full experiment (80 trials, payload from 51) runs over DDS with plant, controller and
-recorder in one process (one executor, own domain); the claims are then computed by the
-analysis code from the bag alone. The asserted figures are the ones the README reports.
+The experiment runs over DDS with plant, controller and recorder in one process (one
+executor, own domain); the claims are then computed by the analysis code from the bag alone.
+The asserted figures are the ones the README reports. The full experiment (80 trials, payload
+from 51, two minutes) is marked ``long``; the default suite runs its first 35 trials over DDS
+and the payload's part of the claims on the batch run (equal to the DDS run: test_processes).
 """
 
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 
 from ilc_ros.cli.analyze import main as analyze_main
@@ -18,27 +21,59 @@ from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
 from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
 
 
-def test_claims_from_the_bag_of_the_full_experiment(ros, tmp_path):
-    """80 trials over DDS, recorded; the analysis of the bag shows the paper's behaviour."""
-    bag = str(tmp_path / 'kuc80')
+def _run_recorded(ros, bag, n_trials=None):
     rec = ros.add(TrialRecorderNode(context=ros.context, parameter_overrides=[
         Parameter('bag_path', value=bag)]))
     ros.add(Kuc1991ControllerNode(context=ros.context))
+    extra = [] if n_trials is None else [Parameter('n_trials', value=n_trials)]
     plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=[
-        Parameter('min_subscribers', value=2), Parameter('exit_when_done', value=True)]))
+        Parameter('min_subscribers', value=2), Parameter('exit_when_done', value=True),
+        *extra]))
     assert ros.spin_until(lambda: rec.run_status is not None, timeout=240)
     assert ros.spin_until(lambda: rec.counts['joint_commands'] == plant.n_commands
-                          and rec.n_iterations == 80, timeout=10)
+                          and rec.n_iterations == (n_trials or 80), timeout=10)
     rec.close()
-    analysis = load_bag(bag)
-    assert [t.iteration for t in analysis.completed()] == list(range(1, 81))
-    c = paper_claims(analysis)
+    return load_bag(bag)
+
+
+def _assert_claims_before_the_payload(c):
     # Position errors < 1 % of iteration 1 after 30 iterations; velocity of joint 1 not yet.
     assert np.all(c['ratio_e_30'] < 0.01)
     np.testing.assert_allclose(c['ratio_de_30'], [0.01223, 0.00815, 0.00294], rtol=0.01)
     assert not c['claim_1pct_after_30']
     assert c['first_iteration_below_1pct'] == 34
     assert c['role_exchange']
+
+
+def test_claims_from_the_bag_of_the_first_35_trials(ros, tmp_path):
+    """35 trials over DDS, recorded: the claims before the payload, from the bag."""
+    bag = str(tmp_path / 'kuc35')
+    analysis = _run_recorded(ros, bag, n_trials=35)
+    assert [t.iteration for t in analysis.completed()] == list(range(1, 36))
+    c = paper_claims(analysis)
+    _assert_claims_before_the_payload(c)
+    assert 'payload_trial' not in c
+    assert analyze_main([bag, '--figure', str(tmp_path / 'fig.png')]) == 0
+    assert (tmp_path / 'fig.png').stat().st_size > 50_000
+
+
+def test_payload_claims_on_the_batch_run():
+    """The full 80 trials in batch: every error jumps at 51 and falls back within 10."""
+    res = run_batch(KucExperiment(n_iterations=80))
+    e = np.array([r['rms_e'] for r in res])
+    assert np.all(e[50] / e[49] > 100)             # iteration 51: the payload
+    assert np.all(e[60] / e[50] < 0.1)
+    assert np.all(e[60] / e[0] < 0.035)
+
+
+@pytest.mark.long
+def test_claims_from_the_bag_of_the_full_experiment(ros, tmp_path):
+    """80 trials over DDS, recorded; the analysis of the bag shows the paper's behaviour."""
+    bag = str(tmp_path / 'kuc80')
+    analysis = _run_recorded(ros, bag)
+    assert [t.iteration for t in analysis.completed()] == list(range(1, 81))
+    c = paper_claims(analysis)
+    _assert_claims_before_the_payload(c)
     # The payload makes every error jump and they fall back steeply within 10 iterations.
     assert c['payload_trial'] == 51 and np.all(c['jump_e'] > 100)
     assert np.all(c['recovered_e'] < 0.1)
