@@ -105,3 +105,62 @@ def test_a_memory_of_another_robot_is_refused(ros, tmp_path):
     assert ros.spin_until(lambda: ctrl.done, timeout=30)
     assert ctrl.exit_code == 2
     assert open(path, 'rb').read() == before          # the other robot's memory is untouched
+
+
+def test_raw_mujoco_re_simulates_every_recorded_sample_from_the_bag(ros, tmp_path):
+    """A check a user would write: the bag's URDF in plain MuJoCo, every sample re-simulated.
+
+    The Pinocchio plant runs one trial, recorded. Read back with mcap_ros2 (not this package's
+    reader): the robot_description, and joint_states. From each recorded state (q, dq)_k and
+    the effort recorded with sample k + 1 (the torque that acted over the sample), plain MuJoCo
+    (RK4 at the plant's substeps, contacts and limits off, the URDF's damping) must land on the
+    recorded state k + 1.
+    """
+    import mujoco
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from ilc_ros.ros.recorder import TrialRecorderNode
+    bag = tmp_path / 'resim'
+    rec = ros.add(TrialRecorderNode(context=ros.context, parameter_overrides=params(
+        bag_path=str(bag), system='arm')))
+    plant, ctrl = pair(ros, {'n_trials': 1, 'min_subscribers': 2, 'exit_when_done': True},
+                       both={'initial_feedforward': 'gravity'})
+    assert ros.spin_until(lambda: rec.run_status is not None, timeout=60)
+    rec.close()
+    substeps, dt = plant.substeps, plant.params['dt']
+    (mcap_file,) = bag.glob('*.mcap')
+    urdf, states = None, []
+    with open(mcap_file, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(
+                topics=['/robot_description', '/joint_states']):
+            if channel.topic == '/robot_description':
+                urdf = msg.data
+            else:
+                states.append(msg)
+    assert urdf and len(states) > 150
+    model = mujoco.MjModel.from_xml_string(urdf)
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    model.opt.timestep = dt / substeps
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT
+                                  | mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    data = mujoco.MjData(model)
+    names = list(states[0].name)
+    adr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)]
+           for n in names]
+    worst, checked = 0.0, 0
+    for a, b in zip(states, states[1:]):
+        t_a = a.header.stamp.sec + 1e-9 * a.header.stamp.nanosec
+        t_b = b.header.stamp.sec + 1e-9 * b.header.stamp.nanosec
+        if abs(t_b - t_a - dt) > 1e-9:
+            continue                        # between trials: not one sample apart
+        mujoco.mj_resetData(model, data)
+        data.qpos[adr], data.qvel[adr] = a.position, a.velocity
+        data.qfrc_applied[adr] = b.effort
+        for _ in range(substeps):
+            mujoco.mj_step(model, data)
+        worst = max(worst, float(np.max(np.abs(data.qpos[adr] - np.asarray(b.position)))))
+        checked += 1
+    assert checked >= 150
+    print(f'{checked} samples re-simulated, worst |q| error {worst:.2e} rad')
+    assert worst < 1e-10, worst

@@ -2,7 +2,9 @@
 
 What a ros2_control robot (a driver, Gazebo or MuJoCo under ros2_control) looks like from
 outside, simulated with either engine so the whole loop runs from the package alone. It
-free-runs on the wall clock at ``rate``, whatever anyone does:
+free-runs on the wall clock at ``rate``, whatever anyone does (its loop ticks on the period's
+grid of the wall clock, a late timer callback running the ticks it missed, as a real-time
+driver's loop would not be late: see ``_tick``):
 
 * publishes ``joint_states`` as joint_state_broadcaster does: every joint (the controlled ones
   and the locked ones) in its own order (the URDF's, reversed: a controller must match names),
@@ -20,9 +22,6 @@ The effort limits hold whatever is commanded. A joint leaving its range or speed
 stopped there (its velocity zeroed), as a driver's safety would, and logged. It cannot be
 teleported: a controller must home it.
 """
-
-from collections import deque
-import time
 
 import numpy as np
 from rclpy.node import Node
@@ -57,8 +56,12 @@ class ArmRobotNode(Node):
         self.arm = robot_from(v)
         self.names = list(self.arm.joint_names)
         n = len(self.names)
-        period = 1.0 / v['rate']
+        # The robot's own loop: ticks at exact multiples of its period (what a real-time
+        # driver's loop is), each physics step stamped with its tick's time.
+        self.period_ns = int(round(1e9 / v['rate']))
+        period = self.period_ns / 1e9
         self.dt = period
+        self._next_ns = None
         self.plant = make_plant(self.arm, v['engine'], period,
                                 substeps_for({'substeps': v['substeps'], 'dt': period}, self.arm))
         q0 = np.asarray(v['initial_positions'] or (
@@ -78,8 +81,8 @@ class ArmRobotNode(Node):
         self.pub_desc = self.create_publisher(String, 'robot_description', qos.LATCHED)
         self.pub_desc.publish(String(data=self.arm.description or self.arm.urdf))
         self._log_due = LogRate(1.0)
-        self.stats = {'commands': 0, 'refused_commands': 0, 'limit_stops': 0, 'ticks': 0}
-        self.tick_times = deque(maxlen=100_000)     # the last ticks (wall s), for benches
+        self.stats = {'commands': 0, 'refused_commands': 0, 'limit_stops': 0, 'ticks': 0,
+                      'overruns': 0}
         if self.mode == 'ros2_control':
             self.create_subscription(Float64MultiArray, f'{v["command_controller"]}/commands',
                                      self._on_effort, qos.STREAM)
@@ -131,13 +134,42 @@ class ArmRobotNode(Node):
         return self.get_clock().now().nanoseconds / 1e9
 
     def _tick(self):
-        self.tick_times.append(time.monotonic())
+        """Run every tick of the robot's loop that is due (a late timer catches up).
+
+        A timer callback comes when the executor gets to it, late by up to milliseconds on a
+        loaded machine; a real driver's loop does not. So each callback runs the ticks due
+        since the last one, each stamped with its own time on the period's grid, and the
+        state the robot reports is the physics at its stamp (the lateness shows as arrival
+        delay, as it would on a real robot's network). More than ``MAX_CATCH_UP`` ticks
+        behind (the process stalled): the robot's loop overran; its clock skips ahead (a gap
+        in joint_states the controller sees) and this is logged.
+        """
+        now_ns = self.get_clock().now().nanoseconds
+        if self._next_ns is None:
+            # A little before the first callback (a quarter period, at most 0.5 ms): a callback
+            # that comes a little earlier in its period than the first did still finds its
+            # tick due, not a period later; one earlier still runs it with the next.
+            self._next_ns = now_ns - min(self.period_ns // 4, 500_000)
+        behind = (now_ns - self._next_ns) // self.period_ns
+        if behind > self.MAX_CATCH_UP:
+            self.stats['overruns'] += 1
+            if self._log_due('overrun'):
+                self.get_logger().warning(
+                    f'the robot loop overran: {behind} ticks behind ({behind * self.dt:.3f} s); '
+                    f'its clock skips ahead ({self.stats["overruns"]} overruns so far)')
+            self._next_ns += behind * self.period_ns
+        while self._next_ns <= now_ns:
+            self._step(self._next_ns)
+            self._next_ns += self.period_ns
+
+    MAX_CATCH_UP = 25
+
+    def _step(self, stamp):
         self.stats['ticks'] += 1
-        now = self._now()
         q, dq = self.plant.q, self.plant.dq
         if self.mode == 'jtc':
             try:
-                self.effort = self.jtc.effort(now, q, dq)
+                self.effort = self.jtc.effort(stamp / 1e9, q, dq)
             except IlcError as exc:
                 self._refuse(str(exc))
         self.applied, _ = self.plant.step(self.effort)
@@ -148,7 +180,6 @@ class ArmRobotNode(Node):
                 self.get_logger().error(f'safety stop: {violation}; the joint is stopped there')
             q = np.clip(self.plant.q, self.arm.lower, self.arm.upper)
             self.plant.reset(q, np.zeros_like(q))
-        stamp = self.get_clock().now().nanoseconds
         pos = np.concatenate((self.plant.q[::-1], self._locked_q))
         vel = np.concatenate((self.plant.dq[::-1], np.zeros(len(self.locked))))
         eff = np.concatenate((self.applied[::-1], np.zeros(len(self.locked))))
