@@ -66,6 +66,10 @@ def main(argv=None):
             bag = os.path.join(a.from_bags, name)
             report(name, '-', bag, not name.startswith('lockstep'), name.startswith('jtc'))
         return 0
+    if a.out and os.path.isdir(a.out) and os.listdir(a.out):
+        print(f'--out {a.out} is not empty (bags of an earlier run?): give a new folder, or '
+              f'print its table with --from-bags {a.out}', file=sys.stderr)
+        return 2
     out = a.out or tempfile.mkdtemp(prefix='bench_external-')
     print(f'robot {a.robot}, {a.trials} trials per run, bags in {out}', flush=True)
     print(f'{"run":<34} {"rc":>2}  {"trial 2":>8} {"trial 5":>8} {"trial 8":>8} '
@@ -111,7 +115,8 @@ def report(name, code, bag, timing, absolute=False):
         line += (f'  period p50 {pct(values, "period_p50_ns") / 1e6:.2f} ms p99 '
                  f'{pct(values, "period_p99_ns") / 1e6:.2f} ms, delay p50 '
                  f'{pct(values, "delay_p50_ns") / 1e6:.2f} ms p99 '
-                 f'{pct(values, "delay_p99_ns") / 1e6:.2f} ms, late '
+                 f'{pct(values, "delay_p99_ns") / 1e6:.2f} ms, late ticks '
+                 f'{sum(v.get("skipped_ticks", 0) for v in values)}, late samples '
                  f'{sum(v.get("late", 0) for v in values)}, missing '
                  f'{sum(v.get("missing", 0) for v in values)}')
     print(line, flush=True)

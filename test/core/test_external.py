@@ -845,7 +845,7 @@ def _session_setup(n_trials=6, t_f=1.0, dt=0.004):
 
 
 def _drive(arm, session, rate_hz=1000, tick_ns=4_000_000, delay_ns=300_000, t_end=120.0,
-           drop=None, start_offset=0.2):
+           drop=None, start_offset=0.2, jitter=None):
     """Run a 1 kHz robot (the Pinocchio plant) and the session ticking every 4 ms."""
     from ilc_ros.core.engines import make_plant
     period = int(1e9 / rate_hz)
@@ -856,7 +856,7 @@ def _drive(arm, session, rate_hz=1000, tick_ns=4_000_000, delay_ns=300_000, t_en
         if drop is None or not drop(t_ns):
             session.on_state(t_ns, robot.q.copy(), robot.dq.copy(), now_ns=t_ns + 100_000)
         if t_ns % tick_ns == 0:
-            e, events = session.tick(t_ns + delay_ns)
+            e, events = session.tick(t_ns + delay_ns + (jitter() if jitter else 0))
             if e is not None:
                 effort = e
             ends += [ev for ev in events if ev.kind == 'trial_end']
@@ -873,6 +873,28 @@ def test_effort_session_homes_runs_and_learns_on_an_asynchronous_robot():
     rms = [float(np.sqrt(np.mean(ev.values['record'].e ** 2))) for ev in ends]
     assert all(ev.message == 'complete' for ev in ends)
     assert rms[-1] < 0.2 * rms[0] and all(b < a for a, b in zip(rms, rms[1:])), rms
+
+
+def test_every_trial_starts_on_the_timer_grid_whatever_a_callback_s_lateness():
+    """t_0 - the timer's grid = whole periods - dt/4 in every trial, under 0-1.5 ms of lateness."""
+    arm, ref, session = _session_setup(n_trials=4)
+    rng = np.random.default_rng(7)
+    starts = []
+
+    def jitter():
+        j = int(rng.integers(0, 1_500_000))
+        if session.t0 is not None and session.t0 not in starts:
+            starts.append(session.t0)
+        return j
+    ends = _drive(arm, session, jitter=jitter)
+    assert len(ends) == 4 and all(ev.message == 'complete' for ev in ends)
+    assert len(starts) == 4
+    for t0 in starts:
+        # the ticks' grid is 300 us after the robot's 4 ms grid; the earliest of a few hundred
+        # homing ticks is within 20 us of it
+        phase = (t0 - 300_000 + session.dt_ns // 4) % session.dt_ns
+        assert min(phase, session.dt_ns - phase) < 20_000, t0
+    assert len({(t0 - starts[0]) % session.dt_ns for t0 in starts}) == 1
 
 
 def test_effort_session_does_not_learn_from_a_gap_and_fails_safely_when_states_stop():

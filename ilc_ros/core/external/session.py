@@ -108,6 +108,7 @@ class EffortSession:
         self._hold = None
         self._stale = StaleInput(homing.state_timeout)
         self.stats = {'states': 0, 'rejected_states': 0, 'skipped_ticks': 0}
+        self._tick_anchor = None       # a tick's time on the owner's timer grid
 
     # ---------------------------------------------------------------- input
     def on_state(self, stamp_ns, q, dq, now_ns=None):
@@ -136,6 +137,15 @@ class EffortSession:
     def tick(self, now_ns):
         """Return ``(effort or None, events)`` for the controller's tick at ``now_ns``."""
         events = []
+        if self._tick_anchor is None:
+            self._tick_anchor = int(now_ns)
+        elif self.trial == 0:
+            # Until the first trial, the timer's grid is the earliest phase seen: callbacks
+            # come late, never early (a lateness over half a period is taken as earliness,
+            # which moves the grid once and never makes a tick miss its point).
+            d = (now_ns - self._tick_anchor + self.dt_ns // 2) % self.dt_ns - self.dt_ns // 2
+            if d < 0:
+                self._tick_anchor += int(d)
         if self.phase in ('done', 'failed', 'holding'):
             return self._hold_effort(), events
         if self.latest is None:
@@ -164,10 +174,17 @@ class EffortSession:
             if self.homing.state == 'settled':
                 # t_0 a few periods ahead (the owner announces the trial meanwhile; the start is
                 # held), placed so the ticks (every dt from now) fall a little after their grid
-                # points: a tick's jitter then never moves it to another point.
+                # points: a tick's jitter then never moves it to another point. It is taken
+                # from the timer's grid (the earliest tick's phase plus whole periods), not from
+                # this callback's late time: every trial's grid then has the same phase
+                # against the robot's samples, and the age of the measurement each command
+                # uses (its feedback delay) does not change between trials with the lateness
+                # of one callback (learning needs a loop that repeats).
                 periods = max(1, int(np.ceil(self.settings.start_lead * 1e9 / self.dt_ns)))
                 lead = periods * self.dt_ns - int(self.settings.tick_phase * self.dt_ns)
-                self._begin_trial(now_ns + lead, events)
+                nominal = self._tick_anchor + round((now_ns - self._tick_anchor)
+                                                    / self.dt_ns) * self.dt_ns
+                self._begin_trial(nominal + lead, events)
             return effort, events
         return self._trial_tick(now_ns, events)
 

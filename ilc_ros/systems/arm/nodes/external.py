@@ -265,7 +265,7 @@ class ExternalControllerNode(Node):
                 **{k: counts[k] for k in ('missing', 'late', 'duplicates', 'out_of_order',
                                           'backwards_jumps', 'received') if k in counts},
                 **{k: counts[k] for k in counts if k.endswith('_ns') and k[:6] in
-                   ('period', 'delay_')}}
+                   ('period', 'delay_')}, 'skipped_ticks': v.get('skipped_ticks', 0)}
         if 'reason' in v:
             self._status(event.t_ns, interface.TRIAL, ERROR, event.message,
                          {**base, 'reason': v['reason']})
@@ -296,7 +296,7 @@ class ExternalControllerNode(Node):
         grid = {f'grid_{k}': base[k] for k in base if k not in ('trial', 'start_ns')}
         values = {'iteration': iteration, 'start_ns': v['start_ns'], **figures,
                   'rejected_samples': self.rejected,
-                  'skipped_ticks': v.get('skipped_ticks', 0), **grid}
+                  **grid}
         self.pub_metrics.publish(conv.diagnostic_msg(v['start_ns'], [
             (OK, interface.status_name(self.get_name(), interface.ITERATION),
              f'iteration {iteration}', SYSTEM.name, values)]))
