@@ -2,10 +2,13 @@
 
 The experiment runs over DDS with plant, controller and recorder in one process (one
 executor, own domain); the claims are then computed by the analysis code from the bag alone.
-The asserted figures are the ones the README reports. The full experiment (80 trials, payload
-from 51, two minutes) is marked ``long``; the default suite runs its first 35 trials over DDS
-and the payload's part of the claims on the batch run (equal to the DDS run: test_processes).
+The asserted figures are the ones the README reports. The runs over DDS (the full 80 trials,
+payload from 51, two minutes; its first 35 trials, a minute) are marked ``long``; the default
+suite computes the same claims with the same analysis code on the batch run (which equals the
+run over DDS: test_processes and test_registry).
 """
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -45,6 +48,35 @@ def _assert_claims_before_the_payload(c):
     assert c['role_exchange']
 
 
+class _BatchAnalysis:
+    """The batch run's rows seen through the members paper_claims reads of a bag's analysis."""
+
+    def __init__(self, rows):
+        self.rows = rows
+
+    def law(self):
+        return 'kuc'
+
+    def skipped(self):
+        return []
+
+    def completed(self):
+        return [SimpleNamespace(iteration=r['iteration'], payload_mass=0.0) for r in self.rows]
+
+    def series(self, name):
+        return (np.array([r['iteration'] for r in self.rows]),
+                np.array([r[name] for r in self.rows], dtype=float))
+
+
+def test_claims_before_the_payload_on_the_batch_run():
+    """35 trials in batch, through the analysis's claims: the figures the README reports."""
+    rows = run_batch(KucExperiment(n_iterations=35))
+    assert all(r['completed'] for r in rows) and [r['iteration'] for r in rows][-1] == 35
+    c = paper_claims(_BatchAnalysis(rows))
+    _assert_claims_before_the_payload(c)
+
+
+@pytest.mark.long
 def test_claims_from_the_bag_of_the_first_35_trials(ros, tmp_path):
     """35 trials over DDS, recorded: the claims before the payload, from the bag."""
     bag = str(tmp_path / 'kuc35')
