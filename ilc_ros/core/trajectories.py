@@ -247,7 +247,8 @@ def read_trajectory_yaml(path_or_text):
         raise TrajectoryError(f'{where}: expected one JointTrajectory message, found '
                               f'{len(docs)} YAML documents')
     doc = docs[0]
-    if isinstance(doc, str) and '\n' not in doc and not isinstance(path_or_text, Path):
+    if (isinstance(doc, str) and '\n' not in doc and not isinstance(path_or_text, Path)
+            and source == 'text'):
         raise TrajectoryError(f'{path_or_text}: no such file (and not a JointTrajectory in '
                               'YAML)')
     return _parse_message(doc, where, source)

@@ -62,6 +62,26 @@ class HomingSettings:
     start_lead: float = 0.05       # s between the settle and t_0 (the owner announces the trial)
 
 
+def _take_state(session, stamp_ns, q, dq, now_ns):
+    """Check one measurement and keep it as the session's newest; IlcValueError if bad.
+
+    Shared by both sessions: ``latest``, the recent measurements, the staleness watchdog and
+    the counts. Returns ``(q, dq)`` as float arrays.
+    """
+    q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+    n = len(session.arm.joint_names)
+    if q.shape != (n,) or dq.shape != (n,) or not (np.all(np.isfinite(q))
+                                                   and np.all(np.isfinite(dq))):
+        session.stats['rejected_states'] += 1
+        raise IlcValueError(f'joint state must be {n} finite positions and velocities')
+    if session.latest is None or stamp_ns >= session.latest[0]:
+        session.latest = (int(stamp_ns), q, dq)
+    session._recent.append((int(stamp_ns), q, dq, now_ns))
+    session._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
+    session.stats['states'] += 1
+    return q, dq
+
+
 class EffortSession:
     """Trials of the joint-space controller on an effort-commanded robot (module docstring).
 
@@ -116,18 +136,7 @@ class EffortSession:
 
         Returns the grid points it resolved in the running trial (for recording).
         """
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
-        n = len(self.arm.joint_names)
-        if q.shape != (n,) or dq.shape != (n,) or not (np.all(np.isfinite(q))
-                                                       and np.all(np.isfinite(dq))):
-            self.stats['rejected_states'] += 1
-            raise IlcValueError(f'joint state must be {n} finite positions and velocities')
-        if self.latest is None or stamp_ns >= self.latest[0]:
-            self.latest = (int(stamp_ns), q, dq)
-        self._recent.append((int(stamp_ns), q, dq, now_ns))
-        self._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
-        self.stats['states'] += 1
+        q, dq = _take_state(self, stamp_ns, q, dq, now_ns)
         if self.phase in ('trial', 'finishing') and self.sampler is not None:
             # (An out-of-order stamp or a clock jump is counted by the sampler.)
             return self.sampler.add(int(stamp_ns), q, dq, now_ns=now_ns)
@@ -384,17 +393,7 @@ class JtcSession:
 
     def on_state(self, stamp_ns, q, dq, now_ns=None):
         """Take one measurement; returns the grid points it resolved in the running trial."""
-        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
-        n = len(self.arm.joint_names)
-        if q.shape != (n,) or dq.shape != (n,) or not (np.all(np.isfinite(q))
-                                                       and np.all(np.isfinite(dq))):
-            self.stats['rejected_states'] += 1
-            raise IlcValueError(f'joint state must be {n} finite positions and velocities')
-        if self.latest is None or stamp_ns >= self.latest[0]:
-            self.latest = (int(stamp_ns), q, dq)
-        self._recent.append((int(stamp_ns), q, dq, now_ns))
-        self._stale.feed((now_ns if now_ns is not None else stamp_ns) / 1e9)
-        self.stats['states'] += 1
+        q, dq = _take_state(self, stamp_ns, q, dq, now_ns)
         if self.phase == 'trial' and self.sampler is not None:
             return self.sampler.add(int(stamp_ns), q, dq, now_ns=now_ns)
         return []
