@@ -1,9 +1,11 @@
 # Any arm: joint-space ILC on a URDF robot (Pinocchio or MuJoCo).
 # Generated from the parameter tables of system arm by
 # scripts/make_config.py; a test checks that the values equal the defaults.
+# Sections are keyed /**/<node>: they apply in any namespace.
 # Use with:  arm_plant --ros-args --params-file config/arm.yaml  (and the other nodes)
 #            ilc_experiment arm --params config/arm.yaml
-arm_plant:
+#            ros2 launch ilc_ros system.launch.py system:=arm params_file:=...
+/**/arm_plant:
   ros__parameters:
     robot: puma560                # Bundled robot (puma560, puma560_6dof, planar3; with pip install
                                   # ".[robots]" also ur5, panda, kinova, z1, so101, ...), used when
@@ -70,7 +72,7 @@ arm_plant:
     substeps: 0                   # RK4 steps per sample period; 0: the fewest that keep both
                                   # engines stable on this robot at this dt (light links with URDF
                                   # damping need several).
-arm_controller:
+/**/arm_controller:
   ros__parameters:
     robot: puma560                # Bundled robot (puma560, puma560_6dof, planar3; with pip install
                                   # ".[robots]" also ur5, panda, kinova, z1, so101, ...), used when
@@ -199,7 +201,7 @@ arm_controller:
     reference_cutoff: 0.0         # jtc: cutoff (Hz) of a zero-phase Q-filter on the learned offset
                                   # (0: none).
     exit_when_done: true          # ros2_control/jtc: exit after the run (held).
-trial_recorder:
+/**/trial_recorder:
   ros__parameters:
     system: arm                   # System whose topics and node settings are recorded (a name of
                                   # the registry, ilc_ros.systems).

@@ -1,9 +1,11 @@
 # Jiang, Unbehauen (2002): visual servoing with iterative learning control.
 # Generated from the parameter tables of system jiang2002 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
+# Sections are keyed /**/<node>: they apply in any namespace.
 # Use with:  jiang2002_plant --ros-args --params-file config/jiang2002.yaml  (and the other nodes)
 #            ilc_experiment jiang2002 --params config/jiang2002.yaml
-jiang2002_plant:
+#            ros2 launch ilc_ros system.launch.py system:=jiang2002 params_file:=...
+/**/jiang2002_plant:
   ros__parameters:
     t_f: 5.0                      # Trial duration t_f (s); a whole number of samples dt.
     dt: 0.02                      # Sample (servo) period (s): the command is held over each
@@ -46,7 +48,7 @@ jiang2002_plant:
     image_noise: 0.0              # Gaussian pixel noise of the rendered image (grey levels).
     demonstration_bag: ''         # Bag recorded by ilc_teach whose camera/features is the taught
                                   # trajectory ('': the built-in teacher's demonstration).
-jiang2002_controller:
+/**/jiang2002_controller:
   ros__parameters:
     camera_frame: camera          # Frame id of the static camera.
     coordinates: normalized       # Image coordinates in the control equations: normalized (unit
@@ -115,13 +117,13 @@ jiang2002_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
-jiang2002_features:
+/**/jiang2002_features:
   ros__parameters:
     marker_radius_px: 6.0         # Radius of the markers in the image (px).
     threshold: 100                # Colour-difference threshold (grey levels).
     min_area_ratio: 0.6           # A blob smaller than this fraction of a whole marker counts as
                                   # not found.
-trial_recorder:
+/**/trial_recorder:
   ros__parameters:
     system: jiang2002             # System whose topics and node settings are recorded (a name of
                                   # the registry, ilc_ros.systems).

@@ -1,9 +1,11 @@
 # Kuc, Nam, Lee (1991): iterative learning control of a PUMA 560 (joints 1-3).
 # Generated from the parameter tables of system kuc1991 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
+# Sections are keyed /**/<node>: they apply in any namespace.
 # Use with:  kuc1991_plant --ros-args --params-file config/kuc1991.yaml  (and the other nodes)
 #            ilc_experiment kuc1991 --params config/kuc1991.yaml
-kuc1991_plant:
+#            ros2 launch ilc_ros system.launch.py system:=kuc1991 params_file:=...
+/**/kuc1991_plant:
   ros__parameters:
     joint_names: [joint1, joint2, joint3]  # Names of the simulated joints, in model order.
     trajectory: kuc1991           # Desired trajectory (section IV of Kuc, Nam, Lee). One of
@@ -33,7 +35,7 @@ kuc1991_plant:
     disturbance_phase: [0.0, 0.0, 0.0]  # Disturbance phase per joint (rad).
     disturbance_offset: [0.0, 0.0, 0.0]  # Disturbance offset per joint (N m).
     torque_limits: [97.6, 186.4, 89.4]  # Actuator torque limits (N m), enforced on every command.
-kuc1991_controller:
+/**/kuc1991_controller:
   ros__parameters:
     joint_names: [joint1, joint2, joint3]  # Names of the simulated joints, in model order.
     K: [100.0, 200.0, 100.0]      # Position gains K (N m/rad), diagonal, > 0.
@@ -94,7 +96,7 @@ kuc1991_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
-trial_recorder:
+/**/trial_recorder:
   ros__parameters:
     system: kuc1991               # System whose topics and node settings are recorded (a name of
                                   # the registry, ilc_ros.systems).

@@ -1,9 +1,11 @@
 # Walker, Wee (1991): space manipulator with reaction wheels, passivity-based adaptive control vs computed torque vs ILC.
 # Generated from the parameter tables of system spacearm by
 # scripts/make_config.py; a test checks that the values equal the defaults.
+# Sections are keyed /**/<node>: they apply in any namespace.
 # Use with:  spacearm_plant --ros-args --params-file config/spacearm.yaml  (and the other nodes)
 #            ilc_experiment spacearm --params config/spacearm.yaml
-spacearm_plant:
+#            ros2 launch ilc_ros system.launch.py system:=spacearm params_file:=...
+/**/spacearm_plant:
   ros__parameters:
     n_links: 3                    # Arm joints n (1..64); joint names arm_joint1..n, then wheel_x,
                                   # wheel_y, wheel_z.
@@ -38,7 +40,7 @@ spacearm_plant:
     wheel_torque_limit: 10.0      # Reaction wheel torque limit (N m), enforced on every command.
     wheel_speed_limit: 600.0      # Reaction wheel speed limit (rad/s): no torque that would spin a
                                   # wheel faster.
-spacearm_controller:
+/**/spacearm_controller:
   ros__parameters:
     n_links: 3                    # Arm joints n (1..64); joint names arm_joint1..n, then wheel_x,
                                   # wheel_y, wheel_z.
@@ -93,7 +95,7 @@ spacearm_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
-trial_recorder:
+/**/trial_recorder:
   ros__parameters:
     system: spacearm              # System whose topics and node settings are recorded (a name of
                                   # the registry, ilc_ros.systems).

@@ -1,9 +1,11 @@
 # Tseng, Chen (1991): laser-grid vision system, plane of every lit face.
 # Generated from the parameter tables of system tseng1991 by
 # scripts/make_config.py; a test checks that the values equal the defaults.
+# Sections are keyed /**/<node>: they apply in any namespace.
 # Use with:  tseng1991_scene --ros-args --params-file config/tseng1991.yaml  (and the other nodes)
 #            ilc_experiment tseng1991 --params config/tseng1991.yaml
-tseng1991_scene:
+#            ros2 launch ilc_ros system.launch.py system:=tseng1991 params_file:=...
+/**/tseng1991_scene:
   ros__parameters:
     t_f: 0.5                      # Trial duration t_f (s); a whole number of samples dt.
     dt: 0.5                       # Sample (servo) period (s): the command is held over each
@@ -65,7 +67,7 @@ tseng1991_scene:
                                   # grid points.
     eligible_min_cos: 0.25        # A true face is eligible when the cosines of its viewing and
                                   # lighting angles both exceed this.
-tseng1991_laser_grid:
+/**/tseng1991_laser_grid:
   ros__parameters:
     projector_x_axis: [0.9810728176678735, 0.03127051157408868, 0.19109757073054193]  # Calibrated projector axis x_r
                                                                                       # (normal of the family-1
@@ -108,7 +110,7 @@ tseng1991_laser_grid:
                                   # 'refine', 'object'].
     object_tolerance: 0.1         # Largest angle between a refined face normal and the polyhedron
                                   # model for the object constraint (rad).
-trial_recorder:
+/**/trial_recorder:
   ros__parameters:
     system: tseng1991             # System whose topics and node settings are recorded (a name of
                                   # the registry, ilc_ros.systems).

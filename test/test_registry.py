@@ -37,7 +37,7 @@ def test_registry_names_and_default():
 
 @pytest.mark.parametrize('name', SYSTEMS)
 def test_yaml_equals_the_tables_defaults(name):
-    """config/<system>.yaml: one section per node (and the recorder), every value the default."""
+    """config/<system>.yaml: a /**/<node> section per node (and the recorder), the defaults."""
     system = get(name)
     with open(ROOT / 'config' / system.config_file, encoding='utf-8') as f:
         doc = yaml.safe_load(f)
@@ -45,9 +45,10 @@ def test_yaml_equals_the_tables_defaults(name):
                      for s in RECORDER_PARAMS)
     tables = {n.executable: n.table for n in system.nodes}
     tables['trial_recorder'] = recorder
-    assert set(doc) == set(tables)
+    # Keyed /**/<node>: a section applies in any namespace (rclpy matches the wildcard).
+    assert set(doc) == {f'/**/{node}' for node in tables}
     for node, table in tables.items():
-        params = doc[node]['ros__parameters']
+        params = doc[f'/**/{node}']['ros__parameters']
         assert set(params) == {s.name for s in table}, node
         for spec in table:
             value = params[spec.name]

@@ -76,7 +76,10 @@ def split_system(argv):
 
 
 def parse_set(items):
-    """``--set NODE.PARAM=VALUE`` items -> ``{node: {param: value}}`` (values parsed as YAML)."""
+    """``--set NODE.PARAM=VALUE`` items -> ``{node: {param: value}}`` (values parsed as YAML).
+
+    Only the syntax is checked here; :func:`set_by_executable` checks the names.
+    """
     import yaml
     out = {}
     for item in items:
@@ -90,6 +93,28 @@ def parse_set(items):
         except yaml.YAMLError as exc:
             raise UsageError(f'--set {item!r}: the value is not YAML: {exc}') from None
         out.setdefault(node, {})[param] = value
+    return out
+
+
+def set_by_executable(system, overrides, what='--set'):
+    """``{role or executable: {param: value}}`` -> ``{executable: ...}``, every name checked.
+
+    UsageError naming an unknown node or parameter and the closest known one.
+    """
+    out = {}
+    for who, values in overrides.items():
+        node = next((n for n in system.nodes if who in (n.role, n.executable)), None)
+        if node is None:
+            names = [n.role for n in system.nodes] + [n.executable for n in system.nodes]
+            raise UsageError(f'{what}: system {system.name} has no node {who!r} (closest '
+                             f'known: {closest(who, names)!r}); its nodes: '
+                             f'{", ".join(n.role for n in system.nodes)}')
+        table = {s.name for s in node.table}
+        for name in values:
+            if name not in table:
+                raise UsageError(f'{what} {who}.{name}: {node.executable} has no parameter '
+                                 f'{name!r} (closest known: {closest(name, table)!r})')
+        out.setdefault(node.executable, {}).update(values)
     return out
 
 
@@ -114,8 +139,51 @@ def find_params_file(name, system=None):
     raise UsageError(f'parameter file {name} not found in ./config or {share}')
 
 
+#: Parameters every rclpy node declares (or accepts) besides its table's, as ``ros2 param dump``
+#: writes them: accepted in any section and passed on, never part of a system's settings.
+ROS_PARAMS = ('use_sim_time', 'start_type_description_service')
+
+
+def is_ros_param(name):
+    """Whether ``name`` is rclpy's own (``use_sim_time``, ``qos_overrides.*``, ...)."""
+    return name in ROS_PARAMS or name.startswith('qos_overrides.')
+
+
+def closest(name, known):
+    """Return the known name closest to ``name`` (difflib), for "did you mean" hints."""
+    import difflib
+    known = sorted(known)
+    match = difflib.get_close_matches(name, known, n=1, cutoff=0.0)
+    return match[0] if match else None
+
+
+def unknown_text(what, name, known):
+    """``unknown parameter 'betta' (closest known: 'beta')``: the one line for a wrong name."""
+    near = closest(name, known)
+    return f'unknown {what} {name!r}' + (f' (closest known: {near!r})' if near else '')
+
+
+def _flatten(params, prefix=''):
+    """Nested mappings -> dotted names, as rcl reads them (``ros2 param dump`` nests on '.')."""
+    out = {}
+    for key, value in params.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
 def read_params_file(path):
-    """Read a ROS parameter YAML: ``{node name: {param: value}}`` (UsageError if unusable)."""
+    """Read a ROS parameter YAML: ``[(section key, {param: value})]`` in file order.
+
+    Any key form: ``/**``, ``/**/node``, ``/ns/node`` (a ``ros2 param dump``), or a bare node
+    name, which the tools read as that node in any namespace (``/**/node``: rcl alone would
+    apply it only outside a namespace). Nested parameter mappings are flattened to dotted
+    names, as rcl reads them.
+    UsageError if the file is unreadable or not a parameter file.
+    """
     import yaml
     try:
         with open(path, encoding='utf-8') as f:
@@ -126,13 +194,108 @@ def read_params_file(path):
         raise UsageError(f'parameter file {path} is not YAML: {exc}') from None
     if not isinstance(doc, dict):
         raise UsageError(f'parameter file {path}: expected a mapping of node names')
-    out = {}
+    out = []
     for node, body in doc.items():
         params = body.get('ros__parameters') if isinstance(body, dict) else None
         if not isinstance(params, dict):
             raise UsageError(f'parameter file {path}: {node} has no ros__parameters mapping')
-        out[str(node).lstrip('/')] = params
+        key = str(node)
+        out.append((key if key.startswith('/') else f'/**/{key}', _flatten(params)))
     return out
+
+
+def key_matches(key, fqn):
+    """Whether the section key ``key`` applies to the node ``fqn`` (rcl's wildcards).
+
+    ``/**`` stands for any number of namespace tokens (none included), ``/*`` for one.
+    """
+    import re
+    pattern = ''
+    for token in key.strip('/').split('/'):
+        pattern += '(/[^/]+)*' if token == '**' else '/[^/]+' if token == '*' else \
+            '/' + re.escape(token)
+    return re.fullmatch(pattern, fqn) is not None
+
+
+def node_fqn(name, namespace=None):
+    """``/ns/name`` (``/name`` without a namespace)."""
+    ns = (namespace or '').strip('/')
+    return f'/{ns}/{name}' if ns else f'/{name}'
+
+
+def node_params(system, sections, namespace=None, path='the parameter file'):
+    """Return what each node of ``system`` gets from a parameter file, as rcl resolves it.
+
+    Parameters
+    ----------
+    system : SystemSpec
+    sections : list of (str, dict)
+        :func:`read_params_file`'s sections.
+    namespace : str, optional
+        Namespace the nodes run in (the keys must match it, as rcl matches them).
+    path : str
+        The file's name, for the messages.
+
+    Returns
+    -------
+    dict
+        ``{executable: {param: value}}`` for every node of the system and ``trial_recorder``
+        (later sections override earlier ones, as in rcl); rclpy's own parameters
+        (:func:`is_ros_param`) included.
+
+    Raises
+    ------
+    UsageError
+        A section naming no node of the system, one keyed for another namespace, or a
+        parameter no node (of that section) declares: the one line names it and the closest
+        known name.
+    """
+    from ilc_ros.core.params import RECORDER_PARAMS
+    tables = {n.executable: {s.name for s in n.table} for n in system.nodes}
+    tables['trial_recorder'] = {s.name for s in RECORDER_PARAMS}
+    every = set().union(*tables.values())
+    out = {exe: {} for exe in tables}
+    for key, params in sections:
+        last = key.rstrip('/').rsplit('/', 1)[-1]
+        if last in ('**', '*'):
+            targets = [exe for exe in tables if key_matches(key, node_fqn(exe, namespace))]
+            for name in params:
+                if not is_ros_param(name) and name not in every:
+                    raise UsageError(f'{path}: section {key}: ' + unknown_text(
+                        'parameter', name, every) + f' (no node of {system.name} declares it)')
+        else:
+            if last not in tables:
+                raise UsageError(f'{path}: ' + unknown_text('node section', key.lstrip('/'),
+                                                            tables) + f'; the nodes of '
+                                 f'{system.name}: {", ".join(tables)}')
+            fqn = node_fqn(last, namespace)
+            if not key_matches(key, fqn):
+                ns = '/' + (namespace or '').strip('/')
+                raise UsageError(f'{path}: section {key} does not apply to {fqn} (the '
+                                 f'namespace of this run: {ns}); key it /**/{last} to apply in '
+                                 'any namespace')
+            targets = [last]
+            for name in params:
+                if not is_ros_param(name) and name not in tables[last]:
+                    raise UsageError(f'{path}: {last}: ' + unknown_text('parameter', name,
+                                                                        tables[last]))
+        for exe in targets:
+            out[exe].update({k: v for k, v in params.items()
+                             if is_ros_param(k) or k in tables[exe]})
+    return out
+
+
+def table_params(values):
+    """``values`` without rclpy's own parameters: what a system's settings take."""
+    return {k: v for k, v in values.items() if not is_ros_param(k)}
+
+
+def params_yaml(per_node, namespace=None):
+    """Return a parameter YAML giving each node exactly ``per_node[executable]`` (FQN keys)."""
+    import yaml
+    doc = {node_fqn(exe, namespace): {'ros__parameters': dict(values)}
+           for exe, values in per_node.items() if values}
+    return yaml.safe_dump(doc, default_flow_style=None, sort_keys=False)
 
 
 def choose_domain_id(requested=None):

@@ -23,9 +23,10 @@ import sys
 import time
 
 from ilc_ros import systems
-from ilc_ros.cli.common import (choose_domain_id, find_params_file, main_wrapper, output_options,
-                                parse_set, Progress, read_params_file, ros_environment,
-                                ros_options, run_options, split_system, UsageError)
+from ilc_ros.cli.common import (choose_domain_id, find_params_file, main_wrapper, node_params,
+                                output_options, params_yaml, parse_set, Progress,
+                                read_params_file, ros_environment, ros_options, run_options,
+                                set_by_executable, split_system, table_params, UsageError)
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.systems.base import load
 
@@ -60,21 +61,19 @@ def _merge(*dicts):
 
 
 def _by_executable(system, overrides):
-    out = {}
-    for who, values in overrides.items():
-        node = next((n for n in system.nodes if who in (n.role, n.executable)), None)
-        if node is None:
-            raise UsageError(f'system {system.name} has no node {who!r}; its nodes: '
-                             f'{", ".join(n.role for n in system.nodes)}')
-        out.setdefault(node.executable, {}).update(values)
-    return out
+    return set_by_executable(system, overrides)
 
 
 def check_settings(system, file_params, overrides):
-    """Validate the parameter file and the overrides against the tables; return the settings."""
+    """Validate the parameter file and the overrides against the tables; return the settings.
+
+    ``file_params`` is :func:`~ilc_ros.cli.common.node_params`'s (rclpy's own parameters are
+    passed to the nodes, not checked here).
+    """
     known = {n.executable for n in system.nodes}
-    from_file = {exe: {k: v for k, v in values.items() if k != 'use_sim_time'}
-                 for exe, values in file_params.items() if exe in known}
+    from_file = {exe: table_params(values) for exe, values in file_params.items()
+                 if exe in known}
+    overrides = set_by_executable(system, overrides)
     try:
         settings = system.settings(_merge(from_file, overrides))
         if system.validate:
@@ -93,7 +92,10 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
     system : SystemSpec or str
         The system (or its registry name).
     params_file : str
-        The parameter YAML every node gets.
+        The parameter YAML (any key form: ``/**/node``, bare names, a ``ros2 param dump``'s
+        ``/ns/node``). It is resolved for the namespace first (UsageError naming an unknown
+        section or parameter, before anything starts); each node is given exactly its
+        resolved values (``parameters.yaml`` in the bag, keyed by the node's full name).
     bag_path : str
         Bag folder to create.
     overrides : dict
@@ -131,12 +133,15 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
     nodes = [n for n in system.experiment_nodes if roles is None or n.role in roles]
     counter = plant_exe if any(n.role == 'plant' for n in nodes) and (
         roles is None) else system.node('controller').executable
+    resolved = node_params(system, read_params_file(params_file), namespace, params_file)
     n_trials = int(per_exe.get(counter, {}).get('n_trials', 0))
     with open(params_file, encoding='utf-8') as f:
         params_text = f.read()
+    effective = params_yaml({n.executable: resolved[n.executable] for n in nodes}, namespace)
     custom = {
         'experiment.params_file': os.path.abspath(params_file),
         'experiment.params_yaml': params_text,
+        'experiment.params_resolved': effective,
         'experiment.overrides': json.dumps(per_exe),
         'experiment.ros_domain_id': str(domain_id),
         'experiment.command': ' '.join(sys.argv),
@@ -154,11 +159,16 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
     try:
         remap = ['--ros-args', '-r', f'/clock:=/{namespace.strip("/")}/clock'] \
             if namespace else None
+        chunk = {k: v for k, v in resolved['trial_recorder'].items() if k == 'chunk_size'}
         recorder = TrialRecorderNode(
             custom_data=custom, context=context, namespace=namespace or '', cli_args=remap,
             parameter_overrides=[Parameter('bag_path', value=bag_path),
-                                 Parameter('system', value=system.name)])
+                                 Parameter('system', value=system.name)] + [
+                Parameter(k, value=v) for k, v in chunk.items()])
         bag_path = recorder.bag_path
+        params_file = os.path.join(bag_path, 'parameters.yaml')
+        with open(params_file, 'w', encoding='utf-8') as f:
+            f.write(effective)
         recorder.on_metrics = bar.on_metrics
         recorder.on_status = bar.on_status
         executor = make_executor(context)
@@ -325,7 +335,8 @@ def _main(argv):
     from ilc_ros.ros.recorder import default_bag_path
 
     params_file = args.params or find_params_file(system.config_file, system)
-    file_params = read_params_file(params_file)
+    file_params = node_params(system, read_params_file(params_file), args.namespace,
+                              params_file)
     overrides = overrides_from(system, args, file_params)
     bag = args.bag or default_bag_path(system.name)
     if os.path.exists(bag) and (not os.path.isdir(bag) or os.listdir(bag)):

@@ -33,8 +33,9 @@ import os
 
 from ilc_ros import systems
 from ilc_ros.bag.trials import skipped_line
-from ilc_ros.cli.common import (find_params_file, main_wrapper, parse_set, read_params_file,
-                                split_system, UsageError)
+from ilc_ros.cli.common import (find_params_file, main_wrapper, node_params, parse_set,
+                                read_params_file, set_by_executable, split_system,
+                                table_params, UsageError)
 from ilc_ros.cli.sweep_grid import (configurations, parse_grid, resolve_name,  # noqa: F401
                                     seed_params, split_values)
 from ilc_ros.cli.sweep_results import (incomplete_trials, plot_summary,  # noqa: F401
@@ -92,14 +93,10 @@ def _main(argv):
     if args.stack is not None and args.stack < 1:
         raise UsageError(f'--stack must be >= 1; got {args.stack}')
     params_file = args.params or find_params_file(system.config_file, system)
-    file_params = read_params_file(params_file)
+    file_params = node_params(system, read_params_file(params_file), path=params_file)
     known = {n.executable for n in system.nodes}
-    base = {exe: {k: v for k, v in values.items() if k != 'use_sim_time'}
-            for exe, values in file_params.items() if exe in known}
-    for who, values in parse_set(args.set).items():
-        exe = next((n.executable for n in system.nodes if who in (n.role, n.executable)), None)
-        if exe is None:
-            raise UsageError(f'--set: system {system.name} has no node {who!r}')
+    base = {exe: table_params(values) for exe, values in file_params.items() if exe in known}
+    for exe, values in set_by_executable(system, parse_set(args.set)).items():
         base.setdefault(exe, {}).update(values)
     plant = system.node('plant').executable
     if args.iterations is not None:

@@ -364,13 +364,16 @@ class SystemSpec:
         head = (f'{self.title}.\n'
                 f'Generated from the parameter tables of system {self.name} by\n'
                 'scripts/make_config.py; a test checks that the values equal the defaults.\n'
+                'Sections are keyed /**/<node>: they apply in any namespace.\n'
                 f'Use with:  {plant} --ros-args --params-file config/{self.name}.yaml  (and '
                 'the other nodes)\n'
-                f'           ilc_experiment {self.name} --params config/{self.name}.yaml')
-        text = yaml_text(head, [(n.executable, n.table) for n in self.nodes])
+                f'           ilc_experiment {self.name} --params config/{self.name}.yaml\n'
+                f'           ros2 launch ilc_ros system.launch.py system:={self.name} '
+                'params_file:=...')
+        text = yaml_text(head, [(f'/**/{n.executable}', n.table) for n in self.nodes])
         recorder = tuple(dataclasses.replace(s, default=self.name) if s.name == 'system' else s
                          for s in RECORDER_PARAMS)
-        return text + yaml_text('', [('trial_recorder', recorder)]).lstrip('#\n')
+        return text + yaml_text('', [('/**/trial_recorder', recorder)]).lstrip('#\n')
 
     def node(self, role):
         """Return the :class:`NodeSpec` of ``role``."""

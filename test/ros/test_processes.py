@@ -145,8 +145,8 @@ def test_invalid_parameter_file_exits_with_reason(tmp_path, domain_id):
     import yaml
     with open(CONFIG, encoding='utf-8') as f:
         cfg = yaml.safe_load(f)
-    cfg['kuc1991_controller']['ros__parameters']['beta'] = [0.6, 2.5, 0.6]
-    cfg['kuc1991_plant']['ros__parameters']['dt'] = -1.0
+    cfg['/**/kuc1991_controller']['ros__parameters']['beta'] = [0.6, 2.5, 0.6]
+    cfg['/**/kuc1991_plant']['ros__parameters']['dt'] = -1.0
     bad = tmp_path / 'bad.yaml'
     bad.write_text(yaml.safe_dump(cfg))
     for node, word in (('kuc1991_controller', 'beta'), ('kuc1991_plant', 'dt')):
