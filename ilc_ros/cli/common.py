@@ -229,6 +229,7 @@ def node_params(system, sections, namespace=None, path='the parameter file'):
     Parameters
     ----------
     system : SystemSpec
+        The system whose nodes (and ``trial_recorder``) the sections are for.
     sections : list of (str, dict)
         :func:`read_params_file`'s sections.
     namespace : str, optional
