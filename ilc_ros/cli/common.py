@@ -266,9 +266,8 @@ def node_params(system, sections, namespace=None, path='the parameter file'):
                         'parameter', name, every) + f' (no node of {system.name} declares it)')
         else:
             if last not in tables:
-                raise UsageError(f'{path}: ' + unknown_text('node section', key.lstrip('/'),
-                                                            tables) + f'; the nodes of '
-                                 f'{system.name}: {", ".join(tables)}')
+                raise UsageError(f'{path}: ' + unknown_text('node section', last, tables)
+                                 + f'; the nodes of {system.name}: {", ".join(tables)}')
             fqn = node_fqn(last, namespace)
             if not key_matches(key, fqn):
                 ns = '/' + (namespace or '').strip('/')

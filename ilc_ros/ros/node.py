@@ -87,16 +87,53 @@ def by_parameter(name, parameter, classes, default):
                            f'got {value!r}')
         return classes[value](**kwargs)
     factory.NODE_NAME = name
+    first = next(iter(classes.values()))
+    factory.SYSTEM = getattr(first, 'SYSTEM', None)
+    factory.ROLE = getattr(first, 'ROLE', None)
     return factory
+
+
+def check_start_parameters(node_class, name):
+    """Return the one line naming a start-up parameter no node declares (None if all are known).
+
+    Reads what the node would be given (its parameter file sections and ``-p``, rclpy's
+    overrides) with a short-lived node of the same name, before the node is built: a typo
+    (``-p betta:=0.5``) stops the start instead of being dropped without a word. The names
+    of the system's other nodes and of the recorder are known too (a shared ``/**`` section
+    gives every node all of them).
+    """
+    from ilc_ros.core.params import RECORDER_PARAMS
+    from ilc_ros.ros.parameters import unknown_parameter
+    from ilc_ros.systems import DEFAULT, get, names
+    probe = rclpy.create_node(name, start_parameter_services=False, enable_rosout=False)
+    try:
+        given = dict(probe._parameter_overrides)
+    finally:
+        probe.destroy_node()
+    recorder = {s.name for s in RECORDER_PARAMS}
+    system = getattr(node_class, 'SYSTEM', None)
+    if name == 'trial_recorder':
+        chosen = given.get('system')
+        chosen = chosen.value if chosen is not None else DEFAULT
+        system = get(chosen) if chosen in names() else None
+        own = recorder
+    elif system is not None:
+        role = getattr(node_class, 'ROLE', None)
+        own = {s.name for n in system.nodes if n.role == role for s in n.table}
+    else:
+        return None
+    others = recorder | {s.name for n in (system.nodes if system else ()) for s in n.table}
+    return unknown_parameter(given, own, others)
 
 
 def run(node_class, args=None):
     """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
 
-    A user's mistake (a bad parameter value or type, an unreadable parameter file, bad ROS
-    arguments, an unusable memory file) ends with one line naming it and exit code 1, never a
-    traceback. SIGINT and SIGTERM only raise a flag: the callback running at that moment
-    finishes, then the node is closed and destroyed cleanly (no publish on a dead context).
+    A user's mistake (a parameter no node declares, checked before the node is built, a bad
+    parameter value or type, an unreadable parameter file, bad ROS arguments, an unusable
+    memory file) ends with one line naming it and exit code 1, never a traceback. SIGINT and
+    SIGTERM only raise a flag: the callback running at that moment finishes, then the node is
+    closed and destroyed cleanly (no publish on a dead context).
     """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.signals import SignalHandlerOptions
@@ -105,6 +142,14 @@ def run(node_class, args=None):
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _impl.RCLError as exc:
         print(f'[{name}] error: bad ROS arguments: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return 1
+    try:
+        reason = check_start_parameters(node_class, name)
+    except _impl.RCLError as exc:
+        reason = str(exc).splitlines()[0]
+    if reason:
+        print(f'[{name}] error: {reason}', file=sys.stderr)
+        rclpy.try_shutdown()
         return 1
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -196,3 +196,34 @@ class ParameterTable:
 
     def __getitem__(self, name):
         return self.values[name]
+
+
+#: rclpy's own parameters (every node declares or accepts them; ``ros2 param dump`` writes them).
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def unknown_parameter(given, own, others=()):
+    """Return the one line naming the first parameter no node declares (None if there is none).
+
+    Parameters
+    ----------
+    given : iterable of str
+        The names a node was given at start-up (``-p``, its parameter file sections).
+    own : iterable of str
+        The names the node declares; the closest known name is sought among them first.
+    others : iterable of str
+        The names the other nodes of its system declare: a shared (``/**``) section gives
+        every node all of them, so they are not unknown.
+    """
+    import difflib
+    own, others = set(own), set(others)
+    for name in sorted(given):
+        if name in own or name in others or name in ROS_PARAMETERS or \
+                name.startswith('qos_overrides.'):
+            continue
+        near = (difflib.get_close_matches(name, sorted(own), n=1)
+                or difflib.get_close_matches(name, sorted(others - own), n=1)
+                or difflib.get_close_matches(name, sorted(own | others), n=1, cutoff=0.0))
+        hint = f' (closest known: {near[0]!r})' if near else ''
+        return f'unknown parameter {name!r}{hint}: no node declares it'
+    return None

@@ -163,6 +163,10 @@ def test_package_processes_stay_on_loopback_unless_told_otherwise():
     (['kuc1991', '--iterations', '0'], ['--iterations must be >= 1']),
     (['--set', 'controller.beta=0.5'], ['beta must be a list']),
     (['--set', 'controller.nope=1'], ["no parameter 'nope'"]),
+    (['--set', 'controller.betta=[0.5,0.5,0.5]'],
+     ["no parameter 'betta'", "closest known: 'beta'"]),
+    (['--set', 'controler.beta=[0.5,0.5,0.5]'],
+     ["no node 'controler'", "closest known: 'controller'"]),
     (['--set', 'beta'], ['NODE.PARAM=VALUE']),
     (['--params', '/nonexistent.yaml'], ['cannot read parameter file']),
     (['jiang2002', '--box', '-1'], ['box must be > 0.0']),
@@ -195,3 +199,167 @@ def test_analyze_with_no_completed_trial_exits_2(ros, tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
     assert 'no trial was completed' in out.stderr and 'Traceback' not in out.stderr
+
+
+def test_unknown_parameter_stops_a_node_before_it_starts(domain_id):
+    """-p betta:=0.5: exit 1, one line naming it and the closest known name, nothing started.
+
+    The shipped /**/<node> file (every node's names) and rclpy's own parameters are accepted.
+    """
+    base = [sys.executable, '-m', 'ilc_ros.systems.kuc1991.nodes.controller', '--ros-args',
+            '--params-file', CONFIG, '-r', '__ns:=/r1']
+    out = subprocess.run(base + ['-p', 'betta:=0.5'], env=env_for(domain_id),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert lines == ["[kuc1991_controller] error: unknown parameter 'betta' (closest known: "
+                     "'beta'): no node declares it"], out.stderr
+    assert 'controller ready' not in out.stdout + out.stderr
+
+
+def test_start_parameters_known_from_the_system_are_accepted():
+    """A name another node of the system declares (a shared /** section) is not unknown."""
+    from ilc_ros.ros.parameters import unknown_parameter
+    own, others = {'n_trials', 't_f'}, {'beta', 'K'}
+    assert unknown_parameter({'beta', 'use_sim_time', 't_f',
+                              'qos_overrides./clock.subscription.depth'}, own, others) is None
+    assert unknown_parameter({'n_trails'}, own, others) == \
+        "unknown parameter 'n_trails' (closest known: 'n_trials'): no node declares it"
+    assert "closest known: 'beta'" in unknown_parameter({'betta'}, own, others)
+
+
+@pytest.mark.parametrize('text, words', [
+    ('kuc1991_controler:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n',
+     ["unknown node section 'kuc1991_controler'", "closest known: 'kuc1991_controller'"]),
+    ('/**:\n  ros__parameters:\n    betta: [0.3, 0.3, 0.3]\n',
+     ["unknown parameter 'betta'", "closest known: 'beta'"]),
+    ('/**/kuc1991_plant:\n  ros__parameters:\n    n_trails: 3\n',
+     ["kuc1991_plant: unknown parameter 'n_trails'", "closest known: 'n_trials'"]),
+    ('/r2/kuc1991_plant:\n  ros__parameters:\n    n_trials: 3\n',
+     ['section /r2/kuc1991_plant does not apply to /kuc1991_plant']),
+])
+def test_unknown_names_in_a_parameter_file_are_refused(text, words, tmp_path):
+    """A misspelled section or parameter: a UsageError naming it and the closest name."""
+    from ilc_ros.cli.common import node_params, read_params_file, UsageError
+    from ilc_ros.systems import get
+    params = tmp_path / 'p.yaml'
+    params.write_text(text)
+    with pytest.raises(UsageError) as err:
+        node_params(get('kuc1991'), read_params_file(str(params)), None, str(params))
+    for word in words:
+        assert word in str(err.value)
+
+
+def test_experiment_refuses_a_misspelled_section(tmp_path, domain_id):
+    """ilc_experiment --params F with kuc1991_controler: exit 2, one line, no bag created."""
+    params = tmp_path / 'p.yaml'
+    params.write_text('kuc1991_controler:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n')
+    out = subprocess.run([sys.executable, '-m', 'ilc_ros.cli.experiment', '--params',
+                          str(params), '--bag', str(tmp_path / 'bag')], env=env_for(domain_id),
+                         capture_output=True, text=True, timeout=60, cwd=str(ROOT))
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"ilc_experiment: error: {params}: unknown node section 'kuc1991_controler' (closest "
+        "known: 'kuc1991_controller'); the nodes of kuc1991: kuc1991_plant, "
+        'kuc1991_controller, trial_recorder'], out.stderr
+    assert not (tmp_path / 'bag').exists()
+
+
+def test_parameter_file_forms_resolve_alike():
+    """Bare names, /**, /**/node and a dump's /ns/node (nested names) give the same values."""
+    from ilc_ros.cli.common import node_params, read_params_file, UsageError
+    from ilc_ros.systems import get
+    system = get('kuc1991')
+    shipped = node_params(system, read_params_file(CONFIG), 'r1')
+    assert shipped['kuc1991_controller']['beta'] == [0.6, 0.6, 0.6]
+    forms = {
+        'bare': 'kuc1991_controller:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n',
+        'all': '/**:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n    use_sim_time: true\n',
+        'wild': '/**/kuc1991_controller:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n',
+        'dump': '/r1/kuc1991_controller:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n'
+                '    qos_overrides:\n      /clock:\n        subscription:\n          depth: 1\n'
+                '    start_type_description_service: true\n',
+    }
+    import tempfile
+    for form, text in forms.items():
+        with tempfile.NamedTemporaryFile('w', suffix='.yaml') as f:
+            f.write(text)
+            f.flush()
+            got = node_params(system, read_params_file(f.name), 'r1')
+        assert got['kuc1991_controller']['beta'] == [0.3, 0.3, 0.3], form
+        assert 'beta' not in got['kuc1991_plant'], form       # not the plant's parameter
+    assert got['kuc1991_controller']['qos_overrides./clock.subscription.depth'] == 1
+    with pytest.raises(UsageError, match='does not apply to /kuc1991_controller'):
+        node_params(system, [('/r1/kuc1991_controller', {'beta': [0.3] * 3})], None)
+
+
+def test_two_systems_side_by_side_on_one_graph(ros, tmp_path):
+    """kuc1991 in /ra and spacearm in /rb on one graph, each with its own clock: no trial lost.
+
+    Plant, controller and recorder of each remap /clock to /<ns>/clock together (what
+    ilc_experiment --namespace and the launch file do); the long test below runs the two
+    ilc_experiment processes.
+    """
+    from ilc_ros.bag import open_bag
+    from ilc_ros.ros.recorder import TrialRecorderNode
+    from ilc_ros.systems.spacearm.nodes.controller import SpaceArmControllerNode
+    from ilc_ros.systems.spacearm.nodes.plant import SpaceArmPlantNode
+    runs = {'ra': ('kuc1991', Kuc1991ControllerNode, Kuc1991PlantNode, {},
+                   {'payload_first_trial': 0}),
+            'rb': ('spacearm', SpaceArmControllerNode, SpaceArmPlantNode,
+                   {'controller': 'computed_torque'}, {})}
+    plants, recorders = {}, {}
+    for ns, (name, ctrl_cls, plant_cls, ctrl_params, plant_params) in runs.items():
+        clock = ['--ros-args', '-r', f'/clock:=/{ns}/clock']
+        recorders[ns] = ros.add(TrialRecorderNode(
+            context=ros.context, namespace=ns, cli_args=clock, parameter_overrides=params(
+                system=name, bag_path=str(tmp_path / ns))))
+        ros.add(ctrl_cls(context=ros.context, namespace=ns, cli_args=clock,
+                         parameter_overrides=params(**ctrl_params)))
+        plants[ns] = ros.add(plant_cls(
+            context=ros.context, namespace=ns, cli_args=clock, parameter_overrides=params(
+                t_f=0.5, n_trials=2, exit_when_done=True, min_subscribers=2, **plant_params)))
+    assert ros.spin_until(lambda: all(p.done for p in plants.values()), timeout=120)
+    for ns, plant in plants.items():
+        assert plant.n_complete == 2 and plant.n_aborted == 0, (ns, plant.last_abort_reason)
+    assert ros.spin_until(lambda: all(r.settings_recorded and r.run_status
+                                      for r in recorders.values()), timeout=10)
+    for ns, rec in recorders.items():
+        rec.close()
+        reader = open_bag(str(tmp_path / ns))
+        assert f'/{ns}/clock' in reader.topics and '/clock' not in reader.topics, reader.topics
+        assert reader.custom_data['ilc_ros.namespace'] == f'/{ns}'
+
+
+@pytest.mark.long
+def test_two_systems_side_by_side_on_one_domain(tmp_path, domain_id):
+    """kuc1991 in /ra and spacearm in /rb, two ilc_experiment runs at once on one domain.
+
+    Each has its own clock (/ra/clock, /rb/clock: plant, controller and recorder remapped
+    together): every trial of both completes. The kuc1991 file is keyed by the bare node name,
+    yet applies in the namespace, and the bag records the value the controller ran with
+    (read back from it).
+    """
+    from ilc_ros.bag import open_bag
+    params = tmp_path / 'bare.yaml'
+    params.write_text('kuc1991_controller:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n')
+    common = ['--iterations', '2', '--set', 'plant.t_f=0.5', '--no-figure', '--no-progress',
+              '--domain-id', str(domain_id)]
+    runs = {
+        'ra': ['kuc1991', '--params', str(params), '--set', 'plant.payload_first_trial=0'],
+        'rb': ['spacearm', '--controller', 'computed_torque'],
+    }
+    procs = {ns: subprocess.Popen(
+        [sys.executable, '-m', 'ilc_ros.cli.experiment', *args, *common, '--namespace', ns,
+         '--bag', str(tmp_path / ns)], env=env_for(domain_id), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, cwd=str(ROOT)) for ns, args in runs.items()}
+    outs = {ns: p.communicate(timeout=240)[0] for ns, p in procs.items()}
+    for ns, p in procs.items():
+        assert p.returncode == 0, outs[ns][-2000:]
+        assert 'all 2 trials completed' in outs[ns] and '0 aborted' in outs[ns], outs[ns]
+        reader = open_bag(str(tmp_path / ns))
+        assert f'/{ns}/clock' in reader.topics and '/clock' not in reader.topics
+        assert reader.custom_data['ilc_ros.namespace'] == f'/{ns}'
+    ran = json.loads(open_bag(str(tmp_path / 'ra')).custom_data['kuc1991_controller.parameters'])
+    assert ran['beta'] == [0.3, 0.3, 0.3]
+    assert '/ra/kuc1991_controller:' in (tmp_path / 'ra' / 'parameters.yaml').read_text()
