@@ -93,7 +93,7 @@ def by_parameter(name, parameter, classes, default):
     return factory
 
 
-def check_start_parameters(node_class, name):
+def check_start_parameters(node_class, name, context=None):
     """Return the one line naming a start-up parameter no node declares (None if all are known).
 
     Reads what the node would be given (its parameter file sections and ``-p``, rclpy's
@@ -105,7 +105,8 @@ def check_start_parameters(node_class, name):
     from ilc_ros.core.params import RECORDER_PARAMS
     from ilc_ros.ros.parameters import unknown_parameter
     from ilc_ros.systems import DEFAULT, get, names
-    probe = rclpy.create_node(name, start_parameter_services=False, enable_rosout=False)
+    probe = rclpy.create_node(name, context=context, start_parameter_services=False,
+                              enable_rosout=False)
     try:
         given = dict(probe._parameter_overrides)
     finally:

@@ -363,3 +363,79 @@ def test_two_systems_side_by_side_on_one_domain(tmp_path, domain_id):
     ran = json.loads(open_bag(str(tmp_path / 'ra')).custom_data['kuc1991_controller.parameters'])
     assert ran['beta'] == [0.3, 0.3, 0.3]
     assert '/ra/kuc1991_controller:' in (tmp_path / 'ra' / 'parameters.yaml').read_text()
+
+
+def param_dump(node, target, spin_until):
+    """``ros2 param dump target`` through rclpy's services, in ros2param's exact format.
+
+    As ros2param/verb/dump.py (jazzy) writes it: every listed name, sorted, values by
+    ``parameter_value_to_python``, nested on '.', under the node's full name with
+    ``ros__parameters``, ``yaml.dump(default_flow_style=False)`` (checked byte for byte
+    against ``ros2 param dump`` of a namespaced controller).
+    """
+    from rcl_interfaces.srv import GetParameters, ListParameters
+    from rclpy.parameter import parameter_value_to_python
+    import yaml
+
+    def call(srv, name, request):
+        client = node.create_client(srv, f'{target}/{name}')
+        assert spin_until(client.service_is_ready)
+        future = client.call_async(request)
+        assert spin_until(future.done)
+        node.destroy_client(client)
+        return future.result()
+
+    names = sorted(call(ListParameters, 'list_parameters', ListParameters.Request()).result.names)
+    values = call(GetParameters, 'get_parameters', GetParameters.Request(names=names)).values
+    out = {target: {'ros__parameters': {}}}
+    for name, value in zip(names, values):
+        split = name.split('.', 1)           # DumpVerb.insert_dict
+        where = out[target]['ros__parameters']
+        while len(split) > 1:
+            where = where.setdefault(split[0], {})
+            split = split[1].split('.', 1)
+        where[split[0]] = parameter_value_to_python(value)
+    return yaml.dump(out, default_flow_style=False) + '\n'      # print() adds one
+
+
+def test_param_dump_round_trips(ros, tmp_path):
+    """A dump of a running controller in /r1 (beta 0.3, K changed) given back reproduces it.
+
+    The dump (rclpy's own use_sim_time and start_type_description_service included, under
+    /r1/kuc1991_controller) passes the start-up check of a node, starts a node with exactly
+    the dumped values, and gives ilc_experiment the same settings.
+    """
+    import rclpy
+    import yaml
+    from ilc_ros.cli.common import node_params, read_params_file
+    from ilc_ros.cli.experiment import check_settings
+    from ilc_ros.ros.node import check_start_parameters
+    from ilc_ros.systems import get
+    ctrl = ros.add(Kuc1991ControllerNode(
+        context=ros.context, namespace='r1', parameter_overrides=params(
+            beta=[0.3, 0.4, 0.5], K=[110.0, 210.0, 120.0], law='pd_q')))
+    client = ros.add(rclpy.create_node('dumper', context=ros.context))
+    text = param_dump(client, '/r1/kuc1991_controller', ros.spin_until)
+    dump = tmp_path / 'dump.yaml'
+    dump.write_text(text)
+    doc = yaml.safe_load(text)
+    body = doc['/r1/kuc1991_controller']['ros__parameters']
+    assert {'use_sim_time', 'start_type_description_service'} <= set(body)
+    assert body['beta'] == [0.3, 0.4, 0.5] and body['law'] == 'pd_q'
+    system = get('kuc1991')
+    resolved = node_params(system, read_params_file(str(dump)), 'r1')
+    want = {name: ctrl.params[name] for name in ctrl.params.values}
+    assert check_settings(system, resolved, {})['kuc1991_controller'] == want
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=ros.domain_id,
+               args=['--ros-args', '--params-file', str(dump)])
+    try:
+        assert check_start_parameters(Kuc1991ControllerNode, 'kuc1991_controller',
+                                      context=context) is None
+        again = Kuc1991ControllerNode(context=context, namespace='r1')
+        try:
+            assert again.params.values == ctrl.params.values
+        finally:
+            again.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
