@@ -2,7 +2,8 @@
 
 Usage::
 
-    ros2 launch ilc_ros kuc1991.launch.py [params_file:=...] [bag_path:=...] [namespace:=...]
+    ros2 launch ilc_ros kuc1991.launch.py [namespace:=...] [params_file:=...] [n_trials:=N]
+        [bag_path:=...] [mode:=...] [nodes:=...] ...   (--show-args: every argument)
 """
 
 from ilc_ros.ros.launching import system_launch_description

@@ -2,11 +2,15 @@
 
 Usage::
 
-    ros2 launch ilc_ros system.launch.py system:=kuc1991 [params_file:=...] [bag_path:=...]
-        [namespace:=...]
+    ros2 launch ilc_ros system.launch.py system:=kuc1991 [namespace:=r1] [params_file:=...]
+        [n_trials:=N] [bag_path:=...] [mode:=lockstep|realtime] [law:=...] [nodes:=...]
+        [record:=true|false] [domain_id:=ID]
+    ros2 launch ilc_ros system.launch.py --show-args       (what each argument does)
+    ros2 launch ilc_ros system.launch.py system:=jiang2002 nodes:=features record:=false
 
-The system's experiment nodes and a trial_recorder, each with the same parameter file (default:
-the installed config/<system>.yaml, else one generated from the system's tables); see
+The system's experiment nodes and a trial_recorder, each given its values of the parameter file
+(default: the installed config/<system>.yaml) with the run's arguments on top, checked before
+anything starts; the launch ends when the plant has run its trials. See
 :mod:`ilc_ros.ros.launching`.
 """
 

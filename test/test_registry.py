@@ -197,7 +197,7 @@ def test_launch_file_launches_the_system(name):
 class _FakeLaunch:
     """Just enough of launch / launch_ros to evaluate our launch descriptions (not installable).
 
-    Records what the description declares and the nodes its OpaqueFunction builds.
+    Records what the description declares and the actions its OpaqueFunction builds.
     """
 
     def __init__(self, share):
@@ -211,63 +211,179 @@ class _FakeLaunch:
         class Declare:
             def __init__(self, name, default_value='', description='', choices=None):
                 self.name, self.default, self.choices = name, default_value, choices
+                self.description = description
 
         class Opaque:
             def __init__(self, function):
                 self.function = function
 
-        class Config:
-            def __init__(self, name):
-                self.name = name
+        class Action:
+            def __init__(self, *args, **kwargs):
+                self.args, self.kwargs = args, kwargs
 
-            def perform(self, context):
-                return context[self.name]
-
-        class Node:
-            def __init__(self, **kwargs):
-                self.kwargs = kwargs
+        class Node(Action):
+            pass
 
         def module(name, **attrs):
             mod = types.ModuleType(name)
             mod.__dict__.update(attrs)
             self.modules[name] = mod
         module('launch', LaunchDescription=Described)
-        module('launch.actions', DeclareLaunchArgument=Declare, OpaqueFunction=Opaque)
-        module('launch.substitutions', LaunchConfiguration=Config)
+        module('launch.actions', DeclareLaunchArgument=Declare, OpaqueFunction=Opaque,
+               EmitEvent=Action, RegisterEventHandler=Action)
+        module('launch.event_handlers', OnProcessExit=Action)
+        module('launch.events', Shutdown=Action)
         module('launch_ros', actions=None)
         module('launch_ros.actions', Node=Node)
         module('ament_index_python.packages',
                get_package_share_directory=lambda pkg: str(self.share))
+        self.Node = Node
+
+
+@pytest.fixture
+def fake_launch(tmp_path, monkeypatch):
+    """Put the stand-in for launch/launch_ros in sys.modules (a share folder with no config)."""
+    import sys
+    fake = _FakeLaunch(tmp_path / 'share')
+    for mod, obj in fake.modules.items():
+        monkeypatch.setitem(sys.modules, mod, obj)
+    return fake
+
+
+def _describe(file):
+    import runpy
+    return runpy.run_path(str(ROOT / 'launch' / file))['generate_launch_description']()
+
+
+def _launch(fake, description, **arguments):
+    """Evaluate a description with ``name:=value`` arguments: its ros Nodes (or the error)."""
+    import types
+    opaque = [a for a in description if hasattr(a, 'function')]
+    assert len(opaque) == 1
+    context = types.SimpleNamespace(launch_configurations={
+        **{a.name: a.default for a in description if hasattr(a, 'name')}, **arguments})
+    actions = opaque[0].function(context)
+    return [a for a in actions if isinstance(a, fake.Node)], actions
 
 
 @pytest.mark.parametrize('name', SYSTEMS)
-def test_generic_launch_starts_each_systems_nodes(name, tmp_path, monkeypatch):
-    """system.launch.py system:=NAME: the recorder and the experiment nodes, one params file.
+def test_generic_launch_starts_each_systems_nodes(name, fake_launch):
+    """system.launch.py system:=NAME: the recorder and the experiment nodes, each its values.
 
     Evaluated with a stand-in for launch/launch_ros (not installable here); a system without
-    an installed config gets one generated from its tables.
+    an installed config gets one generated from its tables; each node is given exactly its
+    values of it (as ilc_experiment resolves them); the launch ends with the plant.
     """
-    import runpy
-    import sys
-    fake = _FakeLaunch(tmp_path)
-    for mod, obj in fake.modules.items():
-        monkeypatch.setitem(sys.modules, mod, obj)
-    description = runpy.run_path(str(ROOT / 'launch' / 'system.launch.py'))[
-        'generate_launch_description']()
+    from ilc_ros.cli.common import node_params, read_params_file
+    from ilc_ros.ros.launching import ARGUMENTS
+    description = _describe('system.launch.py')
     declared = {a.name: a for a in description if hasattr(a, 'name')}
-    assert set(declared) == {'system', 'params_file', 'bag_path', 'namespace'}
+    assert list(declared) == list(ARGUMENTS)
+    for arg in declared.values():                          # --show-args documents each
+        assert len(arg.description) > 20, arg.name
     assert name in declared['system'].choices
-    opaque = [a for a in description if hasattr(a, 'function')]
-    nodes = opaque[0].function({'system': name, 'params_file': '', 'bag_path': '',
-                                'namespace': ''})
+    nodes, actions = _launch(fake_launch, description, system=name)
     system = get(name)
     want = ['trial_recorder'] + [n.executable for n in system.experiment_nodes]
     assert [n.kwargs['executable'] for n in nodes] == want
-    params = {n.kwargs['parameters'][0] for n in nodes}
-    assert len(params) == 1
-    text = open(params.pop(), encoding='utf-8').read()      # generated: no installed config
-    assert text == system.config_text()
-    if name in WRAPPED:
-        wrapper = runpy.run_path(str(ROOT / 'launch' / f'{name}.launch.py'))[
-            'generate_launch_description']()
-        assert 'system' not in {a.name for a in wrapper if hasattr(a, 'name')}
+    assert not (fake_launch.share / 'config').exists()     # generated from the tables:
+    same = fake_launch.share.parent / system.config_file
+    same.write_text(system.config_text())
+    resolved = node_params(system, read_params_file(str(same)))
+    plant = system.node('plant').executable
+    for node in nodes:
+        exe = node.kwargs['executable']
+        params, = node.kwargs['parameters']
+        extra = {'exit_when_done': True, 'min_subscribers': 2} if exe == plant else {}
+        if exe == 'trial_recorder':
+            extra = {'system': name, 'bag_path': ''}
+        assert params == dict(resolved[exe], **extra), exe
+        assert node.kwargs['remappings'] == [] and node.kwargs['namespace'] == ''
+    handlers = [a for a in actions if not isinstance(a, fake_launch.Node)]
+    assert len(handlers) == 1                              # the plant's exit ends the launch
+    assert handlers[0].args[0].kwargs['target_action'].kwargs['executable'] == plant
+
+
+def test_launch_in_a_namespace_with_the_runs_settings(fake_launch, tmp_path):
+    """namespace:=r1: every node, the recorder too, on /r1/clock; a bare-keyed file applies."""
+    params = tmp_path / 'p.yaml'
+    params.write_text('kuc1991_controller:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n')
+    nodes, _ = _launch(fake_launch, _describe('kuc1991.launch.py'), namespace='r1',
+                       params_file=str(params), n_trials='3', mode='realtime', law='pd_q',
+                       bag_path=str(tmp_path / 'bag'), domain_id='17')
+    by = {n.kwargs['executable']: n.kwargs for n in nodes}
+    assert set(by) == {'trial_recorder', 'kuc1991_plant', 'kuc1991_controller'}
+    for kwargs in by.values():
+        assert kwargs['namespace'] == 'r1'
+        assert kwargs['remappings'] == [('/clock', '/r1/clock')]
+        assert kwargs['additional_env'] == {'ROS_DOMAIN_ID': '17'}
+    assert by['kuc1991_controller']['parameters'] == [{'beta': [0.3] * 3, 'law': 'pd_q'}]
+    assert by['kuc1991_plant']['parameters'] == [{'n_trials': 3, 'mode': 'realtime',
+                                                  'exit_when_done': True,
+                                                  'min_subscribers': 2}]
+    assert by['trial_recorder']['parameters'][0]['bag_path'] == str(tmp_path / 'bag')
+
+
+@pytest.mark.parametrize('file, arguments, words', [
+    ('system.launch.py', {'params_file': '/nonexistent.yaml'}, ['no such file']),
+    ('system.launch.py', {'n_trails': '3'}, ["unknown launch argument 'n_trails'",
+                                             "closest known: 'n_trials'"]),
+    ('kuc1991.launch.py', {'system': 'spacearm'}, ["unknown launch argument 'system'"]),
+    ('system.launch.py', {'system': 'kuc199'}, ["closest known: 'kuc1991'"]),
+    ('system.launch.py', {'law': 'foo'}, ["law must be one of ['kuc', 'norm_optimal'"]),
+    ('system.launch.py', {'system': 'tseng1991', 'law': 'kuc'}, ['has no learning law']),
+    ('system.launch.py', {'n_trials': 'many'}, ['not an integer']),
+    ('system.launch.py', {'n_trials': '-1'}, ['n_trials']),
+    ('system.launch.py', {'nodes': 'plant,controler'}, ["closest known: 'controller'"]),
+    ('system.launch.py', {'record': 'yes'}, ['true or false']),
+    ('system.launch.py', {'domain_id': '500'}, ['0..101']),
+])
+def test_launch_refuses_with_one_line(file, arguments, words, fake_launch, tmp_path):
+    """A missing file, an unknown argument or name, a bad value: one line, nothing started."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('kuc1991_controler:\n  ros__parameters:\n    beta: [0.3, 0.3, 0.3]\n')
+    with pytest.raises(RuntimeError) as err:
+        _launch(fake_launch, _describe(file), **arguments)
+    text = str(err.value)
+    assert text.startswith('ilc_ros launch refused: ') and '\n' not in text
+    for word in words:
+        assert word in text, text
+    with pytest.raises(RuntimeError, match="unknown node section 'kuc1991_controler'"):
+        _launch(fake_launch, _describe('kuc1991.launch.py'), params_file=str(bad))
+
+
+@pytest.mark.parametrize('name', SYSTEMS)
+def test_every_node_of_every_system_is_launchable(name, fake_launch):
+    """nodes:=all starts every node of the system; each role alone by nodes:=ROLE."""
+    system = get(name)
+    description = _describe('system.launch.py')
+    nodes, _ = _launch(fake_launch, description, system=name, nodes='all', record='false')
+    assert [n.kwargs['executable'] for n in nodes] == [n.executable for n in system.nodes]
+    for spec in system.nodes:
+        nodes, _ = _launch(fake_launch, description, system=name, nodes=spec.role,
+                           record='false')
+        assert [n.kwargs['executable'] for n in nodes] == [spec.executable]
+
+
+def test_features_launch_file(fake_launch):
+    """launch/jiang2002_features.launch.py: the marker extractor alone, with its parameters."""
+    nodes, actions = _launch(fake_launch, _describe('jiang2002_features.launch.py'),
+                             namespace='cam')
+    assert [n.kwargs['executable'] for n in nodes] == ['jiang2002_features'] == \
+        [a.kwargs['executable'] for a in actions]
+    table = {s.name: s.default for s in get('jiang2002').node('features').table}
+    assert nodes[0].kwargs['parameters'] == [table]
+
+
+@pytest.mark.parametrize('name', WRAPPED)
+def test_wrappers_declare_law_only_where_there_is_one(name, fake_launch):
+    """launch/<system>.launch.py: no system argument; law with the system's choices, if any."""
+    from ilc_ros.ros.launching import law_param
+    declared = {a.name: a for a in _describe(f'{name}.launch.py') if hasattr(a, 'name')}
+    assert 'system' not in declared
+    param = law_param(get(name))
+    assert ('law' in declared) == (param is not None)
+    if param is not None:
+        choices = get(name).node('controller').table
+        choices = next(s.choices for s in choices if s.name == param)
+        assert all(c in declared['law'].description for c in choices)
