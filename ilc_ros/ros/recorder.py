@@ -8,8 +8,8 @@ first message arrives, so a bag holds no empty channel of a feature that was off
 Subscriptions are raw (the bag holds the exact CDR bytes that crossed DDS). Log times come from
 the node clock, which runs on sim time (/clock) unless ``use_sim_time`` is set false. The run's
 settings (every parameter of the system's nodes, read back from their parameter services by
-the names of their tables once each node has declared them all: the values the nodes run
-with, whatever the parameter file said) go into metadata.yaml as custom data, with the
+the names of their tables once each node has declared them: the values the nodes run with,
+whatever the parameter file said) go into metadata.yaml as custom data, with the
 system's name and the namespace. The bag is closed on shutdown; a recorder killed outright
 leaves a bag readable up to its last complete chunk.
 """
@@ -172,12 +172,11 @@ class TrialRecorderNode(Node):
             return
         from rcl_interfaces.msg import ParameterType
         from rclpy.parameter import parameter_value_to_python
-        missing = [name for name, v in zip(names, values)
-                   if v.type == ParameterType.PARAMETER_NOT_SET]
-        if missing:
-            # Not declared yet (a node still being built, or configured later): asked again
-            # at the next tick, so what is recorded is what the node runs with.
-            self.get_logger().debug(f'{exe} has not declared {missing} yet')
+        if values and all(v.type == ParameterType.PARAMETER_NOT_SET for v in values):
+            # Nothing declared yet (a node still being built, or declaring later): asked again
+            # at the next tick, so what is recorded is what the node runs with. (One row alone
+            # may stay unset: an automatic list given as [] in a file.)
+            self.get_logger().debug(f'{exe} has not declared its parameters yet')
             return
         settings = {name: parameter_value_to_python(v) for name, v in zip(names, values)}
         self.writer.set_custom_data(f'{exe}.parameters', json.dumps(settings))
