@@ -163,10 +163,6 @@ def test_package_processes_stay_on_loopback_unless_told_otherwise():
     (['kuc1991', '--iterations', '0'], ['--iterations must be >= 1']),
     (['--set', 'controller.beta=0.5'], ['beta must be a list']),
     (['--set', 'controller.nope=1'], ["no parameter 'nope'"]),
-    (['--set', 'controller.betta=[0.5,0.5,0.5]'],
-     ["no parameter 'betta'", "closest known: 'beta'"]),
-    (['--set', 'controler.beta=[0.5,0.5,0.5]'],
-     ["no node 'controler'", "closest known: 'controller'"]),
     (['--set', 'beta'], ['NODE.PARAM=VALUE']),
     (['--params', '/nonexistent.yaml'], ['cannot read parameter file']),
     (['jiang2002', '--box', '-1'], ['box must be > 0.0']),
@@ -248,6 +244,19 @@ def test_unknown_names_in_a_parameter_file_are_refused(text, words, tmp_path):
         node_params(get('kuc1991'), read_params_file(str(params)), None, str(params))
     for word in words:
         assert word in str(err.value)
+
+
+def test_set_names_are_checked():
+    """--set controller.betta / controler.beta: the one line names it and the closest name."""
+    from ilc_ros.cli.common import parse_set, set_by_executable, UsageError
+    from ilc_ros.systems import get
+    system = get('kuc1991')
+    assert set_by_executable(system, parse_set(['controller.beta=[0.5,0.5,0.5]'])) == {
+        'kuc1991_controller': {'beta': [0.5, 0.5, 0.5]}}
+    with pytest.raises(UsageError, match="no parameter 'betta' .closest known: 'beta'"):
+        set_by_executable(system, parse_set(['controller.betta=[0.5,0.5,0.5]']))
+    with pytest.raises(UsageError, match="no node 'controler' .closest known: 'controller'"):
+        set_by_executable(system, parse_set(['controler.beta=[0.5,0.5,0.5]']))
 
 
 def test_experiment_refuses_a_misspelled_section(tmp_path, domain_id):
