@@ -81,7 +81,35 @@ def check_settings(system, file_params, overrides):
             load(system.validate)(settings)
     except IlcConfigError as exc:
         raise UsageError(str(exc)) from None
+    for node in system.experiment_nodes:
+        reason = node_cross_check(system, node, settings[node.executable])
+        if reason:
+            raise UsageError(f'{node.executable}: {reason}')
     return settings
+
+
+def node_cross_check(system, node, values):
+    """Return why a node would refuse ``values`` at start-up by its own check, or None.
+
+    The check across rows a node class adds to its table (``cross_check``: the plant's time
+    slots, a controller's gains and law), run here before anything starts, so a bad ``--set``
+    leaves no bag behind. A class whose check needs its running state is left to the node.
+    """
+    import importlib
+    module = importlib.import_module(node.entry.split(':')[0])
+    classes = [c for c in vars(module).values() if isinstance(c, type)
+               and getattr(c, 'SYSTEM', None) is system and getattr(c, 'ROLE', None) == node.role
+               and callable(getattr(c, 'cross_check', None))]
+    for cls in classes:
+        try:
+            reason = cls.cross_check(cls.__new__(cls), dict(values))
+        except IlcConfigError as exc:
+            reason = str(exc)
+        except Exception:  # noqa: B902 -- a check that needs the node's state: the node runs it
+            reason = None
+        if reason:
+            return reason
+    return None
 
 
 def run_experiment(system, params_file, bag_path, overrides, domain_id, progress=True,

@@ -12,7 +12,10 @@ kind:
   of it is held (bounded) and answered only after ``gap_timeout`` passes without the awaited
   one (the trial is then not learned from), so the real sample, when it comes, is the one
   answered and the held one is dropped;
-* a sample before the running trial, off its grid, or a duplicate is rejected;
+* a sample before the running trial, off its grid, or a duplicate is rejected, except the
+  plant's one resend of a trial's first sample (it sends sample 0 again when no command came
+  within half its timeout: normal when a subscriber matched late), which is logged at info
+  level, not counted, and answered once more with the command already computed for it;
 * a sample after the running trial waits (bounded, the furthest future dropped first, at most
   two trials ahead) for its trial's reference and is dropped after ``pending_timeout``;
 * a reference waits until a sample of it arrives (on its grid, in its slot) before it becomes
@@ -138,6 +141,8 @@ class TrialRouter:
         self.last_rejection = None
         self._last_answer = clock()
         self._log_due = LogRate(1.0)   # rejections: logged at most once a second per kind
+        self._first = None            # (stamp_ns, command) of the running trial's sample 0
+        self._resent_waiting = None   # stamp of a waiting sample already sent twice
         self.stats = {'rejected_samples': 0, 'learned': 0, 'discarded': 0, 'commands': 0,
                       'ignored_references': 0, 'ignored_statuses': 0}
 
@@ -150,6 +155,12 @@ class TrialRouter:
             self.log.error(f'rejected {self.names[0]} sample: {why} '
                            f'({self.stats["rejected_samples"]} so far; logged at most once a '
                            'second)')
+
+    def _resent(self, stamp, what):
+        """Log (info, at most once a second) a trial's first sample the plant sent again."""
+        if self._log_due('resent'):
+            self.log.info(f'{self.names[0]} sample stamped {stamp} ns came again (the plant '
+                          f'resends a first sample no command answered in time): {what}')
 
     def _ignore_reference(self, why):
         self.stats['ignored_references'] += 1
@@ -344,6 +355,10 @@ class TrialRouter:
                 self.reject(f'stamp {stamp} ns is more than two trials after the running trial '
                             f'[{tr["start_ns"]}, {tr["end_ns"]}] ns')
                 return
+        if stamp in self.waiting and stamp != self._resent_waiting:
+            self._resent_waiting = stamp
+            self._resent(stamp, 'it waits for its trial; the copy is dropped')
+            return
         if stamp in self.waiting:
             self.reject(f'stamp {stamp} ns: a sample with this stamp already waits for its '
                         'trial (duplicate)')
@@ -374,6 +389,12 @@ class TrialRouter:
             return
         expected = self.ctrl.next_sample
         if k < expected:
+            first = self._first
+            if k == 0 and first is not None and first[0] == stamp:
+                self._first = None          # once per trial: later copies are junk
+                self._resent(stamp, 'answered again with its command')
+                self.owner.publish_command(stamp, first[1])
+                return
             self.reject(f'duplicate or out-of-order stamp {stamp} ns (sample {k}; expected '
                         f'sample {expected})')
             return
@@ -422,6 +443,8 @@ class TrialRouter:
             self.reject(str(exc))
             return
         self.owner.publish_command(stamp, command)
+        if k == 0:
+            self._first = (stamp, command)
         self._last_answer = self.clock()
         self.stats['commands'] += 1
         if self.ctrl.trial_ended:

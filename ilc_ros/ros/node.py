@@ -90,17 +90,57 @@ def by_parameter(name, parameter, classes, default):
     return factory
 
 
+def _wants_help(args):
+    """Whether ``-h`` / ``--help`` is among the node's own arguments (before ``--ros-args``)."""
+    argv = list(sys.argv if args is None else args)[1:]
+    if '--ros-args' in argv:
+        argv = argv[:argv.index('--ros-args')]
+    return any(a in ('-h', '--help') for a in argv)
+
+
+def usage(name):
+    """Return the ``--help`` text of the node executable ``name``: what it is, its parameters."""
+    from ilc_ros.core.params import RECORDER_PARAMS
+    from ilc_ros.systems import all_systems
+    description, table = '', ()
+    if name == 'trial_recorder':
+        description = ('records the topics of one system (parameter system) to an MCAP bag in '
+                       "rosbag2's layout")
+        table = RECORDER_PARAMS
+    for system in all_systems(check=False):
+        for spec in system.nodes:
+            if spec.executable == name:
+                description = f'{system.name}: {spec.description}'
+                table = spec.table
+    what = f': {description}.' if description else '.'
+    lines = [f'usage: {name} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] '
+             '[-r FROM:=TO ...]]', '', f'ROS 2 node {name}{what}', '',
+             'ROS parameters (-p NAME:=VALUE, or a --params-file YAML):']
+    for spec in table:
+        lines.append(f'  {spec.name} (default {spec.default!r})')
+        lines.append(f'      {spec.description}')
+    lines.append('')
+    lines.append('Exits 0 when done, 1 on a bad parameter or argument, 2 on a memory or setting '
+                 'unfit for the run.')
+    return '\n'.join(lines)
+
+
 def run(node_class, args=None):
     """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
 
-    A user's mistake (a bad parameter value or type, an unreadable parameter file, bad ROS
-    arguments, an unusable memory file) ends with one line naming it and exit code 1, never a
-    traceback. SIGINT and SIGTERM only raise a flag: the callback running at that moment
-    finishes, then the node is closed and destroyed cleanly (no publish on a dead context).
+    ``-h`` / ``--help`` (before any ``--ros-args``) prints the usage and the node's parameters
+    and returns 0 without starting ROS. A user's mistake (a bad parameter value or type, an
+    unreadable parameter file, bad ROS arguments, an unusable memory file) ends with one line
+    naming it and exit code 1, never a traceback. SIGINT and SIGTERM only raise a flag: the
+    callback running at that moment finishes, then the node is closed and destroyed cleanly (no
+    publish on a dead context).
     """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.signals import SignalHandlerOptions
     name = _node_name(node_class)
+    if _wants_help(args):
+        print(usage(name))
+        return 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _impl.RCLError as exc:

@@ -155,8 +155,28 @@ class ParameterTable:
         if reason:
             raise IlcConfigError(f'invalid parameters: {reason}')
         self.values = values
+        node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._accepted)
+
+    def _coerce(self, params):
+        """Widen integers to floats for float rows (``ros2 param set ... payload_mass 2``).
+
+        rclpy refuses a value whose type differs from the declared one before any check runs;
+        as at start-up, an integer (or a list of them) for a float row is what the user means.
+        """
+        out = []
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is None or spec.kind is not float or p.type_ in (
+                    Parameter.Type.NOT_SET, Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY):
+                out.append(p)
+                continue
+            value = p.value if isinstance(p.value, (int, str, bool)) else list(p.value)
+            value = coerce_value(spec, value)
+            out.append(Parameter(p.name, value=value) if isinstance(value, float) or (
+                isinstance(value, list) and value and isinstance(value[0], float)) else p)
+        return out
 
     def _validate(self, params):
         candidate = dict(self.values)

@@ -128,13 +128,34 @@ def test_stale_duplicate_off_grid_and_far_future_samples_are_rejected(setup):
     router, owner, _ = setup
     router.on_reference(10 * DT, DT, reference())
     router.on_sample(10 * DT, sample(0))
+    router.on_sample(11 * DT, sample(1))
     n = len(owner.commands)
-    for stamp, why in ((5 * DT, 'before the running trial'), (10 * DT, 'duplicate'),
+    for stamp, why in ((5 * DT, 'before the running trial'), (11 * DT, 'duplicate'),
                        (10 * DT + 7, 'off the sample grid'),
                        (10 * DT + 100 * N * DT, 'more than two trials after')):
         router.on_sample(stamp, sample(0))
         assert why in router.last_rejection, router.last_rejection
     assert len(owner.commands) == n and router.stats['rejected_samples'] == 4
+
+
+def test_the_plants_resend_of_sample_0_is_answered_again_and_logged_as_info(setup):
+    router, owner, _ = setup
+    router.on_reference(10 * DT, DT, reference())
+    router.on_sample(10 * DT, sample(0))
+    first = owner.commands[-1]
+    router.on_sample(10 * DT, sample(0))          # the plant's one resend: its command was lost
+    assert owner.commands[-1] == first and len(owner.commands) == 2
+    assert router.stats['rejected_samples'] == 0
+    lines = router.log.lines
+    assert [lvl for lvl, _ in lines] == ['info'] and 'came again' in lines[0][1]
+    router.on_sample(10 * DT, sample(0))          # a third copy is junk, as before
+    assert router.stats['rejected_samples'] == 1 and len(owner.commands) == 2
+    # A resent first sample that waits for its trial's reference is dropped, not rejected.
+    router.on_sample(20 * DT, sample(0))
+    router.on_sample(20 * DT, sample(0))
+    assert router.stats['rejected_samples'] == 1
+    router.on_sample(20 * DT, sample(0))
+    assert router.stats['rejected_samples'] == 2
 
 
 def test_a_sample_ahead_is_held_until_the_gap_times_out(setup):

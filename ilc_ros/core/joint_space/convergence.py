@@ -57,8 +57,15 @@ class ConvergenceReport:
         note = '' if self.proportional else (
             f' (K is not a multiple of L: evaluated with a = min K/L = {self.a:.4g}; '
             'indicative only)')
+        if np.isfinite(self.lhs):
+            third = f'sqrt(l_a l_b) = {self.lhs:.4g} vs ||F_d||_m/a = {self.rhs:.4g}'
+        else:
+            failed = ' and '.join(n for n, v in (('l_a', self.l_a), ('l_b', self.l_b))
+                                  if not v > 0)
+            third = (f'sqrt(l_a l_b) > ||F_d||_m/a = {self.rhs:.4g} not evaluated '
+                     f'({failed} <= 0 already fails)')
         return (f'convergence conditions {verdict}: l_a = {self.l_a:.4g}, l_b = {self.l_b:.4g}, '
-                f'sqrt(l_a l_b) = {self.lhs:.4g} vs ||F_d||_m/a = {self.rhs:.4g}; '
+                f'{third}; '
                 f'||C_d||_m = {self.C_max:.4g}, ||dC_d/dt||_m = {self.Cdot_max:.4g}, '
                 f'||F_d||_m = {self.F_max:.4g}{note}')
 

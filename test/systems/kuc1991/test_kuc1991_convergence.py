@@ -165,6 +165,16 @@ def test_holds_flips_with_larger_gains(paper_ref):
     assert 'conditions hold' in big.summary()
 
 
+def test_summary_never_prints_nan_when_the_third_condition_is_undefined(paper_ref):
+    """Paper gains: l_b < 0, so sqrt(l_a l_b) is undefined; the line says why, not 'nan'."""
+    paper = check_conditions(build_model(0.0), paper_ref, JointGains.create(**PAPER))
+    assert paper.l_b < 0 and np.isnan(paper.lhs)
+    text = paper.summary()
+    assert 'nan' not in text.lower()
+    failed = [n for n, v in (('l_a', paper.l_a), ('l_b', paper.l_b)) if v <= 0]
+    assert f'not evaluated ({" and ".join(failed)} <= 0 already fails)' in text
+
+
 def test_scaling_l_alone_never_satisfies_l_b(paper_ref):
     """K fixed, L x s: a = K/L shrinks as 1/s, so l_b = s (1.4 L - 2 F_max L/K) stays < 0."""
     model = build_model(0.0)

@@ -26,7 +26,7 @@ from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.trials import StampPairing, StopTrial
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run
+from ilc_ros.ros.node import LogRate, run
 from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import image_error_metrics
@@ -60,6 +60,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
         return None
 
     def create_io(self):
+        self._log_rate = LogRate(1.0)   # rejected camera_info: logged at most once a second
         """Create the twist publisher and the features/pose/camera subscriptions."""
         self.frame = self.params['camera_frame']
         self.camera = None
@@ -78,8 +79,9 @@ class Jiang2002ControllerNode(TrialControllerNode):
         try:
             self.camera = conv.parse_camera_info(msg)
         except IlcError as exc:
-            self.get_logger().error(f'rejected camera/camera_info: {exc}',
-                                    throttle_duration_sec=1.0)
+            if self._log_rate('camera_info'):
+                self.get_logger().error(f'rejected camera/camera_info: {exc} (logged at most '
+                                        'once a second)')
             return
         self.advance()
 

@@ -17,7 +17,7 @@ from sensor_msgs.msg import Image
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run, use_sim_time
+from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
@@ -36,6 +36,7 @@ class Jiang2002FeaturesNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
+        self._log_rate = LogRate(1.0)   # failed images: logged at most once a second
         self.params = ParameterTable(self, spec.table)
         p = self.params
         self.extractor = MarkerExtractor(marker_radius_px=p['marker_radius_px'],
@@ -58,9 +59,10 @@ class Jiang2002FeaturesNode(Node):
         except IlcError as exc:
             self.n_failed += 1
             self.last_error = str(exc)
-            self.get_logger().error(f'image at {stamp} ns: {exc}; no features published '
-                                    f'({self.n_failed} so far; logged at most once a second)',
-                                    throttle_duration_sec=1.0)
+            if self._log_rate('image'):
+                self.get_logger().error(f'image at {stamp} ns: {exc}; no features published '
+                                        f'({self.n_failed} so far; logged at most once a '
+                                        'second)')
             self.pub_diag.publish(conv.diagnostic_msg(stamp, [
                 (ERROR, self.get_name(), str(exc), self.SYSTEM.name, {'stamp_ns': stamp})]))
             return

@@ -53,7 +53,7 @@ from ilc_ros import interface
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run, use_sim_time
+from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
@@ -79,6 +79,8 @@ class Tseng1991LaserGridNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
+        self._log_rate = LogRate(1.0)   # refused input: logged at most once a second per kind
+        self._pose_log_rate = LogRate(2.0)
         self.params = ParameterTable(self, spec.table, on_change=self._params_changed)
         self.done = False
         self.exit_code = 0
@@ -131,9 +133,9 @@ class Tseng1991LaserGridNode(Node):
                                     'finite')
         except IlcError as exc:
             self.stats['rejected_camera_info'] += 1
-            self.get_logger().error(f'rejected laser/camera_info: {exc} (keeping the previous '
-                                    'one; logged at most once a second)',
-                                    throttle_duration_sec=1.0)
+            if self._log_rate('camera_info'):
+                self.get_logger().error(f'rejected laser/camera_info: {exc} (keeping the '
+                                        'previous one; logged at most once a second)')
             return
         self.camera = camera
         if self._pending is not None:
@@ -156,8 +158,9 @@ class Tseng1991LaserGridNode(Node):
 
     def _ignore_reference(self, why):
         self.stats['ignored_references'] += 1
-        self.get_logger().warning(f'ignored {interface.REFERENCE}: {why} (logged at most once '
-                                  'a second)', throttle_duration_sec=1.0)
+        if self._log_rate('reference'):
+            self.get_logger().warning(f'ignored {interface.REFERENCE}: {why} (logged at most '
+                                      'once a second)')
 
     def _on_image(self, msg):
         if self.camera is None:
@@ -165,8 +168,8 @@ class Tseng1991LaserGridNode(Node):
                 self._answer_failure(self._pending, 'no laser/camera_info received yet (a '
                                      'newer image replaced this one)', time.perf_counter())
             self._pending = msg
-            self.get_logger().warning('image held until laser/camera_info arrives',
-                                      throttle_duration_sec=1.0)
+            if self._log_rate('held'):
+                self.get_logger().warning('image held until laser/camera_info arrives')
             return
         self._measure(msg)
 
@@ -234,9 +237,10 @@ class Tseng1991LaserGridNode(Node):
     def _count_failure(self, stamp, failure):
         self.stats['failed'] += 1
         self.last_failure = failure
-        self.get_logger().error(f'image at {stamp} ns: {failure}; answered with no face '
-                                f'({self.stats["failed"]} so far; logged at most once a '
-                                'second)', throttle_duration_sec=1.0)
+        if self._log_rate('failure'):
+            self.get_logger().error(f'image at {stamp} ns: {failure}; answered with no face '
+                                    f'({self.stats["failed"]} so far; logged at most once a '
+                                    'second)')
 
     def _markers(self, header, faces):
         markers = []
@@ -293,10 +297,10 @@ class Tseng1991LaserGridNode(Node):
             statuses.append((OK, interface.status_name(self.get_name(), interface.ITERATION),
                              f'pose {self.n_reported}', self.SYSTEM.name, values))
             reports.append(values)
-            self.get_logger().info(
-                f'pose {self.n_reported}: faces per frame {values["n_faces"]}, '
-                f'{max(values["time_ms"]):.0f} ms per image at most',
-                throttle_duration_sec=2.0)
+            if self._pose_log_rate('pose'):
+                self.get_logger().info(
+                    f'pose {self.n_reported}: faces per frame {values["n_faces"]}, '
+                    f'{max(values["time_ms"]):.0f} ms per image at most')
         if statuses:
             self.pub_metrics.publish(conv.diagnostic_msg(stamp, statuses))
         for values in reports:
