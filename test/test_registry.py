@@ -137,8 +137,10 @@ def test_short_experiment_in_process_and_over_dds(name, tmp_path, domain_id):
     assert (tmp_path / 'bag' / 'table.csv').exists()
     reader = open_bag(bag)
     required = {t.name for t in system.topics if not t.optional}
-    declared = {t.name for t in system.topics}
-    recorded = {t.lstrip('/') if not t.startswith('/clock') and t != '/diagnostics' else t
+    from ilc_ros.ros.recorder import viewer_topics
+    viewer = set(viewer_topics(system))
+    declared = {t.name for t in system.topics} | viewer
+    recorded = {t.lstrip('/') if not t.startswith('/clock') and t not in viewer else t
                 for t in reader.topics}
     assert required <= recorded <= declared, (recorded - declared, required - recorded)
     assert reader.custom_data['ilc_ros.system'] == name

@@ -1,7 +1,9 @@
 """ROS 2 message definitions as rosbag2 stores them in MCAP (``ros2msg`` schemas), no rclpy.
 
 The ``.msg`` files are found under the ament prefixes (``$AMENT_PREFIX_PATH``, then
-``sys.prefix``, where the PyPI wheels of the ROS 2 interfaces put them).
+``sys.prefix``, where the PyPI wheels of the ROS 2 interfaces put them). A few types the bags
+need that may not be installed (``tf2_msgs/msg/TFMessage``: no PyPI wheel) have their definition
+built in (:data:`BUILTIN`), used only when no ``.msg`` file is found.
 """
 
 import functools
@@ -17,6 +19,10 @@ _PRIMITIVES = frozenset((
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
     'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'))
 _TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$')
+
+# The .msg text of tf2_msgs/msg/TFMessage (ROS 2 Jazzy): tf2_msgs has no PyPI wheel, while the
+# types it nests (geometry_msgs, std_msgs) come with the common interfaces.
+BUILTIN = {('tf2_msgs', 'TFMessage'): 'geometry_msgs/TransformStamped[] transforms\n'}
 
 
 def _split_type(msgtype):
@@ -80,6 +86,8 @@ def _definition(msgtype, prefixes):
             path = Path(root, 'share', pkg, 'msg', f'{name}.msg')
             if path.is_file():
                 return path.read_text(encoding='utf-8')
+        if (pkg, name) in BUILTIN:
+            return BUILTIN[pkg, name]
         where = f' (needed by {needed_by})' if needed_by else ''
         raise BagError(f'no message definition for {pkg}/msg/{name}{where}: {name}.msg not in '
                        f'share/{pkg}/msg/ of any of {list(prefixes)}; source the workspace '

@@ -11,6 +11,13 @@ settings (every parameter of the system's nodes, read from their parameter servi
 names of their tables) go into metadata.yaml as custom data, with the system's name and the
 namespace. The bag is closed on shutdown; a recorder killed outright leaves a bag readable up to
 its last complete chunk.
+
+Besides the system's topics, every bag holds what ROS viewers read (:meth:`_add_viewer_topics`):
+``/diagnostics`` (the nodes' standard diagnostics, :mod:`ilc_ros.ros.diagnostics`; only this
+namespace's statuses) and, for a system with a ``robot_description``, ``/tf_static`` and ``/tf``
+(tf2_msgs/msg/TFMessage) computed here from the URDF and the recorded joint states
+(:class:`ilc_ros.core.tf.TreePoses`: what robot_state_publisher would publish), at most every
+:data:`TF_PERIOD_NS` of sim time, so Foxglove's 3D panel shows the arm moving in the bag.
 """
 
 import json
@@ -29,6 +36,14 @@ from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems import get as get_system
+
+TF_PERIOD_NS = 20_000_000        # /tf at most every 20 ms of sim time (50 Hz: a smooth 3D view)
+
+
+def viewer_topics(system):
+    """Return the topics a bag of ``system`` holds besides the declared ones (absolute names)."""
+    arm = any(t.name == 'robot_description' for t in system.topics)
+    return ('/diagnostics',) + (('/tf', '/tf_static') if arm else ())
 
 
 def default_bag_path(tag='ilc'):
@@ -85,6 +100,7 @@ class TrialRecorderNode(Node):
             for exe in self._nodes}
         self._busy = set()
         self._settings_timer = steady_timer(self, 0.2, self._fetch_settings)
+        self._add_viewer_topics()
         self.get_logger().info(f'recording the {len(self.system.topics)} topics of '
                                f'{self.system.name} to {self.bag_path}')
 
@@ -102,7 +118,15 @@ class TrialRecorderNode(Node):
                 added[0] = True
             writer.write(name, data, clock.now().nanoseconds)
 
-        if spec.name == interface.TRIAL_STATUS:
+        if spec.name == 'robot_description':
+            def cb(data):
+                write(data)
+                self._description(data, clock.now().nanoseconds)
+        elif spec.name == self.system.sample_topic and 'robot_description' in self.resolved:
+            def cb(data):
+                write(data)
+                self._tf(data)
+        elif spec.name == interface.TRIAL_STATUS:
             def cb(data):
                 write(data)
                 self._statuses(data)
@@ -113,6 +137,78 @@ class TrialRecorderNode(Node):
         else:
             cb = write
         return cb
+
+    # ---------------------------------------------------------------- viewer topics
+    def _add_viewer_topics(self):
+        """Record /diagnostics; write /tf and /tf_static once a robot_description arrives."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from ilc_ros.ros import diagnostics
+        self.diagnostics = diagnostics.Diagnostics(self, self.system.name, self._diagnostic_state)
+        ns = self.get_namespace().strip('/')
+        self._own_status = (lambda name: name.startswith(ns + '/')) if ns else \
+            (lambda name: '/' not in name.split(': ', 1)[0])
+        self._diagnostics_added = False
+        self.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
+                                 diagnostics.QOS, raw=True)
+        self.tree = None                 # TreePoses of the robot_description, once it came
+        self._tf_next = None
+        self._decode_state = None
+
+    def _on_diagnostics(self, data):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from ilc_ros.ros import diagnostics
+        from rclpy.serialization import deserialize_message
+        msg = deserialize_message(data, DiagnosticArray)
+        if not any(self._own_status(s.name) for s in msg.status):
+            return                       # another namespace's nodes: not this run's
+        if not self._diagnostics_added:
+            self.writer.add_topic(diagnostics.TOPIC, 'diagnostic_msgs/msg/DiagnosticArray',
+                                  qos.as_dict(diagnostics.QOS))
+            self._diagnostics_added = True
+        self.writer.write(diagnostics.TOPIC, data, self.get_clock().now().nanoseconds)
+
+    def _diagnostic_state(self):
+        from ilc_ros.ros.diagnostics import OK
+        return OK, f'recording to {self.bag_path}', {
+            'messages': self.writer.message_count, 'iterations': self.n_iterations}
+
+    def _description(self, data, log_ns):
+        """Build the TF tree of a robot_description and write its fixed joints to /tf_static."""
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import String
+        from ilc_ros.bag.tf import TF_TYPE, tf_message_bytes
+        from ilc_ros.core.errors import IlcError
+        from ilc_ros.core.tf import TreePoses
+        from ilc_ros.ros import cdr
+        try:
+            tree = TreePoses(deserialize_message(data, String).data)
+        except (IlcError, ValueError, RuntimeError) as exc:
+            self.get_logger().warning(f'no /tf in the bag: robot_description unusable: {exc}')
+            return
+        if self.tree is None:
+            self.writer.add_topic('/tf', TF_TYPE, qos.as_dict(qos.publisher('stream')))
+            self.writer.add_topic('/tf_static', TF_TYPE, qos.as_dict(qos.LATCHED))
+        self.tree, self._tf_next = tree, None
+        self._decode_state = cdr.JointStateDecoder()
+        self.writer.write('/tf_static', tf_message_bytes(log_ns, tree.static()), log_ns)
+
+    def _tf(self, data):
+        """Write /tf for a recorded joint state (at most every TF_PERIOD_NS of its stamps)."""
+        if self.tree is None:
+            return
+        from ilc_ros.bag.tf import tf_message_bytes
+        from ilc_ros.core.errors import IlcError
+        try:
+            msg = self._decode_state(data)
+        except IlcError:
+            return                       # junk: recorded as it came, no pose from it
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._tf_next is not None and self._tf_next - TF_PERIOD_NS <= stamp < self._tf_next:
+            return
+        self._tf_next = stamp + TF_PERIOD_NS
+        transforms = self.tree.moving(msg.name, msg.position)
+        self.writer.write('/tf', tf_message_bytes(stamp, transforms),
+                          self.get_clock().now().nanoseconds)
 
     def _metrics(self, data):
         from diagnostic_msgs.msg import DiagnosticArray

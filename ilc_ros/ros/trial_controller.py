@@ -26,6 +26,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.trials import MemoryStore, StopTrial, TrialRouter
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics
 from ilc_ros.ros.node import steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 
@@ -65,6 +66,7 @@ class TrialControllerNode(Node):
                                                  qos.PER_TRIAL)
         self.pub_values = self.create_publisher(Float64MultiArray, interface.METRICS_VALUES,
                                                 qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, self.SYSTEM.name, self._diagnostic_state)
         self.create_io()
         self.create_subscription(JointTrajectory, interface.REFERENCE, self._on_reference,
                                  qos.REFERENCE_READER)
@@ -229,6 +231,22 @@ class TrialControllerNode(Node):
         self.pub_metrics.publish(conv.diagnostic_msg(stamp_ns, [
             (level, interface.status_name(self.get_name(), kind), message, self.SYSTEM.name,
              values)]))
+        self.diagnostics.report(level, kind, message, values, stamp_ns)
+
+    def _diagnostic_state(self):
+        """Return the heartbeat's ``(level, message, values)`` (see ilc_ros.ros.diagnostics)."""
+        stats = self.stats
+        values = {'learned': stats['learned'], 'discarded': stats['discarded'],
+                  'commands_published': stats['commands'],
+                  'rejected_samples': stats['rejected_samples']}
+        if self.done and self.exit_code:
+            return ERROR, 'stopped with an error (see the log)', values
+        if self.ctrl is None:
+            return OK, 'waiting for the first reference', values
+        values['iteration'] = self.ctrl.iteration
+        if self.last_stop is not None and self.router.stopped:
+            return WARN, f'commanding stopped this trial: {self.last_stop}', values
+        return OK, f'iteration {self.ctrl.iteration}', values
 
     def _publish_iteration(self, record, start_ns, figures):
         values = {'iteration': record.iteration, 'start_ns': start_ns, **figures,

@@ -30,6 +30,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics, WARN
 from ilc_ros.ros.node import LogRate, message_class, steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 
@@ -63,6 +64,7 @@ class TrialPlantNode(Node):
                                              qos.REFERENCE)
         self.pub_status = self.create_publisher(DiagnosticArray, interface.TRIAL_STATUS,
                                                 qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, self.hardware_id, self._diagnostic_state)
         self.create_publishers()
         self.command_topic = self.SYSTEM.command_topic
         command_type = message_class(self.SYSTEM.topic_type(self.command_topic))
@@ -305,7 +307,7 @@ class TrialPlantNode(Node):
             # topics keep only the latest message for late joiners.
             self._finish_run(with_status=(last_ns, status))
             return
-        self.pub_status.publish(conv.diagnostic_msg(last_ns, [status]))
+        self._publish_status(last_ns, [status])
         if start_next:
             self._start_trial()
 
@@ -326,7 +328,7 @@ class TrialPlantNode(Node):
             self.get_logger().error(f'run stopped after {self.trial} trials: {stopped}')
             self.exit_code = 1
         statuses = [status] if with_status is None else [with_status[1], status]
-        self.pub_status.publish(conv.diagnostic_msg(self.next_start_ns, statuses))
+        self._publish_status(self.next_start_ns, statuses)
         if self._tick_timer is not None:
             self._tick_timer.cancel()
         self.k = None
@@ -335,6 +337,26 @@ class TrialPlantNode(Node):
             # Linger a moment (spinning) and let the subscribers (a recorder) acknowledge the
             # last verdict before exiting.
             self._exit_timer = steady_timer(self, 0.5, self._exit_after_ack)
+
+    def _publish_status(self, ns, statuses):
+        """Publish verdicts on ilc/trial_status and /diagnostics."""
+        self.pub_status.publish(conv.diagnostic_msg(ns, statuses))
+        self.diagnostics.forward(statuses, ns)
+
+    def _diagnostic_state(self):
+        """Return the heartbeat's ``(level, message, values)`` (see ilc_ros.ros.diagnostics)."""
+        values = {'trial': self.trial, 'complete': self.n_complete, 'aborted': self.n_aborted,
+                  'states_published': self.n_states, 'ignored_commands': self.n_ignored}
+        if self.run_stopped is not None:
+            return ERROR, f'run stopped: {self.run_stopped}', values
+        if self._run_finished:
+            return OK, f'run done: {self.n_complete} of {self.trial} trials complete', values
+        if self.k is None and self.trial == 0:
+            return OK, 'waiting for subscribers', values
+        if self.consecutive_aborts:
+            return WARN, f'trial {self.trial}: the last trial aborted: {self.last_abort_reason}', \
+                values
+        return OK, f'trial {self.trial} running', values
 
     def _exit_after_ack(self):
         from rclpy.duration import Duration
@@ -357,8 +379,9 @@ class TrialPlantNode(Node):
                 # A trial's first sample can be lost when a subscriber (e.g. a feature
                 # extractor between plant and controller) matched late: send it once more.
                 self._resent = self.start_ns
-                self.get_logger().warning(f'no command for sample {self.k} after {waited:.2f} s;'
-                                          ' publishing it again')
+                self.get_logger().info(f'no command for sample {self.k} after {waited:.2f} s; '
+                                       'publishing it again (normal when a subscriber matched '
+                                       'late)')
                 self._publish_sample(again=True)
                 return
             if waited > self._config['command_timeout']:

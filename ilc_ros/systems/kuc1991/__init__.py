@@ -19,6 +19,9 @@ SYSTEM = SystemSpec(
                  description="PD feedback plus the learned feedforward H (the paper's law)"),
     ),
     topics=(
+        TopicSpec('robot_description', 'std_msgs/msg/String', 'latched', 'plant',
+                  'the URDF of the arm (PUMA 560 joints 1-3), as robot_state_publisher '
+                  'publishes it: with joint_states, the TF of the arm'),
         TopicSpec('joint_states', 'sensor_msgs/msg/JointState', 'stream', 'plant',
                   'joint1..3 position (rad), velocity (rad/s), effort = torque applied over '
                   'the previous sample (N m); stamp = sim time of the sample'),

@@ -2,6 +2,10 @@
 
 Publishes (names relative to the node's namespace)
     /clock (rosgraph_msgs/Clock): sim time of each sample.
+    robot_description (std_msgs/String, transient local): the URDF of the arm
+        (:func:`ilc_ros.core.models.bundled.puma.puma560_urdf`, joints named as joint_states
+        names them), once, as robot_state_publisher publishes it: with the joint states it
+        gives the TF of the arm (robot_state_publisher, Foxglove, RViz).
     joint_states (sensor_msgs/JointState, qos STREAM): position, velocity, and effort = the
         torque applied over the previous sample (0 at a trial's first sample); stamp = sim time.
     ilc/reference (trajectory_msgs/JointTrajectory, REFERENCE: reliable, transient local): at
@@ -26,7 +30,9 @@ was aborted early), so stamps of two trials never mix.
 
 import numpy as np
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
+from ilc_ros.core.models.bundled.puma import puma560_urdf
 from ilc_ros.core.models.manipulator import (ManipulatorPlant, PayloadSchedule,
                                              SinusoidalDisturbance)
 from ilc_ros.core.models.puma560 import build_model
@@ -45,10 +51,21 @@ class Kuc1991PlantNode(TrialPlantNode):
     SYSTEM = SYSTEM
 
     def create_publishers(self):
-        """Create /joint_states."""
+        """Create robot_description and joint_states."""
         self.names = list(self.params['joint_names'])
         self._state_msg = cdr.JointStateEncoder(self.names)
         self.pub_state = self.create_publisher(JointState, 'joint_states', qos.STREAM)
+        self.pub_description = self.create_publisher(String, 'robot_description', qos.LATCHED)
+        self.pub_description.publish(String(data=self.description()))
+
+    def description(self):
+        """Return the URDF of the arm, its joints renamed to ``joint_names``."""
+        urdf = puma560_urdf()
+        for i in range(len(self.names)):       # two passes: a name may be another's default
+            urdf = urdf.replace(f'<joint name="joint{i + 1}"', f'<joint name="\0{i}"')
+        for i, name in enumerate(self.names):
+            urdf = urdf.replace(f'<joint name="\0{i}"', f'<joint name="{name}"')
+        return urdf
 
     def configure(self, p):
         """Build the reference, the payload schedule, the disturbance and the plant."""

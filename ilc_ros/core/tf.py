@@ -1,0 +1,142 @@
+"""The transforms robot_state_publisher would publish for a URDF, from joint positions (ROS-free).
+
+For every URDF joint, the pose of its child link in its parent link: fixed joints once (what goes
+on ``/tf_static``), movable ones per joint state (``/tf``). The poses come from Pinocchio's
+forward kinematics of the URDF (``pin.buildModelFromXML``): ``T_parent_child = oMf(parent)^-1
+oMf(child)`` of the links' body frames, so a chain of them composes back to each link's world
+pose. Rotations are unit quaternions ``(x, y, z, w)``, as geometry_msgs/Quaternion orders them.
+
+Joints a joint state does not name stay where the arm system locks them by default
+(:mod:`ilc_ros.core.models.robot`: 0, or the middle of the range when 0 is outside it); a
+``<mimic>`` joint follows its leader (``multiplier * leader + offset``), as in
+robot_state_publisher. Continuous joints are Pinocchio's ``(cos, sin)`` pairs; planar and
+floating joints stay at their neutral configuration.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ilc_ros.core.models.urdf import parse_urdf
+
+
+@dataclass(frozen=True)
+class Transform:
+    """The pose of ``child`` in ``parent``: translation (m) and unit quaternion (x, y, z, w)."""
+
+    parent: str
+    child: str
+    translation: tuple
+    rotation: tuple
+
+
+def _default_position(joint):
+    """Return the default locked position of a joint: 0, or its range's middle if 0 is out."""
+    lo, hi = joint.lower, joint.upper
+    if lo is not None and hi is not None and not lo <= 0.0 <= hi:
+        return 0.5 * (lo + hi)
+    return 0.0
+
+
+class TreePoses:
+    """The link transforms of one URDF (see the module docstring).
+
+    Parameters
+    ----------
+    urdf_text : str
+        The URDF (a ``robot_description``).
+
+    Attributes
+    ----------
+    root : str
+        The root link (the frame everything else hangs from).
+    joint_names : tuple of str
+        The movable joints that joint states may name.
+    """
+
+    def __init__(self, urdf_text):
+        self.urdf = parse_urdf(urdf_text)
+        self.model = pin.buildModelFromXML(urdf_text)
+        self.data = self.model.createData()
+        self.root = self.urdf.root
+        frame = {}
+        for link in self.urdf.links:
+            if self.model.existFrame(link.name, pin.BODY):
+                frame[link.name] = self.model.getFrameId(link.name, pin.BODY)
+        self._frame = frame
+        self._fixed = [j for j in self.urdf.joints if j.kind == 'fixed'
+                       and j.parent in frame and j.child in frame]
+        self._moving = [j for j in self.urdf.joints if j.kind != 'fixed'
+                        and j.parent in frame and j.child in frame]
+        self.joint_names = tuple(j.name for j in self._moving if j.mimic is None)
+        self._mimics = [j for j in self._moving if j.mimic is not None]
+        self._neutral = pin.neutral(self.model)
+        self._slots = []              # (name, idx_q, nq) of each movable Pinocchio joint
+        for j in self._moving:
+            if self.model.existJointName(j.name):
+                pj = self.model.joints[self.model.getJointId(j.name)]
+                self._slots.append((j.name, pj.idx_q, pj.nq))
+        self._defaults = {j.name: _default_position(j) for j in self._moving}
+
+    def configuration(self, positions):
+        """Return Pinocchio's q for ``{joint name: position}`` (others at their defaults)."""
+        values = dict(self._defaults)
+        values.update({k: float(v) for k, v in positions.items() if k in values})
+        for j in self._mimics:
+            if j.mimic.joint in values:
+                values[j.name] = j.mimic.multiplier * values[j.mimic.joint] + j.mimic.offset
+        q = self._neutral.copy()
+        for name, idx, nq in self._slots:
+            if nq == 1:
+                q[idx] = values[name]
+            elif nq == 2:             # continuous: (cos, sin)
+                q[idx], q[idx + 1] = np.cos(values[name]), np.sin(values[name])
+        return q
+
+    def _relative(self, joint):
+        placement = self.data.oMf[self._frame[joint.parent]].actInv(
+            self.data.oMf[self._frame[joint.child]])
+        quat = pin.Quaternion(placement.rotation).coeffs()      # x, y, z, w
+        return Transform(joint.parent, joint.child, tuple(placement.translation.tolist()),
+                         tuple(quat.tolist()))
+
+    def static(self):
+        """Return the transforms of the fixed joints (``/tf_static``)."""
+        pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
+        return [self._relative(j) for j in self._fixed]
+
+    def moving(self, names, positions):
+        """Return the transforms of the movable joints for one joint state (``/tf``).
+
+        Parameters
+        ----------
+        names : sequence of str
+            The joint state's names (unknown ones are ignored).
+        positions : sequence of float
+            Their positions (rad, m), as many as names.
+        """
+        pin.framesForwardKinematics(self.model, self.data,
+                                    self.configuration(dict(zip(names, positions))))
+        return [self._relative(j) for j in self._moving]
+
+    def world(self, names, positions):
+        """Return ``{link: (4, 4) homogeneous pose in the root frame}`` of every link."""
+        pin.framesForwardKinematics(self.model, self.data,
+                                    self.configuration(dict(zip(names, positions))))
+        return {link: self.data.oMf[f].homogeneous.copy() for link, f in self._frame.items()}
+
+
+def compose(transforms, root, link):
+    """Return the (4, 4) pose of ``link`` in ``root`` by chaining parent-child transforms."""
+    by_child = {t.child: t for t in transforms}
+    pose = np.eye(4)
+    while link != root:
+        t = by_child[link]
+        x, y, z, w = t.rotation
+        step = np.eye(4)
+        step[:3, :3] = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        step[:3, 3] = t.translation
+        pose = step @ pose
+        link = t.parent
+    return pose
