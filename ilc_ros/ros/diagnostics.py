@@ -27,10 +27,12 @@ TOPIC = '/diagnostics'
 HEARTBEAT_PERIOD = 1.0           # s, steady clock (diagnostic_updater's default period)
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
 
-# Volatile and reliable like diagnostic_updater's publisher (any subscriber matches), with a
-# history deep enough that a burst of per-trial reports reaches a recorder whole.
+# Reliable, with a history deep enough that a burst of per-trial reports reaches a recorder
+# whole; transient local, so every subscriber matches (diagnostic_updater's volatile readers, and
+# a recorder's transient-local one, which then also gets what was published before it joined).
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                 reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def status_prefix(node):

@@ -148,8 +148,9 @@ class TrialRecorderNode(Node):
         self._own_status = (lambda name: name.startswith(ns + '/')) if ns else \
             (lambda name: '/' not in name.split(': ', 1)[0])
         self._diagnostics_added = False
-        self.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
-                                 diagnostics.QOS, raw=True)
+        if diagnostics.TOPIC not in self.resolved:     # (a system may declare it: recorded so)
+            self.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
+                                     diagnostics.QOS, raw=True)
         self.tree = None                 # TreePoses of the robot_description, once it came
         self._tf_next = None
         self._decode_state = None

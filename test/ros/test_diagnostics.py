@@ -171,6 +171,15 @@ def test_diagnostics_live_and_tf_in_the_bag(ros, tmp_path):
     assert [labels[i] for i in index] == ['rms_e.1', 'rms_e.2', 'rms_e.3']
     x_path = layout['configById']['Plot!ilc_error']['xAxisPath']['value']
     assert labels[int(re.search(r'data\[(\d+)\]', x_path).group(1))] == 'iteration'
+    # Our matplotlib preview of the bag (labelled as ours, not a Foxglove screenshot) draws.
+    from ilc_ros.bag.preview import errors, render_preview, stick_figures
+    figures = stick_figures(reader, n_frames=3)
+    assert len(figures) == 3 and all(len(segments) == 4 for _, segments in figures)
+    its, rms = errors(reader)
+    assert list(its) == [1, 2] and rms.shape == (2, 3)
+    out = tmp_path / 'preview.png'
+    render_preview(bag, str(out))
+    assert out.stat().st_size > 10_000
 
 
 def rclpy_node(ros, name):

@@ -109,15 +109,22 @@ def test_controller_rejects_bad_samples(ros):
     assert all(math.isfinite(x) for x in probe.commands[0].effort)
     send(conv.joint_state_msg(start - dt_ns, NAMES, q0, dq0), 'before the running trial')
     send(conv.joint_state_msg(start + dt_ns // 2, NAMES, q0, dq0), 'off the sample grid')
+    # The plant's one resend of sample 0 (its command lost) is answered again, not rejected;
+    # a second copy is junk.
+    n_rej = ctrl.stats['rejected_samples']
+    probe.pub_state.publish(conv.joint_state_msg(start, NAMES, q0, dq0))
+    assert ros.spin_until(lambda: len(probe.commands) == 2, timeout=5)
+    assert list(probe.commands[1].effort) == list(probe.commands[0].effort)
+    assert ctrl.stats['rejected_samples'] == n_rej
     send(conv.joint_state_msg(start, NAMES, q0, dq0), 'duplicate or out-of-order')
     probe.pub_state.publish(conv.joint_state_msg(start + dt_ns, NAMES, ref.q[1], ref.dq[1]))
-    assert ros.spin_until(lambda: len(probe.commands) == 2, timeout=5)
+    assert ros.spin_until(lambda: len(probe.commands) == 3, timeout=5)
     send(conv.joint_state_msg(start, NAMES, q0, dq0), 'duplicate or out-of-order')
     # Reordered names are accepted and mapped.
     order = [2, 0, 1]
     probe.pub_state.publish(conv.joint_state_msg(start + 2 * dt_ns, [NAMES[i] for i in order],
                                                  ref.q[2][order], ref.dq[2][order]))
-    assert ros.spin_until(lambda: len(probe.commands) == 3, timeout=5)
+    assert ros.spin_until(lambda: len(probe.commands) == 4, timeout=5)
 
 
 def test_plant_aborts_on_a_nan_command_for_the_awaited_sample(ros):

@@ -41,6 +41,7 @@ from ilc_ros.core.trials import LogRate, MemoryStore
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics
 from ilc_ros.ros.node import steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
@@ -124,6 +125,7 @@ class ExternalControllerNode(Node):
                                                 qos.PER_TRIAL)
         self.pub_metrics = self.create_publisher(DiagnosticArray, interface.METRICS,
                                                  qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, SYSTEM.name)
         self.pub_values = self.create_publisher(Float64MultiArray, interface.METRICS_VALUES,
                                                 qos.PER_TRIAL)
         self.pub_mirror = self.create_publisher(JointState, 'joint_commands', qos.STREAM)
@@ -225,6 +227,7 @@ class ExternalControllerNode(Node):
         self.pub_status.publish(conv.diagnostic_msg(stamp, [
             (level, interface.status_name(self.get_name(), kind), message, SYSTEM.name,
              values)]))
+        self.diagnostics.report(level, kind, message, values, stamp)
 
     def _publish_event(self, event):
         log = self.get_logger()
@@ -300,6 +303,8 @@ class ExternalControllerNode(Node):
         self.pub_metrics.publish(conv.diagnostic_msg(v['start_ns'], [
             (OK, interface.status_name(self.get_name(), interface.ITERATION),
              f'iteration {iteration}', SYSTEM.name, values)]))
+        self.diagnostics.report(OK, interface.ITERATION, f'iteration {iteration}', values,
+                                v['start_ns'])
         self.pub_values.publish(conv.metrics_values_msg(values))
         rms = np.asarray(figures['rms_e'])
         self.get_logger().info(f'iteration {iteration}: rms e '

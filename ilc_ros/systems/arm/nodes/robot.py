@@ -34,6 +34,7 @@ from ilc_ros.core.trials import LogRate
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics, OK
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import robot_from, substeps_for
@@ -83,6 +84,8 @@ class ArmRobotNode(Node):
         self._log_due = LogRate(1.0)
         self.stats = {'commands': 0, 'refused_commands': 0, 'limit_stops': 0, 'ticks': 0,
                       'overruns': 0}
+        self.diagnostics = Diagnostics(self, SYSTEM.name, lambda: (
+            OK, f'{self.mode} robot {self.arm.name}', dict(self.stats)))
         if self.mode == 'ros2_control':
             self.create_subscription(Float64MultiArray, f'{v["command_controller"]}/commands',
                                      self._on_effort, qos.STREAM)

@@ -4,12 +4,12 @@ Subscribes camera/image_raw (sensor_msgs/Image, bgr8 or rgb8). For every image i
 camera/features (geometry_msgs/PolygonStamped: sub-pixel centroids of the markers P1, P2, P3,
 identity kept by colour and nearest previous position, same stamp and frame as the image).
 When a marker cannot be found it publishes nothing for that image (never a made-up feature)
-and reports the missing marker on /diagnostics (``feature_extractor`` ERROR) and in the log;
+and reports the missing marker on /diagnostics (``jiang2002_features: image`` ERROR, and a
+WARN in its 1 Hz ``jiang2002_features: state``) and in the log;
 in lockstep the plant then times out and aborts the trial, which is not learned from.
 ROS parameters: :data:`ilc_ros.systems.jiang2002.params.EXTRACTOR_PARAMS`.
 """
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -17,13 +17,12 @@ from sensor_msgs.msg import Image
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
 from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
 from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg
-
-ERROR = DiagnosticStatus.ERROR[0]
 
 
 class Jiang2002FeaturesNode(Node):
@@ -47,7 +46,7 @@ class Jiang2002FeaturesNode(Node):
         self.n_failed = 0
         self.last_error = None
         self.pub = self.create_publisher(PolygonStamped, 'camera/features', qos.STREAM)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, self.SYSTEM.name, self._diagnostic_state)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES)
 
     def _on_image(self, msg):
@@ -63,11 +62,19 @@ class Jiang2002FeaturesNode(Node):
                 self.get_logger().error(f'image at {stamp} ns: {exc}; no features published '
                                         f'({self.n_failed} so far; logged at most once a '
                                         'second)')
-            self.pub_diag.publish(conv.diagnostic_msg(stamp, [
-                (ERROR, self.get_name(), str(exc), self.SYSTEM.name, {'stamp_ns': stamp})]))
+            self.diagnostics.report(ERROR, 'image', str(exc),
+                                    {'stamp_ns': stamp, 'failed_images': self.n_failed}, stamp)
             return
         self.pub.publish(polygon_msg(stamp, msg.header.frame_id, pixels))
         self.n_published += 1
+
+    def _diagnostic_state(self):
+        """Return the heartbeat's ``(level, message, values)``."""
+        values = {'published': self.n_published, 'failed_images': self.n_failed}
+        if self.n_failed:
+            return WARN, f'{self.n_failed} images without features; last: {self.last_error}', \
+                values
+        return OK, f'{self.n_published} feature sets published', values
 
 
 def main(args=None):

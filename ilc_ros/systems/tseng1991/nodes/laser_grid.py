@@ -53,6 +53,7 @@ from ilc_ros import interface
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.diagnostics import Diagnostics
 from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.tseng1991 import SYSTEM
@@ -101,6 +102,7 @@ class Tseng1991LaserGridNode(Node):
                                                  qos.PER_TRIAL)
         self.pub_values = self.create_publisher(Float64MultiArray, interface.METRICS_VALUES,
                                                 qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, self.SYSTEM.name)
         self.create_subscription(CameraInfo, 'laser/camera_info', self._on_info,
                                  qos.LATCHED_READER)
         self.create_subscription(Image, 'laser/image_raw', self._on_image, qos.IMAGES)
@@ -303,6 +305,7 @@ class Tseng1991LaserGridNode(Node):
                     f'{max(values["time_ms"]):.0f} ms per image at most')
         if statuses:
             self.pub_metrics.publish(conv.diagnostic_msg(stamp, statuses))
+            self.diagnostics.forward(statuses, stamp)
         for values in reports:
             self.pub_values.publish(conv.metrics_values_msg(values))
 
