@@ -1,10 +1,13 @@
 """The transforms robot_state_publisher would publish for a URDF, from joint positions (ROS-free).
 
 For every URDF joint, the pose of its child link in its parent link: fixed joints once (what goes
-on ``/tf_static``), movable ones per joint state (``/tf``). The poses come from Pinocchio's
-forward kinematics of the URDF (``pin.buildModelFromXML``): ``T_parent_child = oMf(parent)^-1
-oMf(child)`` of the links' body frames, so a chain of them composes back to each link's world
-pose. Rotations are unit quaternions ``(x, y, z, w)``, as geometry_msgs/Quaternion orders them.
+on ``/tf_static``), movable ones per joint state (``/tf``). Per joint state (the recorder's hot
+path) each movable joint's transform is computed in closed form, as robot_state_publisher does:
+the joint's origin composed with its motion (a rotation about the axis by q, or a translation along
+it). :meth:`TreePoses.world` and :meth:`TreePoses.pinocchio_moving` give the same from Pinocchio's
+forward kinematics of the URDF (``pin.buildModelFromXML``, ``T_parent_child = oMf(parent)^-1
+oMf(child)``), and the tests hold all of them equal to MuJoCo's link poses. Rotations are unit
+quaternions ``(x, y, z, w)``, as geometry_msgs/Quaternion orders them.
 
 Joints a joint state does not name stay where the arm system locks them by default
 (:mod:`ilc_ros.core.models.robot`: 0, or the middle of the range when 0 is outside it); a
@@ -14,6 +17,7 @@ floating joints stay at their neutral configuration.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -29,6 +33,14 @@ class Transform:
     child: str
     translation: tuple
     rotation: tuple
+
+
+def _qmul(a, b):
+    """Hamilton product of quaternions ``(x, y, z, w)``."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
 def _default_position(joint):
@@ -78,6 +90,14 @@ class TreePoses:
                 pj = self.model.joints[self.model.getJointId(j.name)]
                 self._slots.append((j.name, pj.idx_q, pj.nq))
         self._defaults = {j.name: _default_position(j) for j in self._moving}
+        self._closed = []             # (joint, origin xyz, origin quaternion, unit axis, R axis)
+        for j in self._moving:
+            rot = pin.rpy.rpyToMatrix(*(float(a) for a in j.rpy))
+            quat = tuple(pin.Quaternion(rot).coeffs().tolist())
+            axis = np.asarray(j.axis, dtype=float)
+            axis = axis / np.linalg.norm(axis)
+            self._closed.append((j, tuple(float(v) for v in j.xyz), quat, tuple(axis.tolist()),
+                                 tuple((rot @ axis).tolist())))
 
     def configuration(self, positions):
         """Return Pinocchio's q for ``{joint name: position}`` (others at their defaults)."""
@@ -106,6 +126,16 @@ class TreePoses:
         pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
         return [self._relative(j) for j in self._fixed]
 
+    def _values(self, names, positions):
+        values = dict(self._defaults)
+        if hasattr(positions, 'tolist'):
+            positions = positions.tolist()          # Python floats: cheaper than numpy scalars
+        values.update({k: float(v) for k, v in zip(names, positions) if k in values})
+        for j in self._mimics:
+            if j.mimic.joint in values:
+                values[j.name] = j.mimic.multiplier * values[j.mimic.joint] + j.mimic.offset
+        return values
+
     def moving(self, names, positions):
         """Return the transforms of the movable joints for one joint state (``/tf``).
 
@@ -116,6 +146,22 @@ class TreePoses:
         positions : sequence of float
             Their positions (rad, m), as many as names.
         """
+        values = self._values(names, positions)
+        out = []
+        for j, xyz, quat, axis, moved in self._closed:
+            q = values[j.name]
+            if j.kind == 'prismatic':
+                out.append(Transform(j.parent, j.child, (xyz[0] + moved[0] * q,
+                                                         xyz[1] + moved[1] * q,
+                                                         xyz[2] + moved[2] * q), quat))
+            else:
+                s = math.sin(0.5 * q)
+                out.append(Transform(j.parent, j.child, xyz, _qmul(quat, (
+                    axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * q)))))
+        return out
+
+    def pinocchio_moving(self, names, positions):
+        """Return :meth:`moving`'s transforms from Pinocchio's forward kinematics instead."""
         pin.framesForwardKinematics(self.model, self.data,
                                     self.configuration(dict(zip(names, positions))))
         return [self._relative(j) for j in self._moving]

@@ -92,3 +92,17 @@ def test_tf_message_cdr_decodes_by_its_definition_text():
         t, r = got.transform.translation, got.transform.rotation
         assert (t.x, t.y, t.z) == want.translation and (r.x, r.y, r.z, r.w) == want.rotation
     assert 'MSG: geometry_msgs/TransformStamped' in message_definition(TF_TYPE)
+
+
+@pytest.mark.parametrize('robot', ['puma560', 'puma560_6dof', 'planar3'])
+def test_closed_form_transforms_equal_pinocchios(robot):
+    """The per-sample closed form (origin, then the joint's motion) is Pinocchio's FK, to 1e-12."""
+    tree = TreePoses(ROBOTS[robot].text())
+    for _ in range(20):
+        q = RNG.uniform(-3.0, 3.0, len(tree.joint_names))
+        ours, theirs = tree.moving(tree.joint_names, q), tree.pinocchio_moving(tree.joint_names, q)
+        assert [(t.parent, t.child) for t in ours] == [(t.parent, t.child) for t in theirs]
+        for a, b in zip(ours, theirs):
+            assert np.allclose(a.translation, b.translation, atol=1e-12)
+            sign = 1.0 if np.dot(a.rotation, b.rotation) >= 0 else -1.0   # q and -q: one turn
+            assert np.allclose(a.rotation, sign * np.asarray(b.rotation), atol=1e-12)
