@@ -182,7 +182,29 @@ def test_diagnostics_live_and_tf_in_the_bag(ros, tmp_path):
     assert out.stat().st_size > 10_000
 
 
-def rclpy_node(ros, name):
+def rclpy_node(ros, name, namespace=None):
     """Return a plain node in the test graph."""
     import rclpy
-    return rclpy.create_node(name, context=ros.context)
+    return rclpy.create_node(name, context=ros.context, namespace=namespace)
+
+
+def test_a_namespaced_recorder_keeps_only_its_namespaces_diagnostics(ros, tmp_path):
+    """Two robots share the absolute /diagnostics: the bag of r1 holds r1's statuses only."""
+    bag = str(tmp_path / 'bag')
+    rec = ros.add(TrialRecorderNode(context=ros.context, namespace='r1',
+                                    parameter_overrides=params(bag_path=bag, system='kuc1991')))
+    ours = ros.add(rclpy_node(ros, 'kuc1991_plant', namespace='r1'))
+    theirs = ros.add(rclpy_node(ros, 'kuc1991_plant'))
+    pubs = [diagnostics.Diagnostics(n, 'kuc1991', period=0) for n in (ours, theirs)]
+    assert pubs[0].prefix == 'r1/kuc1991_plant' and pubs[1].prefix == 'kuc1991_plant'
+    assert ros.spin_until(lambda: all(p.pub.get_subscription_count() for p in pubs), timeout=10)
+    for k in range(3):
+        for p in pubs:
+            p.report(diagnostics.OK, interface.TRIAL, 'complete', {'trial': k + 1})
+    assert ros.spin_until(lambda: rec.writer.message_counts.get('/diagnostics', 0) >= 3,
+                          timeout=10)
+    ros.spin_for(0.3)
+    rec.close()
+    names = [s.name for *_, m in open_bag(bag).messages('/diagnostics') for s in m.status]
+    assert names.count('r1/kuc1991_plant: trial') == 3
+    assert all(n.startswith('r1/') for n in names), names
