@@ -65,6 +65,10 @@ def test_an_integer_for_a_float_parameter_is_accepted_at_run_time(ros):
     assert results[0].successful, results[0].reason
     assert plant.params['payload_mass'] == 2.0 and isinstance(plant.params['payload_mass'], float)
     assert plant.get_parameter('payload_mass').type_ == Parameter.Type.DOUBLE
+    # The parameter service (ros2 param set) goes through set_parameters_atomically.
+    assert plant.set_parameters_atomically([Parameter('payload_mass', value=3)]).successful
+    assert plant.params['payload_mass'] == 3.0
+    assert plant.set_parameters([Parameter('payload_mass', value=2)])[0].successful
     results = plant.set_parameters([Parameter('disturbance_offset', value=[1, 0, 2])])
     assert results[0].successful, results[0].reason
     assert plant.params['disturbance_offset'] == [1.0, 0.0, 2.0]
