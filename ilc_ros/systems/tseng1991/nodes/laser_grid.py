@@ -53,7 +53,8 @@ from ilc_ros import interface
 from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run, use_sim_time
+from ilc_ros.ros.diagnostics import Diagnostics
+from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
@@ -79,6 +80,8 @@ class Tseng1991LaserGridNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
+        self._log_rate = LogRate(1.0)   # refused input: logged at most once a second per kind
+        self._pose_log_rate = LogRate(2.0)
         self.params = ParameterTable(self, spec.table, on_change=self._params_changed)
         self.done = False
         self.exit_code = 0
@@ -99,6 +102,7 @@ class Tseng1991LaserGridNode(Node):
                                                  qos.PER_TRIAL)
         self.pub_values = self.create_publisher(Float64MultiArray, interface.METRICS_VALUES,
                                                 qos.PER_TRIAL)
+        self.diagnostics = Diagnostics(self, self.SYSTEM.name)
         self.create_subscription(CameraInfo, 'laser/camera_info', self._on_info,
                                  qos.LATCHED_READER)
         self.create_subscription(Image, 'laser/image_raw', self._on_image, qos.IMAGES)
@@ -131,9 +135,9 @@ class Tseng1991LaserGridNode(Node):
                                     'finite')
         except IlcError as exc:
             self.stats['rejected_camera_info'] += 1
-            self.get_logger().error(f'rejected laser/camera_info: {exc} (keeping the previous '
-                                    'one; logged at most once a second)',
-                                    throttle_duration_sec=1.0)
+            if self._log_rate('camera_info'):
+                self.get_logger().error(f'rejected laser/camera_info: {exc} (keeping the '
+                                        'previous one; logged at most once a second)')
             return
         self.camera = camera
         if self._pending is not None:
@@ -156,8 +160,9 @@ class Tseng1991LaserGridNode(Node):
 
     def _ignore_reference(self, why):
         self.stats['ignored_references'] += 1
-        self.get_logger().warning(f'ignored {interface.REFERENCE}: {why} (logged at most once '
-                                  'a second)', throttle_duration_sec=1.0)
+        if self._log_rate('reference'):
+            self.get_logger().warning(f'ignored {interface.REFERENCE}: {why} (logged at most '
+                                      'once a second)')
 
     def _on_image(self, msg):
         if self.camera is None:
@@ -165,8 +170,8 @@ class Tseng1991LaserGridNode(Node):
                 self._answer_failure(self._pending, 'no laser/camera_info received yet (a '
                                      'newer image replaced this one)', time.perf_counter())
             self._pending = msg
-            self.get_logger().warning('image held until laser/camera_info arrives',
-                                      throttle_duration_sec=1.0)
+            if self._log_rate('held'):
+                self.get_logger().warning('image held until laser/camera_info arrives')
             return
         self._measure(msg)
 
@@ -234,9 +239,10 @@ class Tseng1991LaserGridNode(Node):
     def _count_failure(self, stamp, failure):
         self.stats['failed'] += 1
         self.last_failure = failure
-        self.get_logger().error(f'image at {stamp} ns: {failure}; answered with no face '
-                                f'({self.stats["failed"]} so far; logged at most once a '
-                                'second)', throttle_duration_sec=1.0)
+        if self._log_rate('failure'):
+            self.get_logger().error(f'image at {stamp} ns: {failure}; answered with no face '
+                                    f'({self.stats["failed"]} so far; logged at most once a '
+                                    'second)')
 
     def _markers(self, header, faces):
         markers = []
@@ -293,12 +299,13 @@ class Tseng1991LaserGridNode(Node):
             statuses.append((OK, interface.status_name(self.get_name(), interface.ITERATION),
                              f'pose {self.n_reported}', self.SYSTEM.name, values))
             reports.append(values)
-            self.get_logger().info(
-                f'pose {self.n_reported}: faces per frame {values["n_faces"]}, '
-                f'{max(values["time_ms"]):.0f} ms per image at most',
-                throttle_duration_sec=2.0)
+            if self._pose_log_rate('pose'):
+                self.get_logger().info(
+                    f'pose {self.n_reported}: faces per frame {values["n_faces"]}, '
+                    f'{max(values["time_ms"]):.0f} ms per image at most')
         if statuses:
             self.pub_metrics.publish(conv.diagnostic_msg(stamp, statuses))
+            self.diagnostics.forward(statuses, stamp)
         for values in reports:
             self.pub_values.publish(conv.metrics_values_msg(values))
 
