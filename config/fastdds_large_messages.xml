@@ -1,7 +1,20 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Fast DDS profile for runs that move camera images (640x480 bgr8 = 921 KB) between processes
-     on one machine: a shared-memory transport with segments large enough for whole images, plus
-     UDP for everything else. Use with FASTRTPS_DEFAULT_PROFILES_FILE=<this file>. -->
+<!-- Fast DDS profile of the camera route (jiang2002_plant publishing 640x480 bgr8 images,
+     921 KB each, to jiang2002_features on the same machine). The jiang2002 node executables
+     apply it themselves unless FASTRTPS_DEFAULT_PROFILES_FILE (or FASTDDS_DEFAULT_PROFILES_FILE)
+     is set (ilc_ros/systems/jiang2002/nodes/dds.py); elsewhere use
+     FASTRTPS_DEFAULT_PROFILES_FILE=<this file>.
+
+     Why: a writer's shared-memory transport copies every fragment it sends (at most 64 KB,
+     the UDP transport's message size, so 15 per image) into one segment of its participant,
+     512 KB by default. An image does not fit: allocating the later fragments recovers the
+     oldest buffers that the reader has not started processing yet (Fast DDS invalidates them;
+     the reader drops them), so fragments of the image and the small messages sent just before
+     it are lost, and a reliable writer repairs them only at its next heartbeat (3 s by
+     default): the lockstep plant times out. A 32 MB segment holds about 33 frames in flight.
+     With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps adds its own default SHM
+     (512 KB) and UDP transports after these; the route holds with them too (measured: every
+     trial complete, 10-20 % slower than with these two alone). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>

@@ -35,6 +35,7 @@ from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfi
 from ilc_ros.systems.jiang2002.core.memory import (load_visual_memory, save_visual_memory,
                                                    VisualMemory)
 from ilc_ros.systems.jiang2002.nodes.conversions import parse_polygon, parse_pose, twist_msg
+from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
@@ -175,6 +176,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
 def main(args=None):
     """Console script ``jiang2002_controller``."""
+    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002ControllerNode, args)
 
 

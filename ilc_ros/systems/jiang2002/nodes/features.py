@@ -22,6 +22,7 @@ from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
 from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg
+from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 
 ERROR = DiagnosticStatus.ERROR[0]
 
@@ -70,6 +71,7 @@ class Jiang2002FeaturesNode(Node):
 
 def main(args=None):
     """Console script ``jiang2002_features``."""
+    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002FeaturesNode, args)
 
 

@@ -39,6 +39,7 @@ from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist, polygon_msg, pose_msg
+from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
@@ -148,6 +149,7 @@ class Jiang2002PlantNode(TrialPlantNode):
 
 def main(args=None):
     """Console script ``jiang2002_plant``."""
+    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002PlantNode, args)
 
 
