@@ -1,11 +1,18 @@
-"""Visual-servoing lockstep loop rate over DDS (issue 3), with exact and with extracted features.
+"""Visual-servoing lockstep rate over DDS, exact features and rendered images, vs a ping-pong.
 
-    python bench/bench_visual.py [--trials 4]
+    python bench/bench_visual.py [--rounds 5] [--trials 3] [--route exact|images|both]
 
-visual_plant_sim and visual_ilc_controller run as separate processes (and feature_extractor,
-for the second figure, with the plant rendering 640x480 images); samples per second are timed
-between trial ends. The baseline, measured in the same run, is the bare rclpy ping-pong of
-bench_lockstep.py.
+jiang2002_plant and jiang2002_controller run as separate processes; for the images route the
+plant renders 640x480 bgr8 frames (``publish_image:=true``, ``publish_features:=false``) and
+``jiang2002_features`` extracts the markers between plant and controller. Samples per second
+are timed between trial ends (251-sample trials; the first trial, with the start-up, is not
+timed). The baseline, measured in the same round, is bench_lockstep.py's bare rclpy ping-pong
+of JointStates between two processes. Each round measures the baseline and then each route;
+printed: every round's figures, and min/median/max of the per-round ratios to the baseline
+(target for the exact features: median >= 0.8). A route whose trials abort is reported as
+such (with the plant's reason) and the bench goes on; it never ends in a traceback.
+The node executables apply the camera route's Fast DDS profile themselves
+(``ilc_ros/systems/jiang2002/nodes/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
 """
 
 import argparse
@@ -18,57 +25,134 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
+N_SAMPLES = 251
+ROUTES = {'exact': 'exact features', 'images': 'rendered images + jiang2002_features'}
 
-def visual_rate(context, executor, trials, env, extracted):
-    """Measure the samples per second of the visual lockstep loop."""
+
+def visual_rate(context, executor, trials, env, route):
+    """Return the samples per second of one route's lockstep loop (RuntimeError: incomplete)."""
     from bench_lockstep import timed_trials
     cfg = os.path.join(ROOT, 'config', 'jiang2002.yaml')
     plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true']
     nodes = [('jiang2002_controller', [])]
-    if extracted:
+    if route == 'images':
         plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
         nodes.append(('jiang2002_features', []))
     nodes.append(('jiang2002_plant', plant_extra))
-    return 251 / timed_trials(context, executor, nodes, cfg, trials, env)
+    return N_SAMPLES / timed_trials(context, executor, nodes, cfg, trials, env)
 
 
-def main():
-    """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--trials', type=int, default=4)
-    parser.add_argument('--domain-id', type=int, default=None,
-                        help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
-                        'locked against test runs; test/domain_ids.py)')
-    args = parser.parse_args()
-    if args.domain_id is None:
-        sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
-        from domain_ids import process_domain_id
-        args.domain_id = process_domain_id()
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
-    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
-    env = dict(os.environ, PYTHONPATH=ROOT)
+def failure_text(exc):
+    """One line for a route that did not complete (the first abort's reason if there is one)."""
+    text = str(exc)
+    if 'aborted: ' in text:
+        return 'aborted: ' + text.split('aborted: ', 1)[1].split("')", 1)[0]
+    return text.splitlines()[0][:200] if text else type(exc).__name__
+
+
+def spread(values):
+    """Return 'min a, median b, max c' of a list (or 'none' if empty)."""
+    import numpy as np
+    if not values:
+        return 'none'
+    return (f'min {min(values):.2f}, median {float(np.median(values)):.2f}, '
+            f'max {max(values):.2f}')
+
+
+def measure(args, env, report):
+    """Run the rounds; ``report(line)`` is called as figures come in. Return the results."""
     import rclpy
     from bench_lockstep import pingpong_rate
     from ilc_ros.ros.node import make_executor
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)
-    pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')], env=env)
+    bases = []
+    rates = {r: [] for r in args.routes}
+    failures = {r: [] for r in args.routes}
     try:
-        base = pingpong_rate(context, executor)
+        for i in range(args.rounds):
+            pong = subprocess.Popen([sys.executable, os.path.join(HERE, 'pingpong.py')],
+                                    env=env)
+            try:
+                base = pingpong_rate(context, executor)
+            finally:
+                pong.terminate()
+                pong.wait(timeout=10)
+            bases.append(base)
+            line = f'round {i + 1}: ping-pong {base:6.0f}/s'
+            for route in args.routes:
+                try:
+                    rate = visual_rate(context, executor, args.trials, env, route)
+                except RuntimeError as exc:
+                    rates[route].append(None)
+                    failures[route].append(failure_text(exc))
+                    line += f'; {route}: {failures[route][-1]}'
+                else:
+                    rates[route].append(rate)
+                    line += f'; {route} {rate:6.1f}/s (ratio {rate / base:.3f})'
+            report(line)
     finally:
-        pong.terminate()
-        pong.wait(timeout=10)
-    exact = visual_rate(context, executor, args.trials, env, extracted=False)
-    extracted = visual_rate(context, executor, args.trials, env, extracted=True)
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
-    print(f'bare rclpy ping-pong: {base:8.0f} round trips/s')
-    print(f'visual lockstep, exact features:     {exact:8.0f} samples/s '
-          f'({1e3 / exact:.2f} ms each; ratio to ping-pong {exact / base:.2f})')
-    print(f'visual lockstep, extracted features: {extracted:8.0f} samples/s '
-          f'({1e3 / extracted:.2f} ms each, rendering + 640x480 image over DDS + extraction)')
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    return bases, rates, failures
+
+
+def main():
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--rounds', type=int, default=5,
+                        help='rounds of baseline + routes (min/median/max reported)')
+    parser.add_argument('--trials', type=int, default=3, help='timed trials per route and round')
+    parser.add_argument('--route', choices=('exact', 'images', 'both'), default='both')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
+                        'locked against test runs; test/domain_ids.py)')
+    args = parser.parse_args()
+    if args.rounds < 1 or args.trials < 1:
+        print('error: --rounds and --trials must be at least 1', file=sys.stderr)
+        return 2
+    args.routes = list(ROUTES) if args.route == 'both' else [args.route]
+    try:
+        if args.domain_id is None:
+            sys.path.insert(0, os.path.join(ROOT, 'test'))
+            from domain_ids import DomainError, process_domain_id
+            try:
+                args.domain_id = process_domain_id()
+            except DomainError as exc:
+                print(f'error: {exc}', file=sys.stderr)
+                return 2
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+        os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
+        env = dict(os.environ, PYTHONPATH=ROOT)
+        load = os.getloadavg()
+        print(f'load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} '
+              f'({os.cpu_count()} CPUs); {args.rounds} rounds of {args.trials} timed trials '
+              f'({N_SAMPLES} samples each)', flush=True)
+        bases, rates, failures = measure(args, env, lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        print('interrupted', file=sys.stderr)
+        return 130
+    import numpy as np
+    load = os.getloadavg()
+    print(f'load average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
+    print(f'bare rclpy ping-pong (JointState, 2 processes): median {np.median(bases):.0f} '
+          f'round trips/s {[round(b) for b in bases]}')
+    for route in args.routes:
+        done = [(r, b) for r, b in zip(rates[route], bases) if r is not None]
+        name = f'visual lockstep, {ROUTES[route]}'
+        if not done:
+            print(f'{name}: every round aborted ({failures[route][0]})')
+            continue
+        med = float(np.median([r for r, _ in done]))
+        print(f'{name}: median {med:.1f} samples/s ({1e3 / med:.2f} ms each) '
+              f'{[None if r is None else round(r, 1) for r in rates[route]]}')
+        print(f'  ratio to ping-pong: {spread([r / b for r, b in done])} over {len(done)} '
+              f'rounds' + (' (target: median >= 0.8)' if route == 'exact' else ''))
+        if failures[route]:
+            print(f'  {len(failures[route])} of {args.rounds} rounds incomplete, the first: '
+                  f'{failures[route][0]}')
     return 0
 
 
