@@ -34,7 +34,7 @@ from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfi
                                                 VisualLearningController)
 from ilc_ros.systems.jiang2002.core.memory import (load_visual_memory, save_visual_memory,
                                                    VisualMemory)
-from ilc_ros.systems.jiang2002.nodes.conversions import parse_polygon, parse_pose, twist_msg
+from ilc_ros.systems.jiang2002.nodes import wire
 from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
@@ -69,9 +69,10 @@ class Jiang2002ControllerNode(TrialControllerNode):
         self._pairing = StampPairing(('px', 'pose'), self._on_paired, self.reject_sample, 1000)
         self.pub_twist = self.create_publisher(TwistStamped, 'servo_node/delta_twist_cmds',
                                                qos.STREAM)
+        # Features, pose and twist as CDR bytes (nodes/wire.py): no message objects per sample.
         self.create_subscription(PolygonStamped, 'camera/features', self._on_features,
-                                 qos.STREAM)
-        self.create_subscription(PoseStamped, 'tool_pose', self._on_pose, qos.STREAM)
+                                 qos.STREAM, raw=True)
+        self.create_subscription(PoseStamped, 'tool_pose', self._on_pose, qos.STREAM, raw=True)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info,
                                  qos.LATCHED_READER)
 
@@ -84,17 +85,17 @@ class Jiang2002ControllerNode(TrialControllerNode):
             return
         self.advance()
 
-    def _on_features(self, msg):
+    def _on_features(self, data):
         try:
-            stamp, px = parse_polygon(msg)
+            stamp, px = wire.decode_polygon(data)
         except IlcError as exc:
             self.reject_sample(str(exc))
             return
         self._half(stamp, 'px', px)
 
-    def _on_pose(self, msg):
+    def _on_pose(self, data):
         try:
-            stamp, R, p = parse_pose(msg)
+            stamp, R, p = wire.decode_pose(data)
         except IlcError as exc:
             self.reject_sample(str(exc))
             return
@@ -161,7 +162,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
     def publish_command(self, stamp, twist):
         """Publish the twist in the camera frame."""
-        self.pub_twist.publish(twist_msg(stamp, self.frame, twist))
+        self.pub_twist.publish(wire.twist_bytes(stamp, self.frame, twist))
 
     def learn(self, record, start_ns):
         """Take over the trial's learning, update the memory; return the figures."""

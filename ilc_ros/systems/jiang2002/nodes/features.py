@@ -21,7 +21,7 @@ from ilc_ros.ros.node import run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
-from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg
+from ilc_ros.systems.jiang2002.nodes import wire
 from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 
 ERROR = DiagnosticStatus.ERROR[0]
@@ -48,25 +48,36 @@ class Jiang2002FeaturesNode(Node):
         self.last_error = None
         self.pub = self.create_publisher(PolygonStamped, 'camera/features', qos.STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.PER_TRIAL)
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES)
+        # The serialized bytes (nodes/wire.py): the pixels are read in place, and no 921 KB
+        # array is built per frame.
+        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES,
+                                 raw=True)
 
-    def _on_image(self, msg):
-        stamp = conv.stamp_ns(msg.header.stamp)
+    def _on_image(self, data):
         try:
-            _, img = conv.parse_image(msg)
+            stamp, frame_id, img = wire.decode_image(data)
+        except IlcError as exc:
+            self._failed(None, exc)
+            return
+        try:
             pixels, found = self.extractor.extract(img)
             pixels = require_all(pixels, found)
         except IlcError as exc:
-            self.n_failed += 1
-            self.last_error = str(exc)
-            self.get_logger().error(f'image at {stamp} ns: {exc}; no features published '
-                                    f'({self.n_failed} so far; logged at most once a second)',
-                                    throttle_duration_sec=1.0)
-            self.pub_diag.publish(conv.diagnostic_msg(stamp, [
-                (ERROR, self.get_name(), str(exc), self.SYSTEM.name, {'stamp_ns': stamp})]))
+            self._failed(stamp, exc)
             return
-        self.pub.publish(polygon_msg(stamp, msg.header.frame_id, pixels))
+        self.pub.publish(wire.polygon_bytes(stamp, frame_id, pixels))
         self.n_published += 1
+
+    def _failed(self, stamp, exc):
+        """Report an image without features (``stamp`` None: the bytes were unreadable)."""
+        self.n_failed += 1
+        self.last_error = str(exc)
+        where = 'image' if stamp is None else f'image at {stamp} ns'
+        self.get_logger().error(f'{where}: {exc}; no features published '
+                                f'({self.n_failed} so far; logged at most once a second)',
+                                throttle_duration_sec=1.0)
+        self.pub_diag.publish(conv.diagnostic_msg(stamp or 0, [
+            (ERROR, self.get_name(), str(exc), self.SYSTEM.name, {'stamp_ns': stamp or 0})]))
 
 
 def main(args=None):

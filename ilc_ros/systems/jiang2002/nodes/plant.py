@@ -38,7 +38,8 @@ from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record_demonstration,
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
-from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist, polygon_msg, pose_msg
+from ilc_ros.systems.jiang2002.nodes import wire
+from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist
 from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
@@ -116,15 +117,16 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
+        # As CDR bytes (nodes/wire.py): no message objects on the per-sample path.
         if self.config['publish_features']:
-            self.pub_features.publish(polygon_msg(ns, self.frame, self._pixels))
-        self.pub_pose.publish(pose_msg(ns, self.frame, self.tool.R, self.tool.p))
+            self.pub_features.publish(wire.polygon_bytes(ns, self.frame, self._pixels))
+        self.pub_pose.publish(wire.pose_bytes(ns, self.frame, self.tool.R, self.tool.p))
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
             img = self._render(self.camera, self.tool.R, self.tool.p, self.tool.points_t,
                                noise_sigma=self.config['image_noise'], rng=self._rng)
-            self.pub_image.publish(conv.image_msg(ns, self.frame, img))
+            self.pub_image.publish(wire.image_bytes(ns, self.frame, img))
 
     def parse_command(self, msg):
         """Check a twist (frame, finite); return [V, omega]."""
