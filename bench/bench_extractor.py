@@ -6,8 +6,11 @@ Frames are rendered along the teacher's demonstration (5 s, cycled to ``--frames
 ``render_cube``, whose time per frame, measured in the same run, is printed as the baseline;
 also printed: the bare colour-difference step (``cv2.split``, ``max``, ``subtract`` and
 ``threshold`` per marker, no blob analysis) that any per-colour extractor pays, and the
-accuracy over the frames (pixel error against the exact projections). Each figure is the
-median (and 90th percentile) over all frames of the best of ``--rounds`` rounds.
+accuracy over the frames (pixel error against the exact projections), and what a frame
+costs on its way between the processes besides the transport: building and reading it as CDR
+bytes (``nodes/wire.py``, what the nodes do) against rclpy's message objects (``Image`` built
+and serialized, deserialized and parsed). Each figure is the median (and 90th percentile) over
+all frames of the best of ``--rounds`` rounds.
 """
 
 import argparse
@@ -80,6 +83,20 @@ def main():
           f'ratio {e_med / r_med:.2f}')
     print(f'colour-difference step alone: median {c_med:.3f} ms (p90 {c_p90:.3f}), '
           f'{100 * c_med / e_med:.0f}% of the extractor')
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Image
+    from ilc_ros.ros import conversions as conv
+    from ilc_ros.systems.jiang2002.nodes import wire
+    few = images[:min(len(images), 50)]
+    b_med, _, blobs = per_frame(lambda img: wire.image_bytes(0, 'camera', img), few, args.rounds)
+    d_med, _, _ = per_frame(wire.decode_image, blobs, args.rounds)
+    mb_med, _, _ = per_frame(lambda img: serialize_message(conv.image_msg(0, 'camera', img)),
+                             few, args.rounds)
+    md_med, _, _ = per_frame(lambda b: conv.parse_image(deserialize_message(b, Image)), blobs,
+                             args.rounds)
+    print(f'a frame on the wire ({len(blobs[0])} bytes): as CDR bytes {b_med:.3f} ms to build, '
+          f'{d_med:.3f} ms to read; as rclpy messages {mb_med:.3f} ms to build and serialize, '
+          f'{md_med:.3f} ms to deserialize and parse')
     print(f'accuracy: {n_found}/{3 * args.frames} markers found, error mean '
           f'{np.nanmean(err):.4f} px, max {np.nanmax(err):.4f} px')
 

@@ -7,9 +7,11 @@ plant renders 640x480 bgr8 frames (``publish_image:=true``, ``publish_features:=
 ``jiang2002_features`` extracts the markers between plant and controller. Samples per second
 are timed between trial ends (251-sample trials; the first trial, with the start-up, is not
 timed). The baseline, measured in the same round, is bench_lockstep.py's bare rclpy ping-pong
-of JointStates between two processes. Each round measures the baseline and then each route;
-printed: every round's figures, and min/median/max of the per-round ratios to the baseline
-(target for the exact features: median >= 0.8). A route whose trials abort is reported as
+of JointStates between two processes. Each round measures the baseline, the compute floor (the
+same trials run in one process without ROS, ``run_visual_batch``: the tool, the camera and the
+learning law alone; a loop over DDS cannot beat it) and then each route; printed: every round's
+figures, and min/median/max of the per-round ratios to the baseline (target for the exact
+features: median >= 0.8). A route whose trials abort is reported as
 such (with the plant's reason) and the bench goes on; it never ends in a traceback.
 The node executables apply the camera route's Fast DDS profile themselves
 (``ilc_ros/systems/jiang2002/nodes/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
@@ -42,6 +44,16 @@ def visual_rate(context, executor, trials, env, route):
     return N_SAMPLES / timed_trials(context, executor, nodes, cfg, trials, env)
 
 
+def compute_rate(trials):
+    """Return the samples per second of the batch run (no ROS; trials after the first)."""
+    import time
+    from ilc_ros.systems.jiang2002.core.batch import run_visual_batch, VisualExperiment
+    run_visual_batch(VisualExperiment(n_iterations=1))          # imports, first-call costs
+    t0 = time.perf_counter()
+    run_visual_batch(VisualExperiment(n_iterations=trials))
+    return trials * N_SAMPLES / (time.perf_counter() - t0)
+
+
 def failure_text(exc):
     """One line for a route that did not complete (the first abort's reason if there is one)."""
     text = str(exc)
@@ -67,7 +79,7 @@ def measure(args, env, report):
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     executor = make_executor(context)
-    bases = []
+    bases, floors = [], []
     rates = {r: [] for r in args.routes}
     failures = {r: [] for r in args.routes}
     try:
@@ -80,7 +92,9 @@ def measure(args, env, report):
                 pong.terminate()
                 pong.wait(timeout=10)
             bases.append(base)
-            line = f'round {i + 1}: ping-pong {base:6.0f}/s'
+            floors.append(compute_rate(args.trials))
+            line = (f'round {i + 1}: ping-pong {base:6.0f}/s; compute floor {floors[-1]:6.0f}/s '
+                    f'(ratio {floors[-1] / base:.2f})')
             for route in args.routes:
                 try:
                     rate = visual_rate(context, executor, args.trials, env, route)
@@ -95,7 +109,7 @@ def measure(args, env, report):
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-    return bases, rates, failures
+    return bases, floors, rates, failures
 
 
 def main():
@@ -130,7 +144,7 @@ def main():
         print(f'load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} '
               f'({os.cpu_count()} CPUs); {args.rounds} rounds of {args.trials} timed trials '
               f'({N_SAMPLES} samples each)', flush=True)
-        bases, rates, failures = measure(args, env, lambda line: print(line, flush=True))
+        bases, floors, rates, failures = measure(args, env, lambda line: print(line, flush=True))
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return 130
@@ -139,6 +153,8 @@ def main():
     print(f'load average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
     print(f'bare rclpy ping-pong (JointState, 2 processes): median {np.median(bases):.0f} '
           f'round trips/s {[round(b) for b in bases]}')
+    print(f'compute floor (the trials without ROS, one process): median {np.median(floors):.0f} '
+          f'samples/s; ratio to ping-pong {spread([f / b for f, b in zip(floors, bases)])}')
     for route in args.routes:
         done = [(r, b) for r, b in zip(rates[route], bases) if r is not None]
         name = f'visual lockstep, {ROUTES[route]}'
