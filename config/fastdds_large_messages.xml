@@ -11,7 +11,9 @@
      oldest buffers that the reader has not started processing yet (Fast DDS invalidates them;
      the reader drops them), so fragments of the image and the small messages sent just before
      it are lost, and a reliable writer repairs them only at its next heartbeat (3 s by
-     default): the lockstep plant times out. A 32 MB segment holds about 33 frames in flight.
+     default): the lockstep plant times out. An 8 MB segment holds 8 frames in flight (in
+     lockstep there is one); each process maps its segment whole, so three of them stay well
+     inside a container's default 64 MB /dev/shm.
      With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps adds its own default SHM
      (512 KB) and UDP transports after these; the route holds with them too (measured: every
      trial complete, 10-20 % slower than with these two alone). -->
@@ -20,7 +22,7 @@
     <transport_descriptor>
       <transport_id>shm_large</transport_id>
       <type>SHM</type>
-      <segment_size>33554432</segment_size>
+      <segment_size>8388608</segment_size>
       <maxMessageSize>4194304</maxMessageSize>
     </transport_descriptor>
     <transport_descriptor>

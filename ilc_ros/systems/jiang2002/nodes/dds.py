@@ -6,7 +6,7 @@ times out (``config/fastdds_large_messages.xml`` says why in full). Each jiang20
 calls :func:`use_large_message_profile` before rclpy creates its participant: unless the user
 chose a profile (``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE`` set,
 even empty) or another RMW, it points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at the shipped profile
-(32 MB segment). It changes this process's environment only; a camera driver of one's own that
+(an 8 MB segment). It changes this process's environment only; a camera driver of one's own that
 publishes the images needs the profile (or one like it) as well.
 """
 
