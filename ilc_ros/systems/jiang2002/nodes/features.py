@@ -15,14 +15,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from ilc_ros.core.errors import IlcError
-from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
 from ilc_ros.ros.node import LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
-from ilc_ros.systems.jiang2002.nodes.conversions import polygon_msg
+from ilc_ros.systems.jiang2002.nodes import wire
+from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 
 
 class Jiang2002FeaturesNode(Node):
@@ -47,25 +47,24 @@ class Jiang2002FeaturesNode(Node):
         self.last_error = None
         self.pub = self.create_publisher(PolygonStamped, 'camera/features', qos.STREAM)
         self.diagnostics = Diagnostics(self, self.SYSTEM.name, self._diagnostic_state)
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES)
+        # The serialized bytes (nodes/wire.py): the pixels are read in place, and no 921 KB
+        # array is built per frame.
+        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES,
+                                 raw=True)
 
-    def _on_image(self, msg):
-        stamp = conv.stamp_ns(msg.header.stamp)
+    def _on_image(self, data):
         try:
-            _, img = conv.parse_image(msg)
+            stamp, frame_id, img = wire.decode_image(data)
+        except IlcError as exc:
+            self._failed(None, exc)
+            return
+        try:
             pixels, found = self.extractor.extract(img)
             pixels = require_all(pixels, found)
         except IlcError as exc:
-            self.n_failed += 1
-            self.last_error = str(exc)
-            if self._log_rate('image'):
-                self.get_logger().error(f'image at {stamp} ns: {exc}; no features published '
-                                        f'({self.n_failed} so far; logged at most once a '
-                                        'second)')
-            self.diagnostics.report(ERROR, 'image', str(exc),
-                                    {'stamp_ns': stamp, 'failed_images': self.n_failed}, stamp)
+            self._failed(stamp, exc)
             return
-        self.pub.publish(polygon_msg(stamp, msg.header.frame_id, pixels))
+        self.pub.publish(wire.polygon_bytes(stamp, frame_id, pixels))
         self.n_published += 1
 
     def _diagnostic_state(self):
@@ -76,9 +75,22 @@ class Jiang2002FeaturesNode(Node):
                 values
         return OK, f'{self.n_published} feature sets published', values
 
+    def _failed(self, stamp, exc):
+        """Report an image without features (``stamp`` None: the bytes were unreadable)."""
+        self.n_failed += 1
+        self.last_error = str(exc)
+        where = 'image' if stamp is None else f'image at {stamp} ns'
+        if self._log_rate('image'):
+            self.get_logger().error(f'{where}: {exc}; no features published '
+                                    f'({self.n_failed} so far; logged at most once a second)')
+        self.diagnostics.report(ERROR, 'image', str(exc),
+                                {'stamp_ns': stamp or 0, 'failed_images': self.n_failed},
+                                stamp or 0)
+
 
 def main(args=None):
     """Console script ``jiang2002_features``."""
+    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002FeaturesNode, args)
 
 
