@@ -22,8 +22,10 @@ def test_messages_match_rclpy_both_ways(frame):
         ns = int(rng.integers(0, 10**13))
         px = rng.normal(size=(3, 2)) * 300
         m = c.polygon_msg(ns, frame, px)
-        assert serialize_message(deserialize_message(wire.polygon_bytes(ns, frame, px),
-                                                     PolygonStamped)) == serialize_message(m)
+        # Messages, not rclpy's bytes: its serializer leaves the alignment padding after the
+        # frame_id uninitialised (bytes that differ from call to call).
+        assert deserialize_message(wire.polygon_bytes(ns, frame, px), PolygonStamped) == \
+            deserialize_message(serialize_message(m), PolygonStamped)      # float32 points
         got = wire.decode_polygon(serialize_message(m))
         want = c.parse_polygon(deserialize_message(serialize_message(m), PolygonStamped))
         assert got[0] == want[0] and np.array_equal(got[1], want[1])
