@@ -155,6 +155,11 @@ arm_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
+    managed: false                # Start as a managed (lifecycle) node: wait unconfigured for ros2
+                                  # lifecycle (or a lifecycle manager) to configure (load the model
+                                  # and memory) and activate it. false: configure and activate at
+                                  # start-up, as ros2 run expects (the lifecycle services work
+                                  # either way).
     interface: trial              # trial: the package's trial protocol (the lockstep plant sends
                                   # references and verdicts); ros2_control: a robot that knows
                                   # nothing of trials, effort commands on

@@ -115,6 +115,11 @@ jiang2002_controller:
     gap_timeout: 0.5              # Seconds (wall) a sample ahead of the awaited one waits for the
                                   # missing samples before it is answered anyway (the trial is then
                                   # not learned from); keep it below the plant's command_timeout.
+    managed: false                # Start as a managed (lifecycle) node: wait unconfigured for ros2
+                                  # lifecycle (or a lifecycle manager) to configure (load the model
+                                  # and memory) and activate it. false: configure and activate at
+                                  # start-up, as ros2 run expects (the lifecycle services work
+                                  # either way).
 jiang2002_features:
   ros__parameters:
     marker_radius_px: 6.0         # Radius of the markers in the image (px).

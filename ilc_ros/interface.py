@@ -38,6 +38,7 @@ RUN = 'run'                  # plant: the run ended (all trials, or stopped)
 ITERATION = 'iteration'      # controller: figures of one learned iteration
 CONVERGENCE = 'convergence'  # controller: a convergence-condition report
 STOP = 'stop'                # controller: it stopped commanding a trial (not learned from)
+PARAMETERS = 'parameters'    # controller: parameters applied from a trial on (set between)
 
 
 def status_name(node_name, kind):

@@ -31,8 +31,17 @@ length that depends on another row, two values that must agree), run by the node
 (:meth:`ilc_ros.systems.base.SystemSpec.settings`) alike.
 """
 
+import dataclasses
 from dataclasses import dataclass
 import math
+
+#: When a change of a parameter takes effect (:attr:`ParamSpec.applies`).
+APPLIES = ('next_trial', 'immediately', 'start_only')
+APPLIES_TEXT = {
+    'next_trial': 'takes effect at the next trial boundary (recorded with that trial)',
+    'immediately': 'takes effect at once (the next sample, image or use)',
+    'start_only': 'read-only while running: set at start-up (YAML or -p)',
+}
 
 _KINDS = (bool, int, float, str)        # bool before int: a bool is an int in Python
 
@@ -59,7 +68,16 @@ class ParamSpec:
     description : str
         What it is, with its unit.
     read_only : bool
-        Set at start-up only (YAML or ``-p``).
+        Set at start-up only (YAML or ``-p``): the same as ``applies='start_only'``.
+    applies : str, optional
+        When a change made while the node runs (``ros2 param set``) takes effect, one of
+        :data:`APPLIES`: ``next_trial`` (the node applies it at the next trial boundary and
+        records it with that trial), ``immediately`` (read at every use) or ``start_only``
+        (refused while running: the ROS descriptor is read-only). Default: ``start_only`` for
+        a ``read_only`` row, else ``next_trial``.
+    why : str, optional
+        Why a ``start_only`` row cannot change while running (shown by ``ros2 param
+        describe``).
     low, high : int or float, optional
         Inclusive bounds of a number, or of every element of a list of numbers (also put in
         the ROS descriptor of a scalar).
@@ -88,6 +106,8 @@ class ParamSpec:
     default: object
     description: str
     read_only: bool = False
+    applies: str = None
+    why: str = ''
     low: float = None          # inclusive bounds (also put in the descriptor of a scalar)
     high: float = None
     open_low: bool = False     # exclude ``low`` itself
@@ -102,7 +122,12 @@ class ParamSpec:
             raise ValueError(f'ParamSpec: name must be a non-empty string; got {self.name!r}')
         if self.choices is not None and isinstance(self.choices, list):
             object.__setattr__(self, 'choices', tuple(self.choices))
-        problem = self._problem()
+        problem = self._applies_problem()
+        if problem is None and self.applies is None:
+            object.__setattr__(self, 'applies', 'start_only' if self.read_only else 'next_trial')
+        elif problem is None and self.applies == 'start_only':
+            object.__setattr__(self, 'read_only', True)
+        problem = problem or self._problem()
         if problem is None:
             reason = check_value(self, self.default)
             if reason:
@@ -126,6 +151,25 @@ class ParamSpec:
     def automatic(self):
         """Whether the default is empty: a list the node fills in when it is not given."""
         return self.is_list and not self.default
+
+    def _applies_problem(self):
+        """Return what is wrong with ``applies``, ``read_only`` and ``why`` (None if nothing)."""
+        if not isinstance(self.read_only, bool):
+            return f'read_only must be true or false; got {self.read_only!r}'
+        if self.applies is not None and self.applies not in APPLIES:
+            return f'applies must be one of {list(APPLIES)}; got {self.applies!r}'
+        if self.read_only and self.applies not in (None, 'start_only'):
+            return f'a read_only row applies at start only, not {self.applies!r}'
+        if not isinstance(self.why, str):
+            return f'why must be a string; got {self.why!r}'
+        if self.why and self.applies not in (None, 'start_only') and not self.read_only:
+            return 'why applies to a start_only row only'
+        return None
+
+    @property
+    def settable(self):
+        """Whether ``ros2 param set`` may change the row while the node runs."""
+        return self.applies != 'start_only'
 
     def _problem(self):
         """Return what is wrong with the row's fields for its type (None if nothing)."""
@@ -196,6 +240,21 @@ class ParamSpec:
                     _is_number(v) and math.isfinite(v) for v in r) or not r[0] < r[1]:
                 return f'element_open_range must be a pair (lo, hi) with lo < hi; got {r!r}'
         return None
+
+
+def applying(spec, applies, why=''):
+    """Return a copy of ``spec`` whose changes take effect ``applies`` (one of APPLIES).
+
+    ``why``: for ``start_only``, why it cannot change while running.
+    """
+    return dataclasses.replace(spec, read_only=applies == 'start_only', applies=applies,
+                               why=why if applies == 'start_only' else '')
+
+
+def applies_text(spec):
+    """Return when a change of the row takes effect, as ``ros2 param describe`` shows it."""
+    text = APPLIES_TEXT[spec.applies]
+    return f'{text} ({spec.why})' if spec.applies == 'start_only' and spec.why else text
 
 
 def _element_reason(spec, values):
@@ -402,13 +461,18 @@ def choices_note(spec):
     return f' {"Each one" if spec.is_list else "One"} of {list(spec.choices)}.'
 
 
+_GRID = ('the trial grid is fixed for the run: the controller learns on this trajectory and '
+         'sample time, its memory applies to them only')
+_MEMORY = 'the memory file is opened when the controller is configured'
+
+
 def trial_params(t_f, dt, n_trials, state_topic, command_topic):
     """Return the timing and trial-flow parameters every plant simulator has."""
     return (
         ParamSpec('t_f', t_f, 'Trial duration t_f (s); a whole number of samples dt.',
-                  low=0.0, open_low=True, high=3600.0),
+                  low=0.0, open_low=True, high=3600.0, applies='start_only', why=_GRID),
         ParamSpec('dt', dt, 'Sample (servo) period (s): the command is held over each sample.',
-                  low=0.0, open_low=True, high=1.0),
+                  low=0.0, open_low=True, high=1.0, applies='start_only', why=_GRID),
         ParamSpec('mode', 'lockstep',
                   'lockstep: step when the command for the current sample arrives; realtime: '
                   'step on a wall timer at dt, holding the latest command.',
@@ -434,28 +498,37 @@ def trial_params(t_f, dt, n_trials, state_topic, command_topic):
 def controller_params(memory_text='Memory file (.npz); empty: keep the memory in RAM only.'):
     """Return the memory and timing parameters every learning controller has."""
     return (
-        ParamSpec('memory_path', '', memory_text),
+        ParamSpec('memory_path', '', memory_text, applies='start_only', why=_MEMORY),
         ParamSpec('memory_mode', 'auto',
                   'auto: resume from memory_path if it exists, else start fresh; resume: the '
                   'file must exist; new: the file must not exist.',
-                  choices=('auto', 'resume', 'new'), read_only=True),
+                  choices=('auto', 'resume', 'new'), applies='start_only', why=_MEMORY),
         ParamSpec('pending_timeout', 5.0,
                   "Seconds (wall) a sample waits for its trial's reference, and a closed trial "
                   "for the plant's verdict, before it is dropped with an error.",
-                  low=0.0, open_low=True, high=3600.0),
+                  low=0.0, open_low=True, high=3600.0, applies='immediately'),
         ParamSpec('gap_timeout', 0.5,
                   'Seconds (wall) a sample ahead of the awaited one waits for the missing '
                   'samples before it is answered anyway (the trial is then not learned from); '
                   "keep it below the plant's command_timeout.",
-                  low=0.0, open_low=True, high=3600.0),
+                  low=0.0, open_low=True, high=3600.0, applies='immediately'),
+        ParamSpec('managed', False,
+                  'Start as a managed (lifecycle) node: wait unconfigured for ros2 lifecycle '
+                  '(or a lifecycle manager) to configure (load the model and memory) and '
+                  'activate it. false: configure and activate at start-up, as ros2 run '
+                  'expects (the lifecycle services work either way).', applies='start_only',
+                  why='it chooses how the node starts'),
     )
 
 
+_BAG = 'the bag is created at start-up'
 RECORDER_PARAMS = (
     ParamSpec('system', 'kuc1991', 'System whose topics and node settings are recorded (a name '
-              'of the registry, ilc_ros.systems).', read_only=True),
-    ParamSpec('bag_path', '', 'Bag folder to create (empty: bags/<time>_<system>).'),
-    ParamSpec('chunk_size', 262144, 'MCAP chunk size (bytes).', low=1024, high=1 << 30),
+              'of the registry, ilc_ros.systems).', applies='start_only', why=_BAG),
+    ParamSpec('bag_path', '', 'Bag folder to create (empty: bags/<time>_<system>).',
+              applies='start_only', why=_BAG),
+    ParamSpec('chunk_size', 262144, 'MCAP chunk size (bytes).', low=1024, high=1 << 30,
+              applies='start_only', why=_BAG),
 )
 
 

@@ -58,8 +58,8 @@ def build_law(settings, reference, gains, model, background=True):
 class JointControllerNode(TrialControllerNode):
     """The joint-space learning controller; see the module docstring for its interface."""
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    def log_ready(self):
+        """Log the law, the gains and the next iteration (once configured)."""
         start = 1 if self.memory is None else self.memory.iteration
         gains = ('gains sized at the first trial' if self.gains is None else
                  f'K {self.gains.K.tolist()}, L {self.gains.L.tolist()}, beta '

@@ -4,9 +4,12 @@ Each :class:`~ilc_ros.core.params.ParamSpec` row becomes a declared parameter wh
 shows its description and constraints where ROS tools show them (``ros2 param describe``):
 scalar ranges as ``integer_range`` / ``floating_point_range`` (rclpy enforces them), open bounds,
 choices and array constraints (length, every element's bounds and choices) as
-``additional_constraints``. Values are checked by the table's one check
+``additional_constraints``, followed by when a change takes effect (the row's ``applies``:
+``next_trial``, ``immediately``, or ``start_only``, which is also the descriptor's
+``read_only``). Values are checked by the table's one check
 (:func:`~ilc_ros.core.params.check_value`, then the table's check across rows) at start-up and
-at every set.
+at every set; a set of a ``start_only`` row is refused with ``<name> is read-only while
+running`` and the row's reason.
 """
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -15,8 +18,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.params import (check_value, choices_note, coerce_value, cross_check_of,
-                                 spec_table)
+from ilc_ros.core.params import (applies_text, applying, check_value, choices_note,
+                                 coerce_value, cross_check_of, spec_table)
 
 
 def _element_bounds(spec):
@@ -34,7 +37,8 @@ def constraint_text(spec):
     """Human-readable constraints of a spec ('' if none).
 
     Lists show their length and every element rule (positive, open range, bounds, choices);
-    scalars their range (open ends shown) and choices.
+    scalars their range (open ends shown) and choices. (The descriptor adds when a change
+    takes effect: :func:`~ilc_ros.core.params.applies_text`.)
     """
     parts = []
     if spec.is_list:
@@ -60,16 +64,15 @@ def constraint_text(spec):
             parts.append(f'in {lo}{low}, {high}')
         if spec.choices:
             parts.append(f'one of {list(spec.choices)}')
-    if spec.read_only:
-        parts.append('read-only: set at start-up (YAML or -p)')
     return '; '.join(parts)
 
 
 def descriptor(spec):
-    """Build the ``ParameterDescriptor`` of a spec (description, ranges, constraints)."""
+    """Build the ``ParameterDescriptor`` of a spec (description, ranges, constraints, timing)."""
     text = spec.description + choices_note(spec)
+    constraints = '; '.join(t for t in (constraint_text(spec), applies_text(spec)) if t)
     d = ParameterDescriptor(description=text, read_only=spec.read_only,
-                            additional_constraints=constraint_text(spec))
+                            additional_constraints=constraints)
     scalar = not isinstance(spec.default, (bool, list, tuple, str))
     if scalar and spec.low is not None and spec.high is not None:
         # Inclusive in ROS; an open lower bound is enforced by check_value on top.
@@ -114,16 +117,34 @@ class ParameterTable:
     after an accepted set. Unknown names are never rejected (rclpy's advice). A start-up value
     of the wrong type or out of range raises :class:`IlcConfigError` naming the parameter, the
     value and what is expected (the node's ``main`` prints it and exits with code 1).
+
+    When changes take effect is the rows' ``applies``; ``applies`` here overrides it for this
+    node (``{name: (applies, why)}``: a row the node reads at start-up only). A node without
+    ``on_change`` applies only ``immediately`` rows (it reads them at every use): its
+    ``next_trial`` rows are declared ``start_only``. A ``start_only`` row is read-only in its
+    descriptor and a set is refused with ``<name> is read-only while running`` and the reason.
+    Accepted changes are collected until :meth:`take_changes` (the node applies them at a trial
+    boundary and records them with that trial).
     """
 
-    def __init__(self, node, specs, cross_check=None, on_change=None):
+    def __init__(self, node, specs, cross_check=None, on_change=None, applies=None):
         self._node = node
-        self._specs = spec_table(specs)
+        rows = []
+        for spec in specs:
+            if spec.name in (applies or {}):
+                when, why = applies[spec.name]
+                spec = applying(spec, when, why)
+            elif on_change is None and spec.applies == 'next_trial':
+                spec = applying(spec, 'start_only', 'this node reads it at start-up only')
+            rows.append(spec)
+        self.specs = tuple(rows)
+        self._specs = spec_table(rows)
+        self.changes = {}
         self._checks = tuple(c for c in (cross_check_of(specs), cross_check) if c is not None)
         self._on_change = on_change
         overrides = node._parameter_overrides
         values = {}
-        for spec in specs:
+        for spec in rows:
             given = overrides.get(spec.name)
             if given is not None and given.type_ != Parameter.Type.NOT_SET:
                 value = coerce_value(spec, given.value)
@@ -155,8 +176,36 @@ class ParameterTable:
         if reason:
             raise IlcConfigError(f'invalid parameters: {reason}')
         self.values = values
+        self._explain_read_only(node)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._accepted)
+
+    def _explain_read_only(self, node):
+        """Make rclpy's refusal of a read-only row say why (``read-only while running: ...``)."""
+        apply = getattr(node, '_apply_descriptor', None)
+        if apply is None:
+            return
+        specs = self._specs
+
+        def explained(parameter, descriptor=None, check_read_only=True):
+            result = apply(parameter, descriptor, check_read_only)
+            spec = specs.get(parameter.name)
+            if not result.successful and spec is not None and not spec.settable \
+                    and check_read_only:
+                result.reason = (f'{spec.name} is read-only while running'
+                                 + (f': {spec.why}' if spec.why else '')
+                                 + '; set it at start-up (YAML or -p)')
+            return result
+        node._apply_descriptor = explained
+
+    def spec(self, name):
+        """Return the row of ``name`` as this node declared it (its ``applies`` included)."""
+        return self._specs[name]
+
+    def take_changes(self):
+        """Return ``{name: value}`` accepted since the last call (and forget them)."""
+        changes, self.changes = self.changes, {}
+        return changes
 
     def _validate(self, params):
         candidate = dict(self.values)
@@ -190,9 +239,16 @@ class ParameterTable:
         for p in params:
             if p.name in self._specs:
                 self.values[p.name] = p.value
+                self.changes[p.name] = p.value
                 changed.append(p.name)
         if changed and self._on_change is not None:
             self._on_change(changed)
 
     def __getitem__(self, name):
         return self.values[name]
+
+
+def applied_values(changes):
+    """Return accepted changes ``{name: value}`` as plain values (lists, not arrays) to report."""
+    return {name: value if isinstance(value, (bool, int, float, str)) else list(value)
+            for name, value in sorted(changes.items())}

@@ -16,7 +16,7 @@ public members here: :meth:`on_sample`, :meth:`reject_sample`, :meth:`advance`,
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -27,28 +27,50 @@ from ilc_ros.core.trials import MemoryStore, StopTrial, TrialRouter
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import steady_timer, use_sim_time
-from ilc_ros.ros.parameters import ParameterTable
+from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
 
 __all__ = ['StopTrial', 'TrialControllerNode']
 
 
-class TrialControllerNode(Node):
+class TrialControllerNode(LifecycleNode):
     """Base of the learning-controller nodes; see the module docstring."""
 
     SYSTEM = None                  # the SystemSpec of the subclass
     ROLE = 'controller'
+    #: ``{name: (applies, why)}``: rows this node applies otherwise than its table says.
+    PARAM_APPLIES = {}
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
         self.params = ParameterTable(self, spec.table, self.cross_check,
-                                     on_change=self.params_changed)
+                                     on_change=self._params_changed,
+                                     applies=self.PARAM_APPLIES)
         self.done = False
         self.exit_code = 0
         self._reset_requested = False
+        self.router = None             # made by configure (the lifecycle's or the start-up's)
+        self.memory = None
+        self.active = False
+        self._entities = None          # what configure created (destroyed by cleanup)
+        self._params_report = None     # parameters applied at the last trial boundary
+        self._configure_error = None
+        if self.params['managed']:
+            self.get_logger().info(
+                'managed: unconfigured; configure and activate it with ros2 lifecycle set '
+                f'{self.get_fully_qualified_name()} configure (then activate)')
+            return
+        # Unmanaged (ros2 run): configure and activate now, through the lifecycle so that
+        # ros2 lifecycle get shows the truth; a user's mistake ends the start-up with one line.
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise self._configure_error or IlcError('configure failed')
+        self.trigger_activate()
+
+    def _configure(self):
+        """Load the memory; create the protocol's topics, services and timers (configure)."""
         self.router = TrialRouter(self, self.get_logger(), self.params,
                                   names=(self.SYSTEM.sample_topic, interface.REFERENCE))
         self.store = MemoryStore(self.params['memory_path'], self.params['memory_mode'],
@@ -73,6 +95,7 @@ class TrialControllerNode(Node):
         self.create_service(Trigger, '~/save_memory', self._srv_save)
         self.create_service(Trigger, '~/reset_memory', self._srv_reset)
         steady_timer(self, 0.05, self.router.tick)
+        steady_timer(self, 0.05, self._report_parameters)
 
     # ---------------------------------------------------------------- what subclasses read
     @property
@@ -133,7 +156,17 @@ class TrialControllerNode(Node):
         return None
 
     def params_changed(self, names):
-        """React to accepted parameter changes."""
+        """React to accepted parameter changes (only once configured)."""
+
+    def apply_parameters(self, changes):
+        """Apply the changes ``{name: value}`` accepted since the last trial, at its start.
+
+        Called just before a trial starts (the core controller exists, no trial runs);
+        :meth:`params_changed` has run for each of them already.
+        """
+
+    def log_ready(self):
+        """Log that the controller is configured (what it runs with)."""
 
     def create_io(self):
         """Create the command publisher(s) and the sample subscription(s)."""
@@ -191,6 +224,8 @@ class TrialControllerNode(Node):
         """First trial: the memory (new or checked) and the core controller."""
         if self.memory is None:
             self.memory = self.new_memory(reference)
+        changes = self.params.take_changes()       # built with them: they apply from trial 1
+        self._params_report = applied_values(changes) if changes else None
         ctrl = self.make_controller(reference, self.memory)
         self.router.ctrl = ctrl
         self.after_setup()
@@ -203,9 +238,13 @@ class TrialControllerNode(Node):
         self.done, self.exit_code = True, 2
 
     def before_trial(self):
-        """Apply a memory reset requested while no trial could take it."""
+        """Apply a memory reset requested while no trial could take it, and new parameters."""
         if self._reset_requested:
             self._apply_reset()
+        changes = self.params.take_changes()
+        if changes:
+            self.apply_parameters(changes)
+            self._params_report = {**(self._params_report or {}), **applied_values(changes)}
 
     def trial_stopped(self, stamp, values):
         """Publish the ``<node>/stop`` report."""
@@ -302,6 +341,111 @@ class TrialControllerNode(Node):
             self.router.on_status(values.get('start_ns'), conv.status_level(status) == OK,
                                   status.message,
                                   foreign=status.hardware_id != self.SYSTEM.name)
+
+    def _report_parameters(self):
+        """Publish ``<node>/parameters``: what was applied from the running trial on."""
+        if self._params_report is None or self.trial is None or self.ctrl is None:
+            return
+        changes, self._params_report = self._params_report, None
+        start = self.trial['start_ns']
+        self.get_logger().info(f'from iteration {self.ctrl.iteration} (trial at {start} ns) '
+                               f'on: {changes}')
+        self.publish_report(start, interface.PARAMETERS,
+                            f'parameters applied from iteration {self.ctrl.iteration} on',
+                            {'start_ns': start, 'iteration': self.ctrl.iteration,
+                             'parameters': changes})
+
+    def _params_changed(self, names):
+        if self.router is not None:
+            self.params_changed(names)
+
+    # ---------------------------------------------------------------- lifecycle
+    def _entity_sets(self):
+        return [set(self.publishers), set(self.subscriptions), set(self.timers),
+                set(self.services), set(self.clients)]
+
+    def on_configure(self, state):
+        """Lifecycle configure: load the model and the memory, create topics and services."""
+        before = self._entity_sets()
+        try:
+            self._configure()
+        except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
+            self._configure_error = exc
+            if isinstance(exc, IlcError):
+                self.get_logger().error(f'configure failed: {exc}')
+            self._entities = [now - was for now, was in zip(self._entity_sets(), before)]
+            self._destroy_entities()
+            self.router = None
+            return TransitionCallbackReturn.FAILURE
+        self._entities = [now - was for now, was in zip(self._entity_sets(), before)]
+        self.on_sample = self._inactive_sample          # until activated
+        self.log_ready()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """Lifecycle activate: answer samples with the learning controller, run trials."""
+        self.__dict__.pop('on_sample', None)
+        if self.ctrl is not None and not self.ctrl.in_trial:
+            # The trial that ran while inactive is over: the next reference starts afresh.
+            self.router.trial = None
+        self.active = True
+        self.get_logger().info('active: learning from the next trial')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """Lifecycle deactivate: end the running trial safely (stop command), keep the memory."""
+        self._deactivate('the controller was deactivated during it')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _deactivate(self, why):
+        if not self.active:
+            return
+        self.active = False
+        self.on_sample = self._inactive_sample
+        if self.ctrl is not None and self.ctrl.in_trial:
+            self.router.discard(why)
+        self.get_logger().info('inactive: every sample is answered with the stop command; the '
+                               'memory is kept')
+
+    def _inactive_sample(self, stamp, sample):
+        """Answer a sample while not active: the stop command (zero), nothing learned."""
+        self.publish_command(stamp, self.stop_command())
+
+    def on_cleanup(self, state):
+        """Lifecycle cleanup: forget the controller and the memory (saved), destroy the topics."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        """Lifecycle shutdown: stop safely, release everything; the process then exits."""
+        self._deactivate('the controller was shut down during it')
+        self._release()
+        self.done = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self):
+        self.close()
+        self._destroy_entities()
+        self.__dict__.pop('on_sample', None)
+        self.router = None
+        self.memory = None
+
+    def _destroy_entities(self):
+        if not self._entities:
+            return
+        publishers, subscriptions, timers, services, clients = self._entities
+        for timer in timers:
+            timer.cancel()
+            self.destroy_timer(timer)
+        for sub in subscriptions:
+            self.destroy_subscription(sub)
+        for srv in services:
+            self.destroy_service(srv)
+        for cli in clients:
+            self.destroy_client(cli)
+        for pub in publishers:
+            self.destroy_publisher(pub)
+        self._entities = None
 
     def close(self):
         """Nothing to flush: the memory is saved after every learned trial."""

@@ -31,7 +31,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import LogRate, message_class, steady_timer
-from ilc_ros.ros.parameters import ParameterTable
+from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
 
@@ -89,6 +89,7 @@ class TrialPlantNode(Node):
         self.last_ignored = None
         self._log_due = LogRate(1.0)   # ignored commands: logged at most once a second
         self.run_stopped = None        # why the run was stopped early, if it was
+        self._params_applied = None    # parameters applied from the running trial on
         self._run_finished = False
         self._configure()
         self._t_wait_start = time.monotonic()
@@ -211,12 +212,17 @@ class TrialPlantNode(Node):
 
     def _start_trial(self):
         if self._config_stale:
+            changes = self.params.take_changes()
             try:
                 self._configure()
             except (IlcError, OSError) as exc:
                 self.get_logger().error(f'new parameters not applied ({exc}); keeping the '
                                         'previous ones')
                 self._config_stale = False
+            else:
+                self._params_applied = applied_values(changes)
+                self.get_logger().info(f'from trial {self.trial + 1} on: '
+                                       f'{self._params_applied}')
         cfg = self._config
         if self._tick_timer is not None and (cfg['mode'] != 'realtime'
                                              or self._tick_period != cfg['dt']):
@@ -280,6 +286,8 @@ class TrialPlantNode(Node):
         values = {'trial': self.trial, 'start_ns': self.start_ns, 'end_ns': last_ns,
                   'samples': self.k + 1, 'n_samples': self.n_samples, **self.trial_values(),
                   **self.stats}
+        if self._params_applied:       # parameters set since the last trial: from this one
+            values['parameters'], self._params_applied = self._params_applied, None
         if reason is None:
             self.n_complete += 1
             self.consecutive_aborts = 0

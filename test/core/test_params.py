@@ -110,7 +110,6 @@ def test_constraint_text():
     assert constraint_text(CTRL['beta']) == 'exactly 3 values; every element in (0.0, 2.0)'
     assert constraint_text(CTRL['K']) == 'exactly 3 values; every element > 0'
     assert constraint_text(PLANT['mode']) == "one of ['lockstep', 'realtime']"
-    assert 'read-only' in constraint_text(PLANT['torque_limits'])
 
 
 def test_descriptors_build():
@@ -126,7 +125,8 @@ def test_descriptors_build():
     mass = descriptor(PLANT['payload_mass'])
     assert (mass.floating_point_range[0].from_value,
             mass.floating_point_range[0].to_value) == (0.0, 100.0)
-    assert descriptor(PLANT['dt']).additional_constraints == 'in (0.0, 1.0]'
+    assert descriptor(PLANT['dt']).additional_constraints.startswith(
+        'in (0.0, 1.0]; read-only while running: set at start-up (YAML or -p) (the trial grid')
     dt = descriptor(PLANT['dt']).floating_point_range[0]
     assert (dt.from_value, dt.to_value) == (0.0, 1.0)
     assert descriptor(CTRL['beta']).additional_constraints.startswith('exactly 3 values')
@@ -377,7 +377,8 @@ def test_list_constraints_are_described():
     from ilc_ros.ros.parameters import descriptor
     d = descriptor(_row([1, 2], low=0, high=5, choices=(1, 2, 5), read_only=True))
     assert d.additional_constraints == ('every element in [0, 5]; every element one of '
-                                        '[1, 2, 5]; read-only: set at start-up (YAML or -p)')
+                                        '[1, 2, 5]; read-only while running: set at start-up '
+                                        '(YAML or -p)')
     assert d.description == 'A parameter. Each one of [1, 2, 5].'
     assert not d.integer_range and not d.floating_point_range      # ROS ranges are scalars'
     assert descriptor(_row('a', choices=('a', 'b'))).description == \
@@ -403,7 +404,8 @@ def test_the_node_runs_the_tables_cross_check_then_its_own(ros):
     node = ros.add(Node('good', context=ros.context,
                         parameter_overrides=[Parameter('n', value=3),
                                              Parameter('K', value=[1, 2, 3])]))
-    params = ParameterTable(node, table, node_check)
+    changed = []
+    params = ParameterTable(node, table, node_check, on_change=changed.append)
     assert params['K'] == [1.0, 2.0, 3.0] and params['n'] == 3
     result = node.set_parameters([Parameter('n', value=2)])[0]
     assert not result.successful and 'K must have 1 or 2 values' in result.reason
@@ -414,6 +416,8 @@ def test_the_node_runs_the_tables_cross_check_then_its_own(ros):
     result = node.set_parameters([Parameter('K', value=[500.0])])[0]
     assert not result.successful and result.reason == 'K must not exceed 100'
     assert all(len(v['K']) in (1, v['n']) for v in seen)      # the node's check came second
+    assert changed == [['n', 'K']] and params.take_changes() == {'n': 2, 'K': [5.0]}
+    assert params.take_changes() == {}
 
 
 def test_an_unset_list_is_declared_by_type_and_filled_in_by_the_node():
@@ -441,7 +445,7 @@ def test_a_node_declares_an_unset_list_empty(ros):
     assert params['K'] == [] and list(unset.get_parameter('K').value) == []
     node = ros.add(Node('given', context=ros.context,
                         parameter_overrides=[Parameter('K', value=[1.0, 2.0])]))
-    params = ParameterTable(node, (row,))
+    params = ParameterTable(node, (row,), on_change=lambda names: None)
     assert params['K'] == [1.0, 2.0]
     result = node.set_parameters([Parameter('K', value=[3.0])])[0]
     assert result.successful and params['K'] == [3.0]

@@ -90,13 +90,17 @@ def test_describe_shows_the_constraints(ros):
     plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=params(
         n_trials=1, min_subscribers=0, command_timeout=0.1)))
     beta = ctrl.describe_parameter('beta')
-    assert beta.additional_constraints == 'exactly 3 values; every element in (0.0, 2.0)'
+    assert beta.additional_constraints == ('exactly 3 values; every element in (0.0, 2.0); '
+                                           'takes effect at the next trial boundary (recorded '
+                                           'with that trial)')
+    assert not beta.read_only
     assert 'every element > 0' in ctrl.describe_parameter('K').additional_constraints
     shift = ctrl.describe_parameter('shift').integer_range[0]
     assert (shift.from_value, shift.to_value) == (0, 100)
     dt = plant.describe_parameter('dt')
-    assert dt.floating_point_range[0].to_value == 1.0 and dt.additional_constraints == \
-        'in (0.0, 1.0]'
+    assert dt.floating_point_range[0].to_value == 1.0
+    assert dt.additional_constraints.startswith('in (0.0, 1.0]; read-only while running')
+    assert dt.read_only
     assert plant.describe_parameter('torque_limits').read_only
 
 

@@ -70,8 +70,8 @@ class SpaceArmControllerNode(TrialControllerNode):
     SYSTEM = SYSTEM
     _session = None
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    def log_ready(self):
+        """Log the law, the model and the next iteration (once configured)."""
         start = 1 if self.memory is None else self.memory.iteration
         s = self.session
         self.get_logger().info(
