@@ -162,7 +162,8 @@ class ParamSpec:
             return f'a read_only row applies at start only, not {self.applies!r}'
         if not isinstance(self.why, str):
             return f'why must be a string; got {self.why!r}'
-        if self.why and self.applies not in (None, 'start_only') and not self.read_only:
+        when = self.applies or ('start_only' if self.read_only else 'next_trial')
+        if self.why and when != 'start_only':
             return 'why applies to a start_only row only'
         return None
 

@@ -223,6 +223,8 @@ class JointControllerNode(TrialControllerNode):
         law_changed = any(n in LAW_PARAMS for n in names)
         if law_changed or any(n in ('K', 'L', 'shift') for n in names):
             self.law_settings = self.law_of(self.params.values)
+            if self.law_settings.law == 'pd_q':
+                importlib.import_module('scipy.signal')      # once, not in a trial's samples
             if self.ctrl is not None:
                 gains = self.gains_of(self.params.values) or self.gains
                 self._pending_law = (self.law_settings, gains)

@@ -56,7 +56,8 @@ class TrialControllerNode(LifecycleNode):
         self.memory = None
         self.active = False
         self._entities = None          # what configure created (destroyed by cleanup)
-        self._params_report = None     # parameters applied at the last trial boundary
+        self._params_report = None     # (iteration, changes) applied at the last trial start
+        self._setup_changes = {}
         self._configure_error = None
         if self.params['managed']:
             self.get_logger().info(
@@ -224,8 +225,7 @@ class TrialControllerNode(LifecycleNode):
         """First trial: the memory (new or checked) and the core controller."""
         if self.memory is None:
             self.memory = self.new_memory(reference)
-        changes = self.params.take_changes()       # built with them: they apply from trial 1
-        self._params_report = applied_values(changes) if changes else None
+        self._setup_changes = self.params.take_changes()    # built with them: from trial 1
         ctrl = self.make_controller(reference, self.memory)
         self.router.ctrl = ctrl
         self.after_setup()
@@ -239,12 +239,17 @@ class TrialControllerNode(LifecycleNode):
 
     def before_trial(self):
         """Apply a memory reset requested while no trial could take it, and new parameters."""
+        if self._params_report is not None:
+            self._report_parameters()       # still pending: the trial they ran in is ending
         if self._reset_requested:
             self._apply_reset()
         changes = self.params.take_changes()
         if changes:
             self.apply_parameters(changes)
-            self._params_report = {**(self._params_report or {}), **applied_values(changes)}
+        changes = {**self._setup_changes, **changes}
+        self._setup_changes = {}
+        if changes:
+            self._params_report = (self.ctrl.iteration, applied_values(changes))
 
     def trial_stopped(self, stamp, values):
         """Publish the ``<node>/stop`` report."""
@@ -344,16 +349,15 @@ class TrialControllerNode(LifecycleNode):
 
     def _report_parameters(self):
         """Publish ``<node>/parameters``: what was applied from the running trial on."""
-        if self._params_report is None or self.trial is None or self.ctrl is None:
+        if self._params_report is None or self.trial is None:
             return
-        changes, self._params_report = self._params_report, None
+        (iteration, changes), self._params_report = self._params_report, None
         start = self.trial['start_ns']
-        self.get_logger().info(f'from iteration {self.ctrl.iteration} (trial at {start} ns) '
-                               f'on: {changes}')
+        self.get_logger().info(f'from iteration {iteration} (trial at {start} ns) on: '
+                               f'{changes}')
         self.publish_report(start, interface.PARAMETERS,
-                            f'parameters applied from iteration {self.ctrl.iteration} on',
-                            {'start_ns': start, 'iteration': self.ctrl.iteration,
-                             'parameters': changes})
+                            f'parameters applied from iteration {iteration} on',
+                            {'start_ns': start, 'iteration': iteration, 'parameters': changes})
 
     def _params_changed(self, names):
         if self.router is not None:

@@ -168,6 +168,12 @@ class TrialPlantNode(Node):
     # ---------------------------------------------------------------- configuration
     def _params_changed(self, names):
         self._config_stale = True
+        if 'n_trials' in names and self._run_finished and self.run_stopped is None \
+                and not self._config['exit_when_done']:
+            # More trials after the run ended: resume it (its run status comes again at the end).
+            self._run_finished = False
+            self.get_logger().info(f'n_trials {self.params["n_trials"]}: resuming after trial '
+                                   f'{self.trial}')
 
     def _configure(self):
         """Snapshot the parameters; called at start-up and at trial boundaries."""

@@ -454,3 +454,67 @@ def test_a_node_declares_an_unset_list_empty(ros):
     with pytest.raises(IlcConfigError, match='positive'):
         ParameterTable(Node('bad', context=ros.context,
                             parameter_overrides=[Parameter('K', value=[-1.0])]), (row,))
+
+
+#: Per system: the learning gains, learning-law settings and trial count (settable between
+#: trials), by node role.
+SETTABLE = {
+    'kuc1991': {'controller': ('K', 'L', 'beta', 'shift', 'law', 'model_error', 'noilc_q_e',
+                               'noilc_r', 'pdq_kp', 'pdq_kd', 'pdq_cutoff', 'learning_enabled'),
+                'plant': ('n_trials', 'payload_mass')},
+    'arm': {'controller': ('K', 'L', 'beta', 'shift', 'law', 'model_error', 'noilc_r',
+                           'pdq_kp', 'learning_enabled'), 'plant': ('n_trials',)},
+    'jiang2002': {'controller': ('Kd', 'gain', 'kernel', 'a', 'learning_error', 'deadzone',
+                                 'eps0', 'G', 'box', 'learn_depth', 'learning_enabled',
+                                 'q_cutoff', 'depth_leak', 'learning_shift'),
+                  'plant': ('n_trials',)},
+    'spacearm': {'controller': ('Lambda', 'KD_attitude', 'KD_arm', 'gamma', 'leakage', 'K',
+                                'L', 'beta', 'shift', 'learning_enabled'),
+                 'plant': ('n_trials',)},
+    'tseng1991': {'plant': ('n_trials',)},
+}
+
+
+def test_every_row_says_when_a_change_takes_effect():
+    """Every row of every table: applies one of APPLIES, agreeing with read_only.
+
+    The gains, law settings and trial counts are settable; the trial grid, the memory file and
+    the recorder's settings are start-only, with the reason.
+    """
+    from ilc_ros.core.params import APPLIES
+    for spec in ALL_SPECS:
+        assert spec.applies in APPLIES, spec.name
+        assert spec.read_only == (spec.applies == 'start_only'), spec.name
+        assert spec.settable == (spec.applies != 'start_only')
+    for system in all_systems():
+        for node in system.nodes:
+            table = spec_table(node.table)
+            for name in SETTABLE.get(system.name, {}).get(node.role, ()):
+                assert table[name].settable, (system.name, node.role, name)
+            if node.role == 'plant':
+                assert not table['t_f'].settable and not table['dt'].settable
+                assert 'trial grid' in table['t_f'].why
+            if 'memory_path' in table:
+                assert not table['memory_path'].settable and table['memory_path'].why
+                assert not table['managed'].settable
+        if system.name == 'tseng1991':
+            assert all(s.settable for s in system.node('controller').table
+                       if s.name != 'camera_frame')
+    assert not any(s.settable for s in RECORDER_PARAMS)
+
+
+def test_applies_is_checked_when_the_row_is_built():
+    """Refused: a read-only row with another timing, an unknown timing, a settable row's why."""
+    from ilc_ros.core.params import applying
+    with pytest.raises(ValueError, match='applies at start only'):
+        ParamSpec('p', 1.0, 'A parameter.', read_only=True, applies='next_trial')
+    with pytest.raises(ValueError, match='applies must be one of'):
+        ParamSpec('p', 1.0, 'A parameter.', applies='sometimes')
+    with pytest.raises(ValueError, match='why applies to a start_only row only'):
+        ParamSpec('p', 1.0, 'A parameter.', why='because')
+    row = ParamSpec('p', 1.0, 'A parameter.', applies='start_only', why='because')
+    assert row.read_only and not row.settable
+    assert ParamSpec('p', 1.0, 'A parameter.', read_only=True).applies == 'start_only'
+    assert ParamSpec('p', 1.0, 'A parameter.').applies == 'next_trial'
+    again = applying(row, 'immediately')
+    assert again.applies == 'immediately' and not again.read_only and again.why == ''

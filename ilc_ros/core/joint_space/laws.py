@@ -63,14 +63,14 @@ def law_rows(defaults=None, length=None, model='the arm', model_note=''):
                   'Learning law: kuc (Kuc-Nam-Lee: H += beta T_e(k + shift)), norm_optimal '
                   '(Amann-Owens-Rogers norm-optimal ILC on the lifted closed loop linearised '
                   'along the reference) or pd_q (Q-filtered PD-type ILC). The feedback '
-                  'T_e = K e + L de is the same for all three.', choices=LAWS, read_only=True),
+                  'T_e = K e + L de is the same for all three.', choices=LAWS),
         ParamSpec('model_error', float(d['model_error']),
                   f'Relative error of the model of {model} the law uses (norm_optimal"s lifted '
                   "model, pd_q's convergence check; the kuc law uses none): every link mass and "
                   'rotational inertia (about the centre of mass, which stays where it is) and '
                   'every armature are scaled by (1 + model_error); kinematics, gravity and '
                   'limits stay exact. 0.2: the law assumes a 20 % heavier arm.' + model_note,
-                  low=-0.5, high=1.0, read_only=True),
+                  low=-0.5, high=1.0),
         vector('noilc_q_e', 'norm_optimal: weight Q of the position error per joint (1/rad^2) '
                'at every sample 1..N in ||e||_Q^2 + ||dH||_R^2, >= 0. K^2: an error costs what '
                'the squared feedback torque K e would.', 'K^2', low=0.0),

@@ -188,7 +188,8 @@ CONTROLLER_PARAMS = ParamTable((
               'Keep per-sample arrays of only the last N trials in the memory (0: all).',
               low=0, high=1000000),
     ParamSpec('publish_effort_controller', False,
-              'Also publish std_msgs/Float64MultiArray on effort_controller/commands.'),
+              'Also publish std_msgs/Float64MultiArray on effort_controller/commands.',
+              applies='start_only', why='the publisher is created when the node is configured'),
     ParamSpec('check_convergence', True,
               "Evaluate the law's sufficient convergence conditions on the robot's model at "
               'start and on gain changes.'),

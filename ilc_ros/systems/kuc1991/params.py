@@ -16,7 +16,8 @@ _JOINTS = ParamSpec('joint_names', list(JOINT_NAMES),
 PLANT_PARAMS = (
     _JOINTS,
     ParamSpec('trajectory', 'kuc1991', 'Desired trajectory (section IV of Kuc, Nam, Lee).',
-              choices=('kuc1991',)),
+              choices=('kuc1991',), applies='start_only',
+              why='the controller learns on this trajectory'),
     *trial_params(6.0, 0.005, 80, 'joint_states', 'joint_commands'),
     ParamSpec('substeps', 1, 'RK4 steps per sample period (1 as in the paper).',
               low=1, high=10000),
@@ -45,7 +46,8 @@ CONTROLLER_PARAMS = (
               'Keep per-sample arrays of only the last N trials in the memory (0: all).',
               low=0, high=1000000),
     ParamSpec('publish_effort_controller', False,
-              'Also publish std_msgs/Float64MultiArray on effort_controller/commands.'),
+              'Also publish std_msgs/Float64MultiArray on effort_controller/commands.',
+              applies='start_only', why='the publisher is created when the node is configured'),
     ParamSpec('check_convergence', True,
               "Evaluate the law's sufficient convergence conditions at start and on gain "
               "changes (kuc: the Theorem; pd_q: the Q-filter's monotone-convergence condition; "

@@ -17,12 +17,17 @@ from ilc_ros.ros.node import by_parameter, run
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, memory_identity,
                                             robot_from)
+from ilc_ros.systems.arm.params import EXTERNAL_ROWS
 
 
 class ArmControllerNode(JointControllerNode):
     """The learning controller of the arm system; see the module docstring."""
 
     SYSTEM = SYSTEM
+    #: The rows of the ros2_control/jtc interface do nothing on the trial protocol.
+    PARAM_APPLIES = {row.name: ('start_only', 'used by the ros2_control and jtc interfaces '
+                                'only (interface trial ignores it)')
+                     for row in EXTERNAL_ROWS if row.name != 'interface'}
 
     def joint_names(self, values):
         """Return the robot's controlled joints (the robot is loaded once)."""

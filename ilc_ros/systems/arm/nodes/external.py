@@ -32,7 +32,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ilc_ros import interface
 from ilc_ros.core.arrayfile import read_arrays_checked, write_arrays_atomic
-from ilc_ros.core.errors import IlcError, MemoryFileError
+from ilc_ros.core.errors import IlcConfigError, IlcError, MemoryFileError
 from ilc_ros.core.external.resample import JointOrder
 from ilc_ros.core.external.session import EffortSession, HomingSettings, JtcSession
 from ilc_ros.core.joint_space import (JointLearningController, LawSettings, LearningMemory,
@@ -59,8 +59,14 @@ class ExternalControllerNode(Node):
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
-        self.params = ParameterTable(self, spec.table)
+        # Read at every trial; the other rows at start-up (ParameterTable refuses them then).
+        self.params = ParameterTable(self, spec.table, applies={
+            name: ('immediately', '') for name in ('learning_enabled', 'memory_keep_trials',
+                                                   'exit_when_done')})
         v = self.params.values
+        if v['managed']:
+            raise IlcConfigError(f'invalid parameter: managed: the {v["interface"]} interface of '
+                                 'arm_controller is not a managed node (interface trial is)')
         self.done, self.exit_code = False, 0
         self.mode = v['interface']
         self.arm = robot_from(v)

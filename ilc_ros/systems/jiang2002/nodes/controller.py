@@ -14,7 +14,9 @@ When |det J-hat| falls below det_min or det_rel_min x |det J(prior depths)| (or 
 depth is not positive) the controller reports the time and value, answers the rest of the trial
 with the zero twist, and does not learn from it; the memory of earlier trials stays intact.
 ROS parameters
-    :data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS` (config/jiang2002.yaml).
+    :data:`ilc_ros.systems.jiang2002.params.CONTROLLER_PARAMS` (config/jiang2002.yaml). The
+    gains and learning settings set while running take effect at the next trial: the law is
+    rebuilt from the memory (what it learned carries over) with them.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -139,6 +141,11 @@ class Jiang2002ControllerNode(TrialControllerNode):
                                                      memory.s_prev)
         ctrl.iteration = memory.iteration
         return ctrl
+
+    def apply_parameters(self, changes):
+        """Rebuild the law from the memory (what it learned) with new gains or settings."""
+        if self.camera is not None:
+            self.router.ctrl = self.make_controller(self.ctrl.reference, self.memory)
 
     def compute(self, k, sample):
         """Return the twist of eq. (26) for sample k."""

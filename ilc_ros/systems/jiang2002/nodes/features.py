@@ -36,11 +36,8 @@ class Jiang2002FeaturesNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
-        self.params = ParameterTable(self, spec.table)
-        p = self.params
-        self.extractor = MarkerExtractor(marker_radius_px=p['marker_radius_px'],
-                                         threshold=p['threshold'],
-                                         min_area_ratio=p['min_area_ratio'])
+        self.params = ParameterTable(self, spec.table, on_change=self._make_extractor)
+        self._make_extractor()
         self.done = False
         self.n_published = 0
         self.n_failed = 0
@@ -48,6 +45,13 @@ class Jiang2002FeaturesNode(Node):
         self.pub = self.create_publisher(PolygonStamped, 'camera/features', qos.STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.PER_TRIAL)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES)
+
+    def _make_extractor(self, names=()):
+        """Build the extractor from the parameters (again after a set: from the next image)."""
+        p = self.params
+        self.extractor = MarkerExtractor(marker_radius_px=p['marker_radius_px'],
+                                         threshold=p['threshold'],
+                                         min_area_ratio=p['min_area_ratio'])
 
     def _on_image(self, msg):
         stamp = conv.stamp_ns(msg.header.stamp)

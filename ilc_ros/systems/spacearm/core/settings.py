@@ -42,38 +42,49 @@ IMU_TOPIC = 'base/imu'
 ODOM_TOPIC = 'base/odom'
 REFERENCE_TOPIC = 'ilc/reference'
 
+_REFERENCE = 'the controller learns on this reference (its memory applies to it only)'
+_TRUTH = ("the controller's monitor reads the true system from the plant once, before its "
+          'first trial')
+_LAW = 'the memory holds what this law learned (estimates or H)'
+_MODEL = "the controller's model and prior, which its memory is keyed by, are built from it"
 _N_LINKS = ParamSpec('n_links', _N, f'Arm joints n (1..{MAX_LINKS}); joint names arm_joint1..n, '
-                     'then wheel_x, wheel_y, wheel_z.', read_only=True, low=1, high=MAX_LINKS)
+                     'then wheel_x, wheel_y, wheel_z.', low=1, high=MAX_LINKS,
+                     applies='start_only', why='the joints and the memory are sized by it')
 
 PLANT_PARAMS = ParamTable((
     _N_LINKS,
     ParamSpec('trajectory', _EXP.trajectory,
               'Desired arm trajectory: quadratic q_0 + delta (t/t_f)^2 (the paper\'s "quadratic '
               'polynomial") or quadratic_rest (two quadratic pieces, rest to rest). The base '
-              'attitude is held at its initial value.', choices=TRAJECTORIES, read_only=True),
+              'attitude is held at its initial value.', choices=TRAJECTORIES,
+              applies='start_only', why=_REFERENCE),
     ParamSpec('arm_start', [float(v) for v in _EXP.arm_start],
-              'Arm start q_0 (rad), cycled over the joints.', read_only=True),
+              'Arm start q_0 (rad), cycled over the joints.',
+              applies='start_only', why=_REFERENCE),
     ParamSpec('arm_delta', [float(v) for v in _EXP.arm_delta],
-              'Arm motion delta over the trial (rad), cycled over the joints.', read_only=True),
+              'Arm motion delta over the trial (rad), cycled over the joints.',
+              applies='start_only', why=_REFERENCE),
     *trial_params(_EXP.t_f, _EXP.dt, _EXP.n_iterations, STATE_TOPIC, COMMAND_TOPIC),
     ParamSpec('substeps', _EXP.substeps, 'RK4 (Munthe-Kaas) steps per sample period.',
               low=1, high=10000),
     ParamSpec('payload_mass', float(_EXP.payload_mass),
               'Payload (kg) held at the arm tip; the controllers do not know it.', low=0.0,
-              high=1000.0, read_only=True),
+              high=1000.0, applies='start_only', why=_TRUTH),
     ParamSpec('reach', float(_DEFAULT['reach']), 'Arm reach (m), split equally over the links.',
-              read_only=True, low=0.0, open_low=True, high=100.0),
+              applies='start_only', why=_TRUTH, low=0.0, open_low=True, high=100.0),
     ParamSpec('arm_mass', float(_DEFAULT['arm_mass']), 'Arm mass (kg), split equally.',
-              read_only=True, low=0.0, open_low=True, high=10000.0),
+              applies='start_only', why=_TRUTH, low=0.0, open_low=True, high=10000.0),
     ParamSpec('arm_torque_limit', float(_DEFAULT['arm_torque_limit']),
-              'Arm joint torque limit (N m), enforced on every command.', read_only=True,
+              'Arm joint torque limit (N m), enforced on every command.',
+              applies='start_only', why=_TRUTH,
               low=0.0, open_low=True, high=1e6),
     ParamSpec('wheel_torque_limit', float(_DEFAULT['wheel_torque_limit']),
-              'Reaction wheel torque limit (N m), enforced on every command.', read_only=True,
+              'Reaction wheel torque limit (N m), enforced on every command.',
+              applies='start_only', why=_TRUTH,
               low=0.0, open_low=True, high=1e4),
     ParamSpec('wheel_speed_limit', float(_DEFAULT['wheel_speed_limit']),
               'Reaction wheel speed limit (rad/s): no torque that would spin a wheel faster.',
-              read_only=True, low=0.0, open_low=True, high=1e5),
+              applies='start_only', why=_TRUTH, low=0.0, open_low=True, high=1e5),
 ))
 
 #: Per-joint lists of the controller whose length depends on ``n_links``: (name, extra
@@ -103,55 +114,55 @@ CONTROLLER_PARAMS = ParamTable((
     ParamSpec('controller', _EXP.controller,
               'adaptive (passivity-based, Walker-Wee), computed_torque (the same law, adaptation '
               'off: nominal parameters) or ilc (Kuc-Nam-Lee).', choices=CONTROLLERS,
-              read_only=True),
+              applies='start_only', why=_LAW),
     ParamSpec('formulation', _EXP.formulation,
               "Model of the model-based laws: reduced (the paper's: base translation eliminated, "
               'O(n^2) pairwise parameters) or measured_base (base linear velocity from '
               f'{ODOM_TOPIC}, acceleration by backward difference; O(n)).',
-              choices=FORMULATIONS, read_only=True),
+              choices=FORMULATIONS, applies='start_only', why=_LAW),
     ParamSpec('Lambda', float(LAMBDA), 's = de + Lambda e (1/s), every channel.', low=0.0,
-              open_low=True, high=1e4, read_only=True),
+              open_low=True, high=1e4),
     ParamSpec('KD_attitude', float(ATTITUDE_KD),
               'Feedback K_D on the base attitude channels (N m s/rad).', low=0.0,
-              open_low=True, high=1e7, read_only=True),
+              open_low=True, high=1e7),
     ParamSpec('KD_arm', list(default_arm_kd(_N)),
               f'Feedback K_D per arm joint (N m s/rad); default {ARM_KD_FIRST} (1 - i/n), '
               'lowered for long arms until lambda_max(M^-1 K_D) dt <= 1 (ilc_experiment '
               '--links N sets it).',
-              positive_elements=True, read_only=True),
+              positive_elements=True),
     ParamSpec('gamma', [float(g) for g in GAMMA],
               'Adaptation gain per parameter group ' + ', '.join(GROUPS) + '.',
-              length=len(GROUPS), low=0.0, read_only=True),
+              length=len(GROUPS), low=0.0),
     ParamSpec('estimate_limit', float(ESTIMATE_LIMIT),
               'Runaway bound: an estimate this many group scales from nominal stops the trial.',
-              low=0.0, open_low=True, high=1e9, read_only=True),
+              low=0.0, open_low=True, high=1e9),
     ParamSpec('leakage', 0.0,
               'sigma-modification (1/s): the estimates leak toward nominal at this rate; 0 is '
               "the paper's law (a leak bounds the drift of long arms).",
-              low=0.0, high=1e3, read_only=True),
+              low=0.0, high=1e3),
     ParamSpec('K', [float(v) for v in _KUC.K],
               'ILC position gains K per channel (yaw, pitch, roll, arm...) (N m/rad).',
-              positive_elements=True, read_only=True),
+              positive_elements=True),
     ParamSpec('L', [float(v) for v in _KUC.L], 'ILC velocity gains L per channel (N m s/rad).',
-              positive_elements=True, read_only=True),
+              positive_elements=True),
     ParamSpec('beta', [float(v) for v in _KUC.beta], 'ILC training factor per channel, (0, 2).',
-              element_open_range=(0.0, 2.0), read_only=True),
-    ParamSpec('shift', int(_KUC.shift), 'ILC update time shift (samples).', low=0, high=100,
-              read_only=True),
+              element_open_range=(0.0, 2.0)),
+    ParamSpec('shift', int(_KUC.shift), 'ILC update time shift (samples).', low=0, high=100),
     ParamSpec('learning_enabled', bool(_EXP.learning),
               'Carry what a trial learned (estimates or H) into the next.'),
     ParamSpec('monitor', bool(_EXP.monitor),
               'Report the Lyapunov function V per sample, the parameter error and the model '
               'torque error (simulation diagnostics: they need the true parameters, which the '
               'node reads from the spacearm_plant parameters; never used by the law).',
-              read_only=True),
+              applies='start_only', why=_TRUTH),
     ParamSpec('reach', float(_DEFAULT['reach']),
               "Arm reach (m) of the controller's model: the geometry is known, so the plant's.",
-              read_only=True, low=0.0, open_low=True, high=100.0),
+              applies='start_only', why=_MODEL, low=0.0, open_low=True, high=100.0),
     ParamSpec('arm_mass', float(_DEFAULT['arm_mass']),
               "Arm mass (kg) the controller's prior derives from: 10 % lighter, no payload, "
               'base inertia 10 % high, base centre of mass at the frame origin '
-              '(SpaceArmParams.nominal).', read_only=True, low=0.0, open_low=True, high=10000.0),
+              '(SpaceArmParams.nominal).',
+              applies='start_only', why=_MODEL, low=0.0, open_low=True, high=10000.0),
     ParamSpec('memory_keep_trials', 0,
               'Keep per-trial arrays of only the last N trials in the memory (0: all).',
               low=0, high=1000000),

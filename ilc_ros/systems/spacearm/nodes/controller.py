@@ -22,7 +22,8 @@ Services
     ~/save_memory, ~/reset_memory (std_srvs/Trigger).
 ROS parameters
     :data:`ilc_ros.systems.spacearm.params.CONTROLLER_PARAMS`; ``controller`` (adaptive,
-    computed_torque, ilc), the gains and the model are read-only.
+    computed_torque, ilc), the formulation and the model are read-only; the gains set while
+    running take effect at the next trial (the law is rebuilt from the memory with them).
 
 Memory: the parameter estimates (adaptive, computed_torque; :mod:`~ilc_ros.systems.spacearm.
 core.memory`) or the feedforward H (ilc; the Kuc-Nam-Lee memory), saved atomically after every
@@ -235,6 +236,12 @@ class SpaceArmControllerNode(TrialControllerNode):
     def make_controller(self, reference, memory):
         """Build the law, resuming from the memory."""
         return self.session.make_controller(reference, memory)
+
+    def apply_parameters(self, changes):
+        """Rebuild the session and the law from the memory (what it learned) with new gains."""
+        truth = self.session.true_params
+        self._session = ControllerSession(self.params.values, truth=truth)
+        self.router.ctrl = self.session.make_controller(self.ctrl.reference, self.memory)
 
     # ---------------------------------------------------------------- control
     def compute(self, k, sample):

@@ -54,7 +54,7 @@ from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, use_sim_time
-from ilc_ros.ros.parameters import ParameterTable
+from ilc_ros.ros.parameters import applied_values, ParameterTable
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
                                                      frame_figures, measure_frame, routes_of,
@@ -79,7 +79,10 @@ class Tseng1991LaserGridNode(Node):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
-        self.params = ParameterTable(self, spec.table, on_change=self._params_changed)
+        # Applied at the next image (and recorded in its status), not at a trial boundary.
+        self.params = ParameterTable(self, spec.table, on_change=self._params_changed, applies={
+            row.name: ('immediately', '') for row in spec.table if row.applies == 'next_trial'})
+        self._params_applied = None
         self.done = False
         self.exit_code = 0
         self.camera = None
@@ -173,11 +176,14 @@ class Tseng1991LaserGridNode(Node):
     # ---------------------------------------------------------------- measuring
     def _measure(self, msg):
         if self._stale:
+            changes = self.params.take_changes()
             try:
                 self._configure()
             except IlcError as exc:
                 self.get_logger().error(f'new parameters not applied ({exc})')
                 self._stale = False
+            else:
+                self._params_applied = applied_values(changes)
         t0, c0 = time.perf_counter(), time.thread_time()
         cfg = self._cfg
         try:
@@ -262,6 +268,9 @@ class Tseng1991LaserGridNode(Node):
                 del self._frames[min(self._frames)]
             self._frames[stamp] = figures
         level, message = status
+        if self._params_applied:           # parameters set since the last image: from this one
+            values = {**values, 'parameters': self._params_applied}
+            self._params_applied = None
         statuses = [(level, interface.status_name(self.get_name(), IMAGE), message,
                      self.SYSTEM.name, values)]
         self._report_trials(stamp, statuses)
