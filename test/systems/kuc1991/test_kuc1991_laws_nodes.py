@@ -98,5 +98,7 @@ def test_a_weight_change_rebuilds_the_law_between_trials(ros):
     np.testing.assert_array_equal(np.diag(old.law.solver.R), [0.01, 0.01, 0.01])
     bad = ctrl.set_parameters([Parameter('noilc_r', value=[1.0, -1.0, 1.0])])[0]
     assert not bad.successful and 'noilc_r must be positive' in bad.reason
-    ro = ctrl.set_parameters([Parameter('law', value='pd_q')])[0]
-    assert not ro.successful
+    switch = ctrl.set_parameters([Parameter('law', value='pd_q')])[0]   # settable too
+    assert switch.successful, switch.reason
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=60)
+    assert ctrl.ctrl.law.name == 'pd_q'
