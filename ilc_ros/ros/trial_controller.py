@@ -375,8 +375,8 @@ class TrialControllerNode(LifecycleNode):
             self._configure()
         except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
             self._configure_error = exc
-            if isinstance(exc, IlcError):
-                self.get_logger().error(f'configure failed: {exc}')
+            if isinstance(exc, IlcError) and self.params['managed']:
+                self.get_logger().error(f'configure failed: {exc}')   # (unmanaged: run prints it)
             self._entities = [now - was for now, was in zip(self._entity_sets(), before)]
             self._destroy_entities()
             self.router = None
