@@ -205,3 +205,44 @@ def test_unmanaged_controller_starts_active(ros):
     tool = Tool(ros)
     ros.add(Kuc1991ControllerNode(context=ros.context))
     assert tool.state('kuc1991_controller') == State.PRIMARY_STATE_ACTIVE
+
+
+def test_nodes_outside_the_trial_bases_tell_the_truth(ros, tmp_path):
+    """Extractor: at the next image; laser grid: at the next image; recorder: start-only."""
+    from ilc_ros.ros.recorder import TrialRecorderNode
+    from ilc_ros.systems.jiang2002.nodes.features import Jiang2002FeaturesNode
+    from ilc_ros.systems.tseng1991.nodes.laser_grid import Tseng1991LaserGridNode
+    tool = Tool(ros)
+    features = ros.add(Jiang2002FeaturesNode(context=ros.context))
+    assert tool.set_params('jiang2002_features', threshold=80)[0].successful
+    assert features.extractor.threshold == 80
+    assert 'takes effect at once' in tool.describe('jiang2002_features',
+                                                   'threshold').additional_constraints
+    grid = ros.add(Tseng1991LaserGridNode(context=ros.context))
+    name = grid.get_name()
+    assert 'takes effect at once' in tool.describe(name, 'marker_lifetime').additional_constraints
+    assert tool.set_params(name, marker_lifetime=2.0)[0].successful and grid._stale
+    assert grid.params.changes == {'marker_lifetime': 2.0}
+    recorder = ros.add(TrialRecorderNode(context=ros.context, parameter_overrides=params(
+        bag_path=str(tmp_path / 'bag'))))
+    refused = tool.set_params(recorder.get_name(), bag_path='elsewhere')[0]
+    assert refused.reason == ('bag_path is read-only while running: the bag is created at '
+                              'start-up; set it at start-up (YAML or -p)')
+    recorder.close()
+
+
+def test_external_arm_controller_refuses_managed_and_start_rows(ros):
+    """interface ros2_control: managed:=true is refused at start; its gains are start-only."""
+    import pytest
+    from ilc_ros.core.errors import IlcConfigError
+    from ilc_ros.systems.arm.nodes.external import ExternalControllerNode
+    base = {'robot': 'planar3', 'interface': 'ros2_control', 't_f': 1.0}
+    with pytest.raises(IlcConfigError, match='managed: the ros2_control interface'):
+        ExternalControllerNode(context=ros.context, parameter_overrides=params(
+            managed=True, **base))
+    tool = Tool(ros)
+    ros.add(ExternalControllerNode(context=ros.context, parameter_overrides=params(**base)))
+    refused = tool.set_params('arm_controller', beta=[0.3])[0]
+    assert refused.reason.startswith('beta is read-only while running: this node reads it at '
+                                     'start-up only')
+    assert tool.set_params('arm_controller', learning_enabled=False)[0].successful
