@@ -232,7 +232,7 @@ def test_nodes_outside_the_trial_bases_tell_the_truth(ros, tmp_path):
 
 
 def test_external_arm_controller_refuses_managed_and_start_rows(ros):
-    """interface ros2_control: managed:=true is refused at start; its gains are start-only."""
+    """The ros2_control interface refuses managed:=true at start; its gains are start-only."""
     import pytest
     from ilc_ros.core.errors import IlcConfigError
     from ilc_ros.systems.arm.nodes.external import ExternalControllerNode
