@@ -414,6 +414,10 @@ class TrialControllerNode(LifecycleNode):
     def _inactive_sample(self, stamp, sample):
         """Answer a sample while not active: the stop command (zero), nothing learned."""
         self.publish_command(stamp, self.stop_command())
+        refs = self.router.pending_refs
+        if len(refs) > 1:               # trials that ran while inactive: only the latest counts
+            for start in sorted(refs)[:-1]:
+                del refs[start]
 
     def on_cleanup(self, state):
         """Lifecycle cleanup: forget the controller and the memory (saved), destroy the topics."""

@@ -80,11 +80,17 @@ def run_more(ros, tool, plant, node, n_trials, **changes):
         plant.last_abort_reason
 
 
-def test_kuc1991_gain_between_trials_start_only_refused_and_described(ros):
+def test_kuc1991_gain_between_trials_start_only_refused_and_described(ros, tmp_path):
     """K set after trial 1 runs from trial 2, recorded with it; t_f refused with the reason."""
+    from ilc_ros.bag.reader import open_bag
+    from ilc_ros.bag.trials import load_trials
+    from ilc_ros.ros.recorder import TrialRecorderNode
     from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
     from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
     tool = Tool(ros)
+    bag = str(tmp_path / 'bag')
+    rec = ros.add(TrialRecorderNode(context=ros.context, parameter_overrides=params(
+        bag_path=bag)))
     ctrl = ros.add(Kuc1991ControllerNode(context=ros.context, parameter_overrides=params(
         check_convergence=False)))
     plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=params(
@@ -106,6 +112,15 @@ def test_kuc1991_gain_between_trials_start_only_refused_and_described(ros):
     assert 'parameters' not in trials[1]
     assert trials[2]['parameters'] == {'n_trials': 2} and report['start_ns'] == \
         trials[2]['start_ns']
+    rec.close()                                     # and in the bag, with trial 2
+    reader = open_bag(bag)
+    recorded = [conv.parse_values(st) for _, _, _, m in reader.messages(['/ilc/metrics'])
+                for st in m.status if st.name.endswith('/parameters')]
+    assert recorded == [report]
+    trials = load_trials(bag, sample_topic='joint_states').trials
+    assert 'parameters' not in trials[0].status_values
+    assert trials[1].status_values['parameters'] == {'n_trials': 2}
+    assert trials[1].start_ns == report['start_ns']
     d = tool.describe('kuc1991_controller', 'K')
     assert not d.read_only and 'takes effect at the next trial boundary' in \
         d.additional_constraints
