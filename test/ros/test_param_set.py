@@ -260,4 +260,5 @@ def test_external_arm_controller_refuses_managed_and_start_rows(ros):
     refused = tool.set_params('arm_controller', beta=[0.3])[0]
     assert refused.reason.startswith('beta is read-only while running: this node reads it at '
                                      'start-up only')
-    assert tool.set_params('arm_controller', learning_enabled=False)[0].successful
+    assert not tool.set_params('arm_controller', learning_enabled=False)[0].successful
+    assert tool.set_params('arm_controller', memory_keep_trials=2)[0].successful

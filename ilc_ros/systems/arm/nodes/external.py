@@ -61,8 +61,7 @@ class ExternalControllerNode(Node):
         super().__init__(spec.executable, **kwargs)
         # Read at every trial; the other rows at start-up (ParameterTable refuses them then).
         self.params = ParameterTable(self, spec.table, applies={
-            name: ('immediately', '') for name in ('learning_enabled', 'memory_keep_trials',
-                                                   'exit_when_done')})
+            name: ('immediately', '') for name in ('memory_keep_trials', 'exit_when_done')})
         v = self.params.values
         if v['managed']:
             raise IlcConfigError(f'invalid parameter: managed: the {v["interface"]} interface of '
