@@ -13,6 +13,19 @@ A system's controller subclasses :class:`TrialControllerNode` and provides ``cre
 makes has the members of :class:`ilc_ros.systems.base.LearningCore`. Subclasses use only the
 public members here: :meth:`on_sample`, :meth:`reject_sample`, :meth:`advance`,
 :meth:`publish_report`, :attr:`ctrl`, :attr:`stats`, :attr:`pending_refs`.
+
+Lifecycle (``rclpy.lifecycle``; ``ros2 lifecycle`` works on every controller): the parameters
+are declared at construction; *configure* opens the memory and creates the topics, services
+and timers (``create_io`` included); *activate* routes the samples to the learning controller
+(learning from the next trial); *deactivate* ends the running trial safely (not learned from)
+and answers every sample with :meth:`stop_command` until activated again, the memory kept;
+*cleanup* destroys what configure created; *shutdown* also ends the node (``done``). With
+``managed`` false (the default, ``ros2 run``) the node configures and activates itself at
+construction; with ``managed:=true`` it waits unconfigured for a lifecycle manager.
+
+Parameters (``ParamSpec.applies``): a row set while running takes effect at the next trial
+(:meth:`before_trial` hands the changes to :meth:`apply_parameters`) and is reported as
+``<node>/parameters`` on ilc/metrics with that trial's ``start_ns`` and iteration.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
