@@ -14,6 +14,11 @@ the one awaited (another trial, off the grid, a sample that does not exist) is i
 (``ignored_commands`` in the trial status) and logged at most once a second; it never moves the
 plant and never aborts the trial. A bad command (NaN/Inf, wrong names or lengths) stamped for
 the awaited sample aborts the trial safely. Whatever the command, the actuator limits hold.
+
+Parameters set while running are applied at the next trial start (``configure`` again) and
+listed as ``parameters`` in that trial's status; ``n_trials`` raised after the run ended
+resumes it (unless ``exit_when_done``). Rows that would break the loop (``t_f``, ``dt``, what
+shapes the reference) are start-only: the set is refused with the reason.
 """
 
 import time
