@@ -286,7 +286,8 @@ class JointControllerNode(TrialControllerNode):
         self.convergence = outcome.report
 
     def close(self):
-        """Stop the convergence check's worker process, if any."""
-        if self._check is not None:
+        """Stop the convergence check's worker process, if any (none before configure)."""
+        if getattr(self, '_check', None) is not None:
             self._check.stop()
+            self._check = None
         super().close()

@@ -215,11 +215,15 @@ def test_controller_lifecycle(ros):
 
 
 def test_unmanaged_controller_starts_active(ros):
-    """ros2 run: active at once, with the lifecycle services there."""
+    """Unmanaged (ros2 run): active at once; a managed one left unconfigured closes cleanly."""
     from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
     tool = Tool(ros)
     ros.add(Kuc1991ControllerNode(context=ros.context))
     assert tool.state('kuc1991_controller') == State.PRIMARY_STATE_ACTIVE
+    idle = Kuc1991ControllerNode(context=ros.context, namespace='idle',
+                                 parameter_overrides=params(managed=True))
+    idle.close()
+    idle.destroy_node()
 
 
 def test_nodes_outside_the_trial_bases_tell_the_truth(ros, tmp_path):
