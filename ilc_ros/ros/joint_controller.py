@@ -58,8 +58,8 @@ def build_law(settings, reference, gains, model, background=True):
 class JointControllerNode(TrialControllerNode):
     """The joint-space learning controller; see the module docstring for its interface."""
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    def log_ready(self):
+        """Log the law, the gains and the next iteration (once configured)."""
         start = 1 if self.memory is None else self.memory.iteration
         gains = ('gains sized at the first trial' if self.gains is None else
                  f'K {self.gains.K.tolist()}, L {self.gains.L.tolist()}, beta '
@@ -223,6 +223,8 @@ class JointControllerNode(TrialControllerNode):
         law_changed = any(n in LAW_PARAMS for n in names)
         if law_changed or any(n in ('K', 'L', 'shift') for n in names):
             self.law_settings = self.law_of(self.params.values)
+            if self.law_settings.law == 'pd_q':
+                importlib.import_module('scipy.signal')      # once, not in a trial's samples
             if self.ctrl is not None:
                 gains = self.gains_of(self.params.values) or self.gains
                 self._pending_law = (self.law_settings, gains)
@@ -284,7 +286,8 @@ class JointControllerNode(TrialControllerNode):
         self.convergence = outcome.report
 
     def close(self):
-        """Stop the convergence check's worker process, if any."""
-        if self._check is not None:
+        """Stop the convergence check's worker process, if any (none before configure)."""
+        if getattr(self, '_check', None) is not None:
             self._check.stop()
+            self._check = None
         super().close()

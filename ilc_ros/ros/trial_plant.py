@@ -14,6 +14,11 @@ the one awaited (another trial, off the grid, a sample that does not exist) is i
 (``ignored_commands`` in the trial status) and logged at most once a second; it never moves the
 plant and never aborts the trial. A bad command (NaN/Inf, wrong names or lengths) stamped for
 the awaited sample aborts the trial safely. Whatever the command, the actuator limits hold.
+
+Parameters set while running are applied at the next trial start (``configure`` again) and
+listed as ``parameters`` in that trial's status; ``n_trials`` raised after the run ended
+resumes it (unless ``exit_when_done``). Rows that would break the loop (``t_f``, ``dt``, what
+shapes the reference) are start-only: the set is refused with the reason.
 """
 
 import time
@@ -32,7 +37,7 @@ from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, WARN
 from ilc_ros.ros.node import LogRate, message_class, steady_timer
-from ilc_ros.ros.parameters import ParameterTable
+from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
 
@@ -91,6 +96,7 @@ class TrialPlantNode(Node):
         self.last_ignored = None
         self._log_due = LogRate(1.0)   # ignored commands: logged at most once a second
         self.run_stopped = None        # why the run was stopped early, if it was
+        self._params_applied = None    # parameters applied from the running trial on
         self._run_finished = False
         self._configure()
         self._t_wait_start = time.monotonic()
@@ -169,6 +175,12 @@ class TrialPlantNode(Node):
     # ---------------------------------------------------------------- configuration
     def _params_changed(self, names):
         self._config_stale = True
+        if 'n_trials' in names and self._run_finished and self.run_stopped is None \
+                and not self._config['exit_when_done']:
+            # More trials after the run ended: resume it (its run status comes again at the end).
+            self._run_finished = False
+            self.get_logger().info(f'n_trials {self.params["n_trials"]}: resuming after trial '
+                                   f'{self.trial}')
 
     def _configure(self):
         """Snapshot the parameters; called at start-up and at trial boundaries."""
@@ -213,12 +225,17 @@ class TrialPlantNode(Node):
 
     def _start_trial(self):
         if self._config_stale:
+            changes = self.params.take_changes()
             try:
                 self._configure()
             except (IlcError, OSError) as exc:
                 self.get_logger().error(f'new parameters not applied ({exc}); keeping the '
                                         'previous ones')
                 self._config_stale = False
+            else:
+                self._params_applied = applied_values(changes)
+                self.get_logger().info(f'from trial {self.trial + 1} on: '
+                                       f'{self._params_applied}')
         cfg = self._config
         if self._tick_timer is not None and (cfg['mode'] != 'realtime'
                                              or self._tick_period != cfg['dt']):
@@ -282,6 +299,8 @@ class TrialPlantNode(Node):
         values = {'trial': self.trial, 'start_ns': self.start_ns, 'end_ns': last_ns,
                   'samples': self.k + 1, 'n_samples': self.n_samples, **self.trial_values(),
                   **self.stats}
+        if self._params_applied:       # parameters set since the last trial: from this one
+            values['parameters'], self._params_applied = self._params_applied, None
         if reason is None:
             self.n_complete += 1
             self.consecutive_aborts = 0

@@ -36,11 +36,8 @@ class Jiang2002FeaturesNode(Node):
         super().__init__(spec.executable, **kwargs)
         use_sim_time(self)
         self._log_rate = LogRate(1.0)   # failed images: logged at most once a second
-        self.params = ParameterTable(self, spec.table)
-        p = self.params
-        self.extractor = MarkerExtractor(marker_radius_px=p['marker_radius_px'],
-                                         threshold=p['threshold'],
-                                         min_area_ratio=p['min_area_ratio'])
+        self.params = ParameterTable(self, spec.table, on_change=self._make_extractor)
+        self._make_extractor()
         self.done = False
         self.n_published = 0
         self.n_failed = 0
@@ -51,6 +48,13 @@ class Jiang2002FeaturesNode(Node):
         # array is built per frame.
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES,
                                  raw=True)
+
+    def _make_extractor(self, names=()):
+        """Build the extractor from the parameters (again after a set: from the next image)."""
+        p = self.params
+        self.extractor = MarkerExtractor(marker_radius_px=p['marker_radius_px'],
+                                         threshold=p['threshold'],
+                                         min_area_ratio=p['min_area_ratio'])
 
     def _on_image(self, data):
         try:
