@@ -120,6 +120,25 @@ def clock_bytes(ns):
     return ENCAPSULATION + _STAMP.pack(*divmod(int(ns), 1_000_000_000))
 
 
+def restamp(data, ns):
+    """Return the CDR bytes of a message that starts with a std_msgs/Header, stamped ``ns``.
+
+    The header's stamp is the first member of such a message (bytes 4 to 12, after the
+    encapsulation): everything else is kept byte for byte.
+    """
+    if data[:2] != ENCAPSULATION[:2] or len(data) < len(ENCAPSULATION) + _STAMP.size:
+        raise IlcValueError('restamp needs little-endian CDR bytes of a message with a header')
+    return b''.join((data[:4], _STAMP.pack(*divmod(int(ns), 1_000_000_000)), data[12:]))
+
+
+def stamp_of(data):
+    """Return the header stamp (integer ns) of CDR bytes of a message that starts with one."""
+    if data[:2] != ENCAPSULATION[:2] or len(data) < len(ENCAPSULATION) + _STAMP.size:
+        raise IlcValueError('stamp_of needs little-endian CDR bytes of a message with a header')
+    sec, nanosec = _STAMP.unpack_from(data, len(ENCAPSULATION))
+    return sec * 1_000_000_000 + nanosec
+
+
 class _Reader:
     __slots__ = ('data', 'pos', 'end')
 
