@@ -1,7 +1,7 @@
 """Realtime mode: plant_sim steps on a 1 kHz wall timer for 60 s with ilc_controller.
 
     python bench/bench_realtime.py [--seconds 60] [--rate 1000] [--cpus 0:1]
-                                   [--timer] [--no-prestep] [--no-gc-freeze]
+                                   [--timer] [--no-prestep] [--no-gc-freeze] [--rt-priority N]
 
 Runs plant_sim in-process (so its tick times can be read) with mode realtime, dt = 1/rate, and
 ilc_controller as a separate process. Prints the tick-interval jitter (|interval - dt|, p50 and
@@ -17,7 +17,8 @@ The levers, each switchable for a measurement of its effect: ``--timer`` (the pl
 rclpy timer instead of the spin loop's deadline, :class:`ilc_ros.ros.node.SteadyTicker`),
 ``--no-prestep`` (step the physics at the tick instead of when the command arrives),
 ``--no-gc-freeze`` (both processes; ``ILC_ROS_GC_FREEZE=0``), ``--cpus P:C`` (pin the plant
-to CPUs P and the controller to C; ``ILC_ROS_CPUS``), ``--executor``.
+to CPUs P and the controller to C; ``ILC_ROS_CPUS``), ``--rt-priority N`` (both processes
+under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``.
 """
 
 import argparse
@@ -84,6 +85,9 @@ def main():
                         help='no gc.freeze() in either process')
     parser.add_argument('--cpus', default='',
                         help='PLANT:CONTROLLER CPU lists to pin the processes to, e.g. 0:1')
+    parser.add_argument('--rt-priority', type=int, default=0,
+                        help='SCHED_FIFO priority of both processes (0: normal scheduling; '
+                        'needs root or CAP_SYS_NICE; ILC_ROS_RT_PRIORITY)')
     parser.add_argument('--executor', choices=('events', 'single'), default=None,
                         help='executor kind of both processes (default: $ILC_ROS_EXECUTOR)')
     parser.add_argument('--domain-id', type=int, default=None,
@@ -105,15 +109,17 @@ def main():
     plant_cpus, _, ctrl_cpus = args.cpus.partition(':')
     import rclpy
     from rclpy.parameter import Parameter
-    from ilc_ros.ros.node import freeze_gc, make_executor, set_cpu_affinity, spin_until_done
+    from ilc_ros.ros.node import (freeze_gc, make_executor, set_cpu_affinity,
+                                  set_realtime_priority, spin_until_done)
     from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
-    set_cpu_affinity(plant_cpus)
 
     dt = 1.0 / args.rate
     t_f = 6.0
     n_trials = max(1, int(round(args.seconds / t_f)))
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
+    set_cpu_affinity(plant_cpus)   # the baselines too
+    set_realtime_priority(args.rt_priority)
     base_seconds = min(args.baseline_seconds, args.seconds)
     base = bare_timer_jitter(context, args.rate, base_seconds)
     floor = sleep_loop_jitter(args.rate, base_seconds)
@@ -122,7 +128,8 @@ def main():
         [sys.executable, '-m', 'ilc_ros.systems.kuc1991.nodes.controller', '--ros-args',
          '--params-file',
          os.path.join(root, 'config', 'kuc1991.yaml')],
-        env=dict(os.environ, PYTHONPATH=root, ILC_ROS_CPUS=ctrl_cpus), stdout=subprocess.DEVNULL,
+        env=dict(os.environ, PYTHONPATH=root, ILC_ROS_CPUS=ctrl_cpus,
+                 ILC_ROS_RT_PRIORITY=str(args.rt_priority)), stdout=subprocess.DEVNULL,
         stderr=open(os.environ.get('BENCH_CONTROLLER_LOG', os.devnull), 'w'))
     plant = Kuc1991PlantNode(context=context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('dt', value=dt),
@@ -137,14 +144,14 @@ def main():
     plant._end_trial = end_trial
     if args.no_prestep:
         plant.PRESTEP = False
-    stale_at = []                  # sample index of each tick without a fresh command
+    stale_at = []                  # (trial, sample index) of each tick without a fresh command
     orig_tick = plant._tick
 
     def tick():
         k, missing = plant.k, plant.stats.get('missing_commands', 0)
         orig_tick()
         if plant.stats.get('missing_commands', 0) > missing:
-            stale_at.append(k)
+            stale_at.append((plant.trial, k))
     plant._tick = tick
     waits = []                     # command arrival - publication of the latest sample (s)
     orig_command = plant._on_raw_command
@@ -208,10 +215,19 @@ def main():
         print(f'the wait on the command (its arrival after the sample was published): p50 '
               f'{1e6 * np.median(w):.0f} us, p90 {1e6 * np.percentile(w, 90):.0f} us, p99 '
               f'{1e6 * np.percentile(w, 99):.0f} us')
-    stale_at = np.asarray(stale_at, dtype=int)
-    first = int(np.sum(stale_at < 200))
+    first = sum(k < 200 for _, k in stale_at)
     print(f'stale ticks by sample: {first} in the first 200 samples of a trial, '
           f'{len(stale_at) - first} after them')
+    for trial in sorted({t for t, _ in stale_at})[:3] + sorted({t for t, _ in stale_at})[3:][-1:]:
+        ks = [k for t, k in stale_at if t == trial]
+        runs = []
+        for k in ks:
+            if runs and k == runs[-1][1] + 1:
+                runs[-1][1] = k
+            else:
+                runs.append([k, k])
+        text = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in runs[:12])
+        print(f'  trial {trial}: stale at samples {text}{" ..." if len(runs) > 12 else ""}')
     for g in (0, 1, 2):
         p = np.asarray(pauses[g])
         if len(p):
@@ -223,7 +239,7 @@ def main():
     lever = ', '.join(f'{k} {v}' for k, v in (
         ('tick', 'rclpy timer' if args.timer else 'spin-loop deadline'),
         ('prestep', not args.no_prestep), ('gc.freeze', not args.no_gc_freeze),
-        ('cpus', args.cpus or 'any'),
+        ('cpus', args.cpus or 'any'), ('SCHED_FIFO', args.rt_priority or 'no'),
         ('executor', os.environ.get('ILC_ROS_EXECUTOR', 'events'))))
     print(f'levers: {lever}')
     print(f'ratio p99 jitter / empty timer p99: '

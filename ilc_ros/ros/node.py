@@ -146,21 +146,51 @@ def freeze_gc():
         gc.freeze()
 
 
+def _threads():
+    """Return the ids of this process's threads (DDS has started some by now)."""
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
 def set_cpu_affinity(spec=None):
     """Pin this process to the CPUs of ``spec`` (``"1"``, ``"0,1"``; default ``ILC_ROS_CPUS``).
 
-    Nothing happens for an empty spec. Returns the CPUs pinned to, or None.
+    Every thread of the process, and those started later. Nothing happens for an empty spec.
+    Returns the CPUs pinned to, or None.
     """
     spec = os.environ.get('ILC_ROS_CPUS', '') if spec is None else spec
     if not spec.strip():
         return None
     try:
         cpus = {int(c) for c in spec.split(',') if c.strip()}
-        os.sched_setaffinity(0, cpus)
+        for tid in _threads():
+            os.sched_setaffinity(tid, cpus)
     except (ValueError, OSError) as exc:
         raise IlcError(f'ILC_ROS_CPUS must list CPUs of this machine, like 1 or 0,1; got '
                        f'{spec!r} ({exc})') from None
     return cpus
+
+
+def set_realtime_priority(priority=None):
+    """Run this process under SCHED_FIFO at ``priority`` (default ``ILC_ROS_RT_PRIORITY``).
+
+    What a realtime robot loop runs with (ros2_control's does): no process of normal priority
+    delays it. Needs the privilege (root or CAP_SYS_NICE; IlcError otherwise). Every thread
+    of the process, and those started later. Nothing happens for an empty or 0 value.
+    """
+    value = os.environ.get('ILC_ROS_RT_PRIORITY', '') if priority is None else str(priority)
+    if not value.strip() or value.strip() == '0':
+        return None
+    try:
+        prio = int(value)
+        for tid in _threads():
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+    except (ValueError, OSError) as exc:
+        raise IlcError(f'ILC_ROS_RT_PRIORITY must be a SCHED_FIFO priority (1-99) this process '
+                       f'may take; got {value!r} ({exc})') from None
+    return prio
 
 
 def _node_name(node_class):
@@ -217,6 +247,7 @@ def run(node_class, args=None):
     code = 0
     try:
         set_cpu_affinity()
+        set_realtime_priority()
         node = node_class()
         freeze_gc()
         executor = make_executor()
