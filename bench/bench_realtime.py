@@ -246,6 +246,11 @@ def main():
           f'{np.percentile(jitter, 99) / max(np.percentile(base, 99), 1e-9):.2f} (target <= 1.5)')
     target = 0.5 if args.rate > 500 else 0.05
     print(f'stale ticks: {100.0 * missing / samples:.3f} % (target < {target} %)')
+    if len(statuses) > 1:
+        later = sum(s['missing_commands'] for s in statuses[1:])
+        per = samples // n_trials
+        print('stale ticks after the first trial (its start includes the set-up of the '
+              f'controller): {100.0 * later / (samples - per):.3f} %')
     return 0
 
 
