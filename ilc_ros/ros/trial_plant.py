@@ -53,8 +53,10 @@ class TrialPlantNode(Node):
     SYSTEM = None                  # the SystemSpec of the subclass (topic names and types)
     ROLE = 'plant'
     # Realtime: step the plant as soon as the command for the current sample arrives, so that
-    # the tick only publishes (the result is the same: the tick would step with that command).
+    # the tick only publishes (the result is the same: the tick would step with that command);
+    # not when the tick is due within PRESTEP_MARGIN_NS (the step would delay the tick).
     PRESTEP = True
+    PRESTEP_MARGIN_NS = 300_000
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
@@ -433,7 +435,9 @@ class TrialPlantNode(Node):
                 self.stats['late_commands'] += 1
             if self._held is None or stamp > self._held[0]:
                 self._held = (stamp, command)
-                if stamp == expected and self.PRESTEP and self.k < self.n_samples - 1:
+                if stamp == expected and self.PRESTEP and self.k < self.n_samples - 1 and (
+                        self._tick_timer is None or self._tick_timer.next_ns
+                        - time.monotonic_ns() > self.PRESTEP_MARGIN_NS):
                     self._prestep(command)
             return
         if self.k == self.n_samples - 1:

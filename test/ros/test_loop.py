@@ -42,7 +42,15 @@ def _realtime_plant(ros, prestep):
         orig(ns)
     plant.publish_state = publish_state
     plant._start_trial()
-    plant._tick_timer.cancel()     # the test ticks by hand
+    plant._tick_timer.cancel()     # the test ticks by hand: no tick is ever due
+    plant._tick_timer = None
+    plant.n_prestepped = 0
+    orig_prestep = plant._prestep
+
+    def prestep(command):
+        plant.n_prestepped += 1
+        orig_prestep(command)
+    plant._prestep = prestep
     return plant, published
 
 
@@ -74,6 +82,7 @@ def test_stepping_when_the_command_arrives_publishes_what_stepping_at_the_tick_d
                 plant._on_raw_command(encode(plant._sample_ns(k - 1), effort=tau))
             plant._tick()
         runs.append((published, statuses))
+        assert (plant.n_prestepped > 20) == prestep
         plant.destroy_node()
     (ahead, ahead_status), (at_tick, at_tick_status) = runs
     assert len(ahead) == len(at_tick) == 51
@@ -97,6 +106,20 @@ def test_an_error_stepping_ahead_aborts_the_trial_at_the_tick(ros):
     assert reasons == [] and len(published) == 1     # nothing happens before the tick
     plant._tick()
     assert reasons == [('the arm hit the table', 0)] and len(published) == 1
+
+
+def test_no_step_ahead_when_the_tick_is_about_due(ros):
+    plant, published = _realtime_plant(ros, True)
+    plant._tick_timer = SteadyTicker(plant, 0.01, lambda: None)
+    plant._tick_timer.next_ns = time.monotonic_ns() + plant.PRESTEP_MARGIN_NS // 2
+    encode = cdr.JointStateEncoder(NAMES)
+    plant._on_raw_command(encode(plant._sample_ns(0), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 0 and plant._held is not None   # held for the tick
+    plant._tick_timer.next_ns = time.monotonic_ns() + 10 * plant.PRESTEP_MARGIN_NS
+    plant._tick()
+    plant._on_raw_command(encode(plant._sample_ns(1), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 1 and len(published) == 2
+    plant._tick_timer.cancel()
 
 
 def test_a_ticker_fires_on_its_grid_as_a_timer_and_when_the_spin_loop_drives_it(ros):
