@@ -189,12 +189,15 @@ class JointStateDecoder:
     """Read JointState bytes into :class:`JointStateView`; malformed bytes raise IlcValueError.
 
     The frame_id and names of the last message are remembered: while they repeat (every sample
-    of a stream does) they are compared as bytes instead of decoded again.
+    of a stream does) they are compared as bytes instead of decoded again; so is the layout of
+    the arrays: while the length and the three counts repeat, the values are read where they
+    were (the counts are checked in every message).
     """
 
     def __init__(self):
         self._names_key = None
         self._names = None
+        self._layout = None            # (length, ((count offset, count, values offset), x3))
 
     def __call__(self, data):
         """Decode one message (``bytes``)."""
@@ -212,6 +215,17 @@ class JointStateDecoder:
         start = r.pos
         key = self._names_key
         if key is not None and data.startswith(key[1], start):
+            layout = self._layout
+            if layout is not None and layout[0] == len(data):
+                arrays = []
+                for at, count, offset in layout[1]:
+                    if _U32.unpack_from(data, at)[0] != count:
+                        break
+                    arrays.append(_EMPTY if count == 0 else
+                                  np.frombuffer(data, dtype='<f8', count=count, offset=offset))
+                else:
+                    return JointStateView(_Header(_Stamp(sec, nanosec), key[0]),
+                                          list(self._names), *arrays)
             r.pos = start + len(key[1])
             frame_id, names = key[0], list(self._names)
         else:
@@ -222,9 +236,15 @@ class JointStateDecoder:
             names = [r.string(f'name[{i}]') for i in range(count)]
             self._names_key = (frame_id, data[start:r.pos])
             self._names = tuple(names)
-        position = r.doubles('position')
-        velocity = r.doubles('velocity')
-        effort = r.doubles('effort')
+        self._layout = None
+        slots = []
+        arrays = []
+        for what in ('position', 'velocity', 'effort'):
+            at = r.pos + _pad(r.pos, 4)
+            arrays.append(r.doubles(what))
+            slots.append((at, len(arrays[-1]), r.pos - 8 * len(arrays[-1])))
+        self._layout = (len(data), tuple(slots))
+        position, velocity, effort = arrays
         return JointStateView(_Header(_Stamp(sec, nanosec), frame_id), names, position,
                               velocity, effort)
 

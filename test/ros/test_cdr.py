@@ -64,6 +64,28 @@ def test_rclpy_deserializes_what_the_encoder_writes():
         _same(JointStateDecoder()(data), msg)
 
 
+def test_one_decoder_reads_each_message_whatever_came_before():
+    # The decoder keeps the names and the arrays' layout of the last message: a stream whose
+    # names, sizes and lengths repeat or change must decode as rclpy reads it, message by message.
+    rng = random.Random(4)
+    decode = JointStateDecoder()
+    streams = [_random_message(rng) for _ in range(4)]
+    for _ in range(600):
+        msg = rng.choice(streams)
+        msg.header.stamp.sec = rng.randint(0, 2**31 - 1)
+        for field in ('position', 'velocity', 'effort'):
+            if rng.random() < 0.2:
+                setattr(msg, field, array.array('d', [rng.uniform(-9, 9)] * rng.choice((0, 3))))
+            else:
+                setattr(msg, field, array.array('d', [rng.uniform(-9, 9)
+                                                      for _ in getattr(msg, field)]))
+        data = serialize_message(msg)
+        _same(decode(data), msg)
+        if rng.random() < 0.1:          # junk in between changes nothing of what follows
+            with pytest.raises(IlcValueError):
+                decode(data[:len(data) // 2] if len(data) > 40 else b'\x00\x01')
+
+
 def test_one_encoder_writes_each_message_whole_whatever_came_before():
     # The encoder keeps the bytes of each shape: nothing of an earlier message may remain.
     rng = random.Random(3)
