@@ -229,11 +229,18 @@ def test_controller_rejects_bad_samples(ros):
     assert conv.stamp_ns(probe.commands[0].header.stamp) == start
     assert list(probe.commands[0].name) == NAMES
     assert all(math.isfinite(x) for x in probe.commands[0].effort)
+    # The plant's one resend of sample 0 (its command lost) is answered again, not rejected;
+    # a second copy is junk.
+    n_before = ctrl.stats['rejected_samples']
+    pair(start)
+    assert ros.spin_until(lambda: len(probe.commands) == 2, timeout=5), ctrl.last_rejection
+    assert list(probe.commands[1].effort) == list(probe.commands[0].effort)
+    assert ctrl.stats['rejected_samples'] == n_before
     send('duplicate or out-of-order', stamp=start)
     send('off the sample grid', stamp=start + DT_NS // 2)
     send('before the running trial', stamp=start - DT_NS)
     pair(start + DT_NS)                  # the next sample is answered
-    assert ros.spin_until(lambda: len(probe.commands) == 2, timeout=5), ctrl.last_rejection
+    assert ros.spin_until(lambda: len(probe.commands) == 3, timeout=5), ctrl.last_rejection
     assert ctrl.stats['rejected_samples'] > n_rej
 
 
