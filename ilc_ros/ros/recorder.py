@@ -295,7 +295,11 @@ class TrialRecorderNode(Node):
         return {name: by_resolved.get(res, 0) for name, res in self.resolved.items()}
 
     def close(self):
-        """Finish the bag (idempotent)."""
+        """Finish the bag (idempotent); nothing more arrives (subscriptions and timers end)."""
+        for sub in list(self.subscriptions):
+            self.destroy_subscription(sub)
+        for timer in list(self.timers):
+            self.destroy_timer(timer)
         self.writer.close()
         self.get_logger().info(f'bag closed: {self.bag_path} '
                                f'({self.writer.message_count} messages)')
