@@ -136,6 +136,25 @@ def fit_line(points, reject=3.0):
     return line, rms, int(keep.sum()), float(along @ along), P[keep].mean(axis=0)
 
 
+_KEY_SPAN = 1 << 32          # (axis, index) -> axis * _KEY_SPAN + index (|index| < 2^31)
+
+
+def _group_fit(P, g, keep, G, direction=True):
+    """Per group of ``g`` (kept points only): counts, centroids and TLS line normals."""
+    w = keep.astype(float)
+    cnt = np.bincount(g, w, G)
+    c = np.column_stack((np.bincount(g, w * P[:, 0], G), np.bincount(g, w * P[:, 1], G))) \
+        / np.maximum(cnt, 1)[:, None]
+    if not direction:
+        return cnt, c, None
+    d = P - c[g]
+    sxx = np.bincount(g, w * d[:, 0] ** 2, G)
+    syy = np.bincount(g, w * d[:, 1] ** 2, G)
+    sxy = np.bincount(g, w * d[:, 0] * d[:, 1], G)
+    ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)        # direction of the line
+    return cnt, c, np.column_stack((-np.sin(ang), np.cos(ang)))
+
+
 LINE_SIGMA_FLOOR_PX = 0.05   # least residual assumed for a line's direction error (px)
 
 
@@ -156,23 +175,60 @@ def rectify(face, min_points=2, scale=1600.0):
     FaceGrid
         A copy with ``lines``, ``line_sigma`` and ``line_centre`` filled.
     """
-    lines, sig, cen = {}, {}, {}
+    # Every line at once (grouped moments; the same fit as :func:`fit_line`, line by line).
+    lab = np.asarray(face.labels, dtype=np.int64).reshape(-1, 2)
+    pts, gkey = [], []
     for axis in (0, 1):
-        for idx in np.unique(face.labels[:, axis]):
-            on = face.labels[:, axis] == idx
-            if on.sum() < min_points:
-                continue
-            smp = face.samples[(face.sample_axis == axis) & (face.sample_index == idx)]
-            pts = np.vstack((face.points[on], smp))
-            if len(pts) < 3:
-                continue
-            line, rms, n_used, spread, centre = fit_line(pts)
-            dof = max(n_used - 2, 1)
-            sigma = max(rms * np.sqrt(n_used / dof), LINE_SIGMA_FLOOR_PX / scale)
-            key = (axis, int(idx))
-            lines[key] = line
-            sig[key] = sigma / np.sqrt(max(spread, 1e-30))
-            cen[key] = centre - (centre @ line[:2] + line[2]) * line[:2]
+        pts.append(face.points)
+        gkey.append(axis * _KEY_SPAN + lab[:, axis])
+    smp_key = face.sample_axis.astype(np.int64) * _KEY_SPAN + face.sample_index
+    keys_all = np.concatenate(gkey + [smp_key])
+    P = np.vstack(pts + [face.samples.reshape(-1, 2)])
+    uniq, g = np.unique(keys_all, return_inverse=True)
+    n_grid = np.bincount(g[:2 * len(lab)], minlength=len(uniq))
+    G = len(uniq)
+    lines, sig, cen = {}, {}, {}
+    if G == 0:
+        return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
+    n_all = np.bincount(g, minlength=G)
+    ok_g = (n_grid >= min_points) & (n_all >= 3)
+    keep = ok_g[g]
+    done = ~ok_g
+    line = np.zeros((G, 3))
+    for _ in range(2):
+        cnt, c, nrm = _group_fit(P, g, keep, G)
+        ln = np.column_stack((nrm, -np.sum(nrm * c, axis=1)))
+        line = np.where(done[:, None], line, ln)
+        dist = np.abs(np.sum(P * line[g, :2], axis=1) + line[g, 2])
+        rms = np.sqrt(np.bincount(g, np.where(keep, dist ** 2, 0.0), G) / np.maximum(cnt, 1))
+        if _ == 0:
+            rms_out = rms.copy()
+        else:
+            rms_out = np.where(done, rms_out, rms)
+        done = done | (n_all <= 4) | (rms == 0)
+        new = dist <= np.maximum(3.0 * rms, 1e-12)[g]
+        changed = np.bincount(g, new != keep, G) > 0
+        enough = np.bincount(g, new, G) >= 3
+        upd = ~done & changed & enough
+        done = done | ~upd
+        keep = np.where(upd[g], new, keep)
+        if np.all(done):
+            break
+    cnt, c, _n = _group_fit(P, g, keep, G, direction=False)
+    t = np.column_stack((-line[:, 1], line[:, 0]))
+    along = np.sum((P - c[g]) * t[g], axis=1)
+    spread = np.bincount(g, np.where(keep, along ** 2, 0.0), G)
+    dof = np.maximum(cnt - 2, 1)
+    sigma = np.maximum(rms_out * np.sqrt(cnt / dof), LINE_SIGMA_FLOOR_PX / scale)
+    sg = sigma / np.sqrt(np.maximum(spread, 1e-30))
+    ctr = c - (np.sum(c * line[:, :2], axis=1) + line[:, 2])[:, None] * line[:, :2]
+    for j in np.flatnonzero(ok_g):
+        key = (int(uniq[j] // _KEY_SPAN), int(uniq[j] % _KEY_SPAN))
+        if key[1] >= _KEY_SPAN // 2:
+            key = (key[0] + 1, key[1] - _KEY_SPAN)
+        lines[key] = line[j].copy()
+        sig[key] = float(sg[j])
+        cen[key] = ctr[j].copy()
     return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
 
 

@@ -135,6 +135,51 @@ class FaceData:
         dist = (L[:, 0] * x[:, 0] + L[:, 1] * x[:, 1] + L[:, 2]) / np.linalg.norm(L[:, :2], axis=1)
         return np.concatenate((r_p, dist * self.f))
 
+    def weighted_jacobian(self, n, h, c, dn):
+        """Jacobian of :meth:`weighted` w.r.t. ``(w, h, c_a, c_b)``; ``dn`` (3, P) = d n / d w.
+
+        Analytic (the residuals of (R1) and of the sample lines are rational in ``n``, ``h``,
+        ``c``): shape (M, P + 3), rows as :meth:`weighted`.
+        """
+        P = dn.shape[1]
+        A = np.vstack((n, self.Na, self.Nb))
+        Ai = np.linalg.inv(A)
+        lab = self.labels[self.keep_p]
+        rhs = np.column_stack((np.full(len(lab), -h), lab * self.d + c))
+        X = rhs @ Ai.T                                                    # (Np, 3)
+        # dX = Ai (db - e0 (dn . X)): per parameter, (Np, 3)
+        a0, a1, a2 = Ai[:, 0], Ai[:, 1], Ai[:, 2]
+        dX = np.empty((len(X), P + 3, 3))
+        dX[:, :P, :] = -(X @ dn)[:, :, None] * a0[None, None, :]
+        dX[:, P, :] = -a0
+        dX[:, P + 1, :] = a1
+        dX[:, P + 2, :] = a2
+        z = X[:, 2]
+        pred = X[:, :2] / z[:, None]
+        dpred = (dX[:, :, :2] - pred[:, None, :] * dX[:, :, 2:3]) / z[:, None, None]
+        J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
+        if not np.any(self.keep_s):
+            return J_p
+        ax = self.s_axis[self.keep_s]
+        idx = self.s_index[self.keep_s]
+        Nax = np.where(ax[:, None] == 0, self.Na, self.Nb)
+        sk = idx * self.d + np.where(ax == 0, c[0], c[1])
+        L = sk[:, None] * n + h * Nax
+        x = self.samples[self.keep_s]
+        u = np.column_stack((x, np.ones(len(x))))
+        num = np.sum(L * u, axis=1)
+        den = np.linalg.norm(L[:, :2], axis=1)
+        # dL per parameter (Ns, P + 3, 3)
+        dL = np.zeros((len(L), P + 3, 3))
+        dL[:, :P, :] = sk[:, None, None] * dn.T[None, :, :]
+        dL[:, P, :] = Nax
+        dL[:, P + 1, :] = np.where((ax == 0)[:, None], n, 0.0)
+        dL[:, P + 2, :] = np.where((ax == 1)[:, None], n, 0.0)
+        dnum = np.einsum('spk,sk->sp', dL, u)
+        dden = np.einsum('spk,sk->sp', dL[:, :, :2], L[:, :2]) / den[:, None]
+        J_s = (dnum / den[:, None] - (num / den ** 2)[:, None] * dden) * (self.f * self.w_s)
+        return np.vstack((J_p, J_s))
+
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
         """Drop measurements beyond ``max(k sigma, floor_px)``; returns how many were dropped."""
         r = self.residuals(n, h, c)
@@ -153,8 +198,9 @@ class FaceData:
         return int(bad_p.sum() + bad_s.sum())
 
 
-def _solve(fun, x0):
-    res = least_squares(fun, x0, method='lm', xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=400)
+def _solve(fun, x0, jac='2-point'):
+    res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                        max_nfev=400)
     if not np.all(np.isfinite(res.x)):
         raise IlcValueError('the grid-model fit diverged')
     return res
@@ -211,11 +257,21 @@ def refine_face(data, n0, h0, c0):
     def fun(x):
         n, h, c = unpack(x)
         return data.weighted(n, h, c)
+
+    E = np.column_stack((e1, e2))
+    S0 = pin.skew(n0)
+
+    def jac(x):
+        # n = exp3(E w) n0: d n = -exp3(E w) [n0]x Jexp3(E w) E dw (Jexp3: right Jacobian).
+        w = E @ x[:2]
+        R = pin.exp3(w)
+        dn = -R @ S0 @ pin.Jexp3(w) @ E
+        return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
     x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
-    res = _solve(fun, x)
+    res = _solve(fun, x, jac)
     n_rej = data.reject(*unpack(res.x))
     data.set_weights(*unpack(res.x))
-    res = _solve(fun, res.x)
+    res = _solve(fun, res.x, jac)
     n, h, c = unpack(res.x)
     cov, _ = _covariance(res, 5)
     rms = float(np.sqrt(np.mean(data.residuals(n, h, c) ** 2)))
