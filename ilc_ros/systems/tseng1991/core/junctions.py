@@ -35,7 +35,16 @@ def branch_pixels(skel, radius=2):
     ring = _square_ring(int(radius))
     H, W = skel.shape
     pad = np.pad(skel, radius)
-    ys, xs = np.nonzero(skel)
+    # Only pixels with at least three skeleton pixels on their ring can have three runs.
+    k = 2 * int(radius) + 1
+    box = cv2.boxFilter(skel, cv2.CV_16U, (k, k), normalize=False,
+                        borderType=cv2.BORDER_CONSTANT)
+    inner = cv2.boxFilter(skel, cv2.CV_16U, (k - 2, k - 2), normalize=False,
+                          borderType=cv2.BORDER_CONSTANT)
+    cand = cv2.bitwise_and(skel, (cv2.subtract(box, inner) >= 3).view(np.uint8))
+    pts = cv2.findNonZero(cand)
+    pts = np.zeros((0, 2), int) if pts is None else pts.reshape(-1, 2)
+    ys, xs = pts[:, 1], pts[:, 0]
     vals = pad[ys[:, None] + radius + ring[None, :, 0], xs[:, None] + radius + ring[None, :, 1]]
     runs = np.sum((vals == 1) & (np.roll(vals, 1, axis=1) == 0), axis=1)
     out = np.zeros_like(skel, dtype=np.uint8)
@@ -47,29 +56,29 @@ def branch_pixels(skel, radius=2):
 def junction_graph(skel):
     """Junction centroids (J, 2) px and edges (E, 3) ``(a, b, length_px)`` of a skeleton."""
     branch = branch_pixels(skel)
-    merged = branch
-    n_j, jl = cv2.connectedComponents(merged, connectivity=8)
+    n_j, jl, _, cen = cv2.connectedComponentsWithStats(branch, connectivity=8,
+                                                       ltype=cv2.CV_32S)
     if n_j <= 1:
         return np.zeros((0, 2)), np.zeros((0, 3), int)
-    ys, xs = np.nonzero(branch)
-    lab = jl[ys, xs]
-    cnt = np.bincount(lab, minlength=n_j).astype(float)
-    cx = np.bincount(lab, xs, minlength=n_j) / np.maximum(cnt, 1)
-    cy = np.bincount(lab, ys, minlength=n_j) / np.maximum(cnt, 1)
-    seg = ((skel == 1) & (jl == 0)).astype(np.uint8)
-    n_s, sl = cv2.connectedComponents(seg, connectivity=8)
-    jl_d = cv2.dilate(jl.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(np.int64)
-    ys, xs = np.nonzero(seg & (jl_d > 0))
-    pairs = np.unique(np.column_stack((sl[ys, xs], jl_d[ys, xs])), axis=0)
-    lengths = np.bincount(sl.ravel(), minlength=n_s)
-    edges = []
+    cx, cy = cen[:, 0], cen[:, 1]
+    seg = cv2.subtract(skel.astype(np.uint8), branch)        # skeleton minus branch pixels
+    n_s, sl, st_s, _ = cv2.connectedComponentsWithStats(seg, connectivity=8, ltype=cv2.CV_32S)
+    jl_d = cv2.dilate(jl.astype(np.uint16), np.ones((3, 3), np.uint8))
+    touch = cv2.bitwise_and(seg, (jl_d > 0).view(np.uint8))
+    pts = cv2.findNonZero(touch)
+    pts = np.zeros((0, 2), int) if pts is None else pts.reshape(-1, 2)
+    ys, xs = pts[:, 1], pts[:, 0]
+    pairs = np.unique(np.column_stack((sl[ys, xs].astype(np.int64),
+                                       jl_d[ys, xs].astype(np.int64))), axis=0)
+    lengths = st_s[:, cv2.CC_STAT_AREA]
+    edges = np.zeros((0, 3), dtype=int)
     if len(pairs):
         segs, starts, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
-        for s_id, st, c in zip(segs, starts, counts):
-            if c == 2:
-                a, b = pairs[st, 1], pairs[st + 1, 1]
-                edges.append((a - 1, b - 1, lengths[s_id]))
-    return np.column_stack((cx[1:], cy[1:])), np.array(edges, dtype=int).reshape(-1, 3)
+        two = counts == 2                      # a segment joining exactly two junctions
+        st = starts[two]
+        edges = np.column_stack((pairs[st, 1] - 1, pairs[st + 1, 1] - 1,
+                                 lengths[segs[two]])).astype(int)
+    return np.column_stack((cx[1:], cy[1:])), edges.reshape(-1, 3)
 
 
 def clean_graph(pos, edges):
@@ -86,28 +95,32 @@ def clean_graph(pos, edges):
             parent[i] = parent[parent[i]]
             i = parent[i]
         return i
-    for (a, b, _), c in zip(edges, chord):
-        if c < max(2.5, 0.3 * typical):
-            ra, rb = root(a), root(b)
-            if ra != rb:
-                parent[rb] = ra
-    roots = np.array([root(i) for i in range(n)])
+    short = chord < max(2.5, 0.3 * typical)
+    for a, b in edges[short, :2].tolist():
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[rb] = ra
+    roots = parent.copy()
+    while True:                                  # pointer jumping: every node to its root
+        nxt = roots[roots]
+        if np.array_equal(nxt, roots):
+            break
+        roots = nxt
     uniq, inv = np.unique(roots, return_inverse=True)
     cnt = np.bincount(inv).astype(float)
     new_pos = np.column_stack((np.bincount(inv, pos[:, 0]), np.bincount(inv, pos[:, 1]))) \
         / cnt[:, None]
     adj = [set() for _ in range(len(uniq))]
-    for a, b, _ in edges:
-        a, b = inv[a], inv[b]
-        if a != b:
-            adj[a].add(b)
-            adj[b].add(a)
+    ea, eb = inv[edges[:, 0]], inv[edges[:, 1]]
+    for a, b in np.column_stack((ea, eb))[ea != eb].tolist():
+        adj[a].add(b)
+        adj[b].add(a)
     # Contract degree-2 nodes with collinear edges (spur roots, broken crossings).
     alive = np.ones(len(uniq), dtype=bool)
     changed = True
     while changed:
         changed = False
-        for v in range(len(uniq)):
+        for v in [v for v in range(len(uniq)) if len(adj[v]) == 2]:
             if not alive[v] or len(adj[v]) != 2:
                 continue
             a, b = tuple(adj[v])

@@ -39,6 +39,8 @@ def _tables():
 
 
 _STEP1, _STEP2, _COUNT, _CROSSINGS = _tables()
+_STEP1_U8, _STEP2_U8 = _STEP1.astype(np.uint8), _STEP2.astype(np.uint8)
+_END_U8 = (_COUNT <= 1).astype(np.uint8)          # end pixel (or isolated) by its code
 
 
 def thin(mask):
@@ -54,20 +56,29 @@ def thin(mask):
     numpy.ndarray, shape (H, W), uint8
         The skeleton (0 or 1).
     """
-    img = (np.asarray(mask) > 0).astype(np.uint8)
-    if img.ndim != 2:
-        raise IlcDimensionError(f'mask must be 2-D; got shape {img.shape}')
+    m = (np.asarray(mask) > 0).astype(np.uint8)
+    if m.ndim != 2:
+        raise IlcDimensionError(f'mask must be 2-D; got shape {m.shape}')
+    out = np.zeros_like(m)
+    ys, xs = np.nonzero(m)
+    if len(ys) == 0:
+        return out
+    # Only the bounding box of the foreground (one pixel of margin) is thinned; the 8-bit
+    # neighbour code (weights sum to 255) and look-up tables run in OpenCV.
+    y0, y1 = max(int(ys.min()) - 1, 0), int(ys.max()) + 2
+    x0, x1 = max(int(xs.min()) - 1, 0), int(xs.max()) + 2
+    img = np.ascontiguousarray(m[y0:y1, x0:x1])
     while True:
         changed = False
-        for table in (_STEP1, _STEP2):
-            code = cv2.filter2D(img.astype(np.float32), -1, _NEIGHBOUR_KERNEL,
-                                borderType=cv2.BORDER_CONSTANT).astype(np.int32)
-            kill = (img == 1) & table[code]
-            if np.any(kill):
-                img[kill] = 0
+        for table in (_STEP1_U8, _STEP2_U8):
+            code = cv2.filter2D(img, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+            kill = cv2.bitwise_and(cv2.LUT(code, table), img)
+            if cv2.countNonZero(kill):
+                cv2.subtract(img, kill, dst=img)
                 changed = True
         if not changed:
-            return img
+            out[y0:y1, x0:x1] = img
+            return out
 
 
 def neighbour_code(skel):
@@ -78,12 +89,13 @@ def neighbour_code(skel):
 
 def prune(skel, length):
     """Remove end pixels ``length`` times (spurs shorter than that disappear)."""
-    sk = skel.copy()
+    sk = np.ascontiguousarray(skel, dtype=np.uint8).copy()
     for _ in range(int(length)):
-        ends = (sk == 1) & (_COUNT[neighbour_code(sk)] <= 1)
-        if not np.any(ends):
+        code = cv2.filter2D(sk, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+        ends = cv2.bitwise_and(cv2.LUT(code, _END_U8), sk)
+        if not cv2.countNonZero(ends):
             break
-        sk[ends] = 0
+        cv2.subtract(sk, ends, dst=sk)
     return sk
 
 
