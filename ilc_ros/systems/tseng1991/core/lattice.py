@@ -129,7 +129,7 @@ def _grow(seed, pos, nbr, free, tol):
         uu, vv, step = uu[ok], vv[ok], step[ok].astype(np.int64)
         lv = lab[uu] + step
         keys = _key(lv)
-        ok = ~np.isin(keys, np.fromiter(taken, dtype=np.int64, count=len(taken)))
+        ok = np.fromiter((k not in taken for k in keys.tolist()), dtype=bool, count=len(keys))
         uu, vv, lv, keys = uu[ok], vv[ok], lv[ok], keys[ok]
         r = np.linalg.norm(pos[vv] - model(lv), axis=1)
         ok = r < wave_tol
@@ -218,7 +218,7 @@ def _merge_faces(grown, q, nbr, tol):
                 else:
                     P = np.eye(2, dtype=int)
                 mapped = lb @ P.T + (lv_a - P @ lv_b)
-                if len(set(map(tuple, mapped.tolist())) & set(map(tuple, la.tolist()))):
+                if np.intersect1d(_key(mapped), _key(la)).size:
                     continue
                 labels = np.vstack((la, mapped))
                 nodes = np.concatenate((na, nbn))

@@ -167,16 +167,17 @@ class FaceData:
         L = sk[:, None] * n + h * Nax
         x = self.samples[self.keep_s]
         u = np.column_stack((x, np.ones(len(x))))
-        num = np.sum(L * u, axis=1)
-        den = np.linalg.norm(L[:, :2], axis=1)
-        # dL per parameter (Ns, P + 3, 3)
-        dL = np.zeros((len(L), P + 3, 3))
-        dL[:, :P, :] = sk[:, None, None] * dn.T[None, :, :]
-        dL[:, P, :] = Nax
-        dL[:, P + 1, :] = np.where((ax == 0)[:, None], n, 0.0)
-        dL[:, P + 2, :] = np.where((ax == 1)[:, None], n, 0.0)
-        dnum = np.einsum('spk,sk->sp', dL, u)
-        dden = np.einsum('spk,sk->sp', dL[:, :, :2], L[:, :2]) / den[:, None]
+        num = np.einsum('ij,ij->i', L, u)
+        den = np.sqrt(np.einsum('ij,ij->i', L[:, :2], L[:, :2]))
+        # d dist = d num / den - num d den / den^2, d den = L12 . d L12 / den, with
+        # d L = s_k d n (tangent), N_ax d h, n d c_ax.
+        on0 = (ax == 0).astype(float)
+        nu, nl = u @ n, L[:, :2] @ n[:2]
+        dnum = np.column_stack((sk[:, None] * (u @ dn), np.einsum('ij,ij->i', Nax, u),
+                                on0 * nu, (1.0 - on0) * nu))
+        dden = np.column_stack((sk[:, None] * (L[:, :2] @ dn[:2]),
+                                np.einsum('ij,ij->i', Nax[:, :2], L[:, :2]),
+                                on0 * nl, (1.0 - on0) * nl)) / den[:, None]
         J_s = (dnum / den[:, None] - (num / den ** 2)[:, None] * dden) * (self.f * self.w_s)
         return np.vstack((J_p, J_s))
 

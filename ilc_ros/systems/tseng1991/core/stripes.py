@@ -143,15 +143,15 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     offs = np.linspace(-1.0, 1.0, 13)
     centre = np.zeros(len(base))
     valid = np.ones(len(base), dtype=bool)
+    steps = offs[None, :] * half[:, None]                                     # (P, 13)
     for _ in range(2):
-        s = centre[:, None] + offs[None, :] * half[:, None]                 # (P, 13)
-        pts = base[:, None, :] + s[..., None] * nrm[:, None, :]
-        mx = pts[..., 0].astype(np.float32)
-        my = pts[..., 1].astype(np.float32)
+        s = steps + centre[:, None]
+        mx = (base[:, 0:1] + s * nrm[:, 0:1]).astype(np.float32)
+        my = (base[:, 1:2] + s * nrm[:, 1:2]).astype(np.float32)
         w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        w = np.maximum(w - w.min(axis=1, keepdims=True), 0.0)
-        tot = w.sum(axis=1)
+        w -= w.min(axis=1, keepdims=True)
+        tot = w.sum(axis=1, dtype=np.float64)
         valid &= tot > 1e-6
-        centre = np.where(valid, (w * s).sum(axis=1) / np.maximum(tot, 1e-9), centre)
+        centre = np.where(valid, np.einsum('ij,ij->i', w, s) / np.maximum(tot, 1e-9), centre)
     valid &= np.abs(centre) < 0.6 * half
     return base + centre[:, None] * nrm, valid

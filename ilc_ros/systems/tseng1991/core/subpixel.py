@@ -54,6 +54,31 @@ def _pair_quads(pos, adj):
             for v, o in zip(v4[good], order[good])}
 
 
+def _pair_triples(pos, adj):
+    """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
+
+    Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
+    opposite pair (the most negative cosine, below -0.8) and the remaining edge, which must
+    cross the pair's line (|sin| > 0.5); other degree-3 nodes are left to :func:`_pair`.
+    """
+    v3 = np.array([v for v, nb in enumerate(adj) if len(nb) == 3], dtype=int)
+    empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
+    if len(v3) == 0:
+        return empty
+    nb = np.array([sorted(adj[v]) for v in v3])
+    vec = pos[nb] - pos[v3][:, None, :]
+    u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
+    pairs = np.array([(0, 1), (0, 2), (1, 2)])
+    third = np.array([2, 1, 0])
+    C = np.stack([np.sum(u[:, i] * u[:, j], axis=1) for i, j in pairs], axis=1)   # (T, 3)
+    best = np.argmin(C, axis=1)          # first of equal minima, as _pair's strict '<'
+    T = np.arange(len(v3))
+    p, t = pairs[best], third[best]
+    f, o = u[T, p[:, 0]], u[T, t]
+    good = (C[T, best] < -0.8) & (np.abs(f[:, 0] * o[:, 1] - f[:, 1] * o[:, 0]) > 0.5)
+    return v3[good], nb[good], p[good], t[good]
+
+
 def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
     """Sub-pixel grid points: intersections of two lines fitted to nearby line-centre samples.
 
@@ -102,8 +127,28 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
+    tri = _pair_triples(pos, adj)
+    if len(tri[0]):                            # degree-3 nodes: a line and a line's end
+        tv, tnb, tpair, tsingle = tri
+        T = np.arange(len(tv))
+        vec = pos[tnb] - pos[tv][:, None, :]                       # (T, 3, 2)
+        v_single = vec[T, tsingle]
+        v_pair = (vec[T, tpair[:, 0]] - vec[T, tpair[:, 1]]) / 2.0
+        for gi, ov, ends in ((0, v_single, (tpair[:, 0], tpair[:, 1])),
+                             (1, v_pair, (tsingle,))):
+            olen = np.linalg.norm(ov, axis=1)
+            gid = n_groups + T
+            node_groups[tv, gi] = gid
+            for e in ends:
+                src.append(tv)
+                dst.append(tnb[T, e])
+                grp.append(gid)
+                acr.append(ov / np.maximum(olen, 1e-9)[:, None])
+                half.append(np.clip(0.35 * olen, 1.5, 8.0))
+            n_groups += len(tv)
+    done = set(quads) | set(tri[0].tolist())
     for v, nb in enumerate(adj):
-        if len(nb) < 2 or v in quads:
+        if len(nb) < 2 or v in done:
             continue
         nb = sorted(nb)
         vec = pos[nb] - pos[v]
