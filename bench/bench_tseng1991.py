@@ -1,5 +1,6 @@
 """Laser-grid system (Tseng-Chen): accuracy per route and condition, calibration, prior, speed.
 
+    python bench/bench_tseng1991.py timing [--rounds 15] [--before TREE]
     nice -n 10 python bench/bench_tseng1991.py [--poses 20] [--seed 0]
         [--shapes vs_cube truncated_pyramid] [--calibration-trials 10] [--prior-seeds 5]
         [--timing-rounds 5] [--ros-poses 10]
@@ -54,6 +55,104 @@ def timing(rounds):
     return out
 
 
+STAGES = (('threshold', 'black-hat and local threshold'), ('thinning', 'thinning and pruning'),
+          ('junctions', 'junction graph and its cleaning'),
+          ('subpixel', 'sub-pixel grid points'), ('lattice', 'lattice labels, faces'),
+          ('lines', 'line samples, rectification'), ('estimate', 'orientation and depth'))
+
+
+def baseline_once(img):
+    """One cv2.adaptiveThreshold plus one cv2.connectedComponentsWithStats pass (s)."""
+    import cv2
+    t0 = time.perf_counter()
+    th = cv2.adaptiveThreshold(img, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                               11, 5)
+    cv2.connectedComponentsWithStats(th)
+    return time.perf_counter() - t0
+
+
+def timing_breakdown(rounds, background=1.5):
+    """Median per-stage times (s) of the whole pipeline (refine route) and of the baseline.
+
+    The image is the cube at the teacher's start pose, rendered with the lit background plane
+    at ``background`` m (0: none). The baseline and the pipeline alternate, round by round.
+    """
+    from ilc_ros.core.models.camera import PinholeCamera
+    from ilc_ros.core.scenes.cube import teacher_pose
+    from ilc_ros.systems.tseng1991.core.pipeline import measure_report
+    from ilc_ros.systems.tseng1991.core.projector import GridProjector
+    from ilc_ros.systems.tseng1991.core.render import render
+    from ilc_ros.systems.tseng1991.core.scene import vs_cube
+    cam = PinholeCamera.from_lens()
+    proj = GridProjector.from_settings()
+    cal = proj.calibration()
+    R, p = teacher_pose(0.0)
+    img = render([vs_cube().posed(R, p)], cam, proj, {'background_distance': background}).image
+    for _ in range(2):                                 # warm-up (imports, caches)
+        measure_report(img, cam, cal, routes=('refine',))
+        baseline_once(img)
+    rows = []
+    for _ in range(rounds):
+        b = baseline_once(img)
+        rep = measure_report(img, cam, cal, routes=('refine',))
+        row = dict(rep.grid.timings, estimate=rep.timings['estimate'],
+                   total=rep.timings['total'], baseline=b)
+        rows.append(row)
+    keys = set.intersection(*(set(r) for r in rows))
+    out = {k: float(np.median([r[k] for r in rows])) for k in keys}
+    out['total_min'] = float(min(r['total'] for r in rows))
+    out['ratio'] = out['total'] / out['baseline']
+    out['n_faces'] = len(rep.faces['refine'])
+    out['points'] = int(len(rep.grid.junctions))
+    return out
+
+
+def _timing_subprocess(tree, rounds, background):
+    """:func:`timing_breakdown` run on another source tree (``tree`` first on sys.path)."""
+    import json
+    import subprocess
+    code = ('import json, sys; sys.path.insert(0, sys.argv[2]); import bench_tseng1991 as b; '
+            'sys.path.insert(0, sys.argv[1]); '
+            'out = b.timing_breakdown(int(sys.argv[3]), float(sys.argv[4])); '
+            'import ilc_ros; out["source"] = ilc_ros.__file__; print(json.dumps(out))')
+    env = dict(os.environ, PYTHONPATH=tree)
+    res = subprocess.run([sys.executable, '-c', code, tree, os.path.dirname(
+        os.path.abspath(__file__)), str(rounds), str(background)], capture_output=True,
+        text=True, env=env, check=True)
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    if not os.path.abspath(out['source']).startswith(os.path.abspath(tree)):
+        raise RuntimeError(f'--before {tree}: the pipeline came from {out["source"]}')
+    return out
+
+
+def print_timing(rounds, before=None):
+    """The timing mode: breakdown (before and after, if ``before`` is a source tree) and ratio."""
+    print(f'== time per 640x480 image, refine route (median of {rounds} rounds; wall clock; '
+          f'load average {os.getloadavg()[0]:.2f}, 2 cores) ==')
+    for bg, what in ((1.5, 'background in view'), (0.0, 'cube only, no background')):
+        after = timing_breakdown(rounds, bg)
+        prev = _timing_subprocess(before, rounds, bg) if before else None
+        if prev:
+            print(f'before: {os.path.dirname(os.path.dirname(prev["source"]))}')
+        print(f'\n-- {what}: {after["points"]} grid points, {after["n_faces"]} faces --')
+        head = f'{"stage":<34} {"after ms":>9}'
+        print(head + (f' {"before ms":>10}' if prev else ''))
+        for key, label in STAGES + (('grid_points', 'subtotal: grid points'),
+                                    ('faces', 'subtotal: faces and lines'),
+                                    ('total', 'total (median)'), ('baseline', 'baseline')):
+            a = f'{after[key] * 1e3:9.1f}' if key in after else f'{"-":>9}'
+            line = f'{label:<34} {a}'
+            if prev:
+                line += (f' {prev[key] * 1e3:10.1f}' if key in prev else f' {"-":>10}')
+            print(line)
+        if prev:
+            print(f'{"ratio to the baseline":<34} {after["ratio"]:9.1f} {prev["ratio"]:10.1f}')
+        if bg:
+            print(f'ratio grid / baseline, background in view: {after["ratio"]:.1f}')
+        else:
+            print(f'ratio grid / baseline, cube only: {after["ratio"]:.1f}')
+
+
 def ros_timing(n_poses):
     """Lockstep over DDS (in-process nodes) against the batch run: seconds and ms per image."""
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
@@ -92,6 +191,12 @@ def ros_timing(n_poses):
 def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('mode', nargs='?', default='all', choices=('all', 'timing'),
+                        help='timing: the per-image time breakdown and ratio only (< 1 min)')
+    parser.add_argument('--before', metavar='TREE',
+                        help='timing mode: also time the pipeline of this source tree (a '
+                             'checkout of an earlier commit, e.g. from git archive)')
+    parser.add_argument('--rounds', type=int, default=15, help='timing mode: rounds')
     parser.add_argument('--poses', type=int, default=20)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--shapes', nargs='+', default=['vs_cube', 'truncated_pyramid'])
@@ -100,6 +205,10 @@ def main():
     parser.add_argument('--timing-rounds', type=int, default=5)
     parser.add_argument('--ros-poses', type=int, default=10)
     args = parser.parse_args()
+    if args.mode == 'timing':
+        print_timing(args.rounds, args.before)
+        print(f'load average at end: {os.getloadavg()[0]:.2f}')
+        return
     from ilc_ros.systems.tseng1991.core import accuracy
     print(f'load average at start: {os.getloadavg()[0]:.2f} (2 cores)')
     for shape in args.shapes if args.poses > 0 else ():

@@ -108,12 +108,16 @@ def extract_grid(image, camera, settings=None):
                            f'edges in {n_line} line pixels')
     pos_px, adj = clean_graph(pos_px, edges)
     deg = np.array([len(a) for a in adj])
+    t1 = time.perf_counter()
+    times['junctions'] = t1 - t0
     pos_px = refine_junctions(pos_px, adj, dark)
+    times['subpixel'] = time.perf_counter() - t1
     times['grid_points'] = time.perf_counter() - t0
     t0 = time.perf_counter()
     pos_n = camera.normalize(pos_px)
     q = pos_n * camera.fx                    # undistorted, pixel-scaled: tolerances in px
     grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'])
+    times['lattice'] = time.perf_counter() - t0
     rejected, faces = [], []
     for nodes, labels in grown:
         if len(nodes) < s['min_points']:
@@ -127,6 +131,7 @@ def extract_grid(image, camera, settings=None):
         faces.append(face_with_samples(labels, pos_px[nodes], pos_n[nodes], nodes, nbr,
                                        dark, camera, s, rms))
     times['faces'] = time.perf_counter() - t0
+    times['lines'] = times['faces'] - times['lattice']
     faces = [f for f in faces if f is not None]
     out = []
     for f in faces:

@@ -55,6 +55,19 @@ def branch_pixels(skel, radius=2):
 
 def junction_graph(skel):
     """Junction centroids (J, 2) px and edges (E, 3) ``(a, b, length_px)`` of a skeleton."""
+    skel = np.ascontiguousarray(skel, dtype=np.uint8)
+    pts = cv2.findNonZero(skel)
+    if pts is None:
+        return np.zeros((0, 2)), np.zeros((0, 3), int)
+    # Work on the skeleton's bounding box (3 px of margin: the ring and the dilation).
+    x0, y0, w, h = cv2.boundingRect(pts)
+    x0, y0 = max(x0 - 3, 0), max(y0 - 3, 0)
+    x1, y1 = min(x0 + w + 7, skel.shape[1]), min(y0 + h + 7, skel.shape[0])
+    pos, edges = _junction_graph(np.ascontiguousarray(skel[y0:y1, x0:x1]))
+    return pos + np.array([x0, y0], dtype=float), edges
+
+
+def _junction_graph(skel):
     branch = branch_pixels(skel)
     n_j, jl, _, cen = cv2.connectedComponentsWithStats(branch, connectivity=8,
                                                        ltype=cv2.CV_32S)

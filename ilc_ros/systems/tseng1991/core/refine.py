@@ -207,6 +207,56 @@ def _solve(fun, x0, jac='2-point'):
     return res
 
 
+class _Fit:
+    """A solution ``x`` with its residuals ``fun``, ``cost = |fun|^2 / 2`` and Jacobian."""
+
+    def __init__(self, x, fun, jac):
+        self.x, self.fun, self.jac = x, fun, jac
+        self.cost = 0.5 * float(fun @ fun)
+
+
+def _lm(fun, jac, x0, max_iter=100, tol=1e-10):
+    """Levenberg-Marquardt (Marquardt's diagonal scaling) with an analytic Jacobian.
+
+    Stops when a step changes the cost by less than ``tol`` of it or moves ``x`` by less
+    than ``tol`` of its norm (the tolerances :func:`_solve` gives MINPACK), at a zero
+    gradient, or after ``max_iter`` steps; returns a :class:`_Fit`.
+    """
+    x = np.asarray(x0, dtype=float).copy()
+    r, J = fun(x), jac(x)
+    cost = 0.5 * float(r @ r)
+    A, g = J.T @ J, J.T @ r
+    lam = 1e-6                      # nearly Gauss-Newton: the starts are close
+    for _ in range(int(max_iter)):
+        if not np.all(np.isfinite(g)) or np.max(np.abs(g)) <= 1e-300:
+            break
+        D = np.maximum(np.diag(A), 1e-300)
+        try:
+            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        xn = x + dx
+        rn = fun(xn)
+        cn = 0.5 * float(rn @ rn)
+        if np.isfinite(cn) and cn <= cost:
+            step = np.linalg.norm(dx)
+            small = (cost - cn) <= tol * cost or step <= tol * (np.linalg.norm(x) + tol)
+            x, r, cost = xn, rn, cn
+            J = jac(x)
+            A, g = J.T @ J, J.T @ r
+            lam = max(lam / 10.0, 1e-12)
+            if small:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e12:
+                break
+    if not np.all(np.isfinite(x)):
+        raise IlcValueError('the grid-model fit diverged')
+    return _Fit(x, r, J)
+
+
 def _covariance(res, n_par):
     m = len(res.fun)
     if m <= n_par:
@@ -269,10 +319,10 @@ def refine_face(data, n0, h0, c0):
         dn = -R @ S0 @ pin.Jexp3(w) @ E
         return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
     x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
-    res = _solve(fun, x, jac)
+    res = _lm(fun, jac, x)
     n_rej = data.reject(*unpack(res.x))
     data.set_weights(*unpack(res.x))
-    res = _solve(fun, res.x, jac)
+    res = _lm(fun, jac, res.x)
     n, h, c = unpack(res.x)
     cov, _ = _covariance(res, 5)
     rms = float(np.sqrt(np.mean(data.residuals(n, h, c) ** 2)))

@@ -40,6 +40,7 @@ def _tables():
 
 _STEP1, _STEP2, _COUNT, _CROSSINGS = _tables()
 _STEP1_U8, _STEP2_U8 = _STEP1.astype(np.uint8), _STEP2.astype(np.uint8)
+_CROSSINGS_U8 = _CROSSINGS.astype(np.uint8)
 _END_U8 = (_COUNT <= 1).astype(np.uint8)          # end pixel (or isolated) by its code
 
 
@@ -119,7 +120,9 @@ def line_mask(darkness, settings):
 
 def crossing_number(skel):
     """Crossing number (0..4) of the 8-neighbourhood of every pixel of a 0/1 image."""
-    return _CROSSINGS[neighbour_code(skel)]
+    code = cv2.filter2D(np.ascontiguousarray(skel, dtype=np.uint8), cv2.CV_8U,
+                        _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+    return cv2.LUT(code, _CROSSINGS_U8)
 
 
 def profile_centres(darkness, p0, p1, fracs, half, across=None):
