@@ -1,6 +1,7 @@
 """Laser-grid system (Tseng-Chen): accuracy per route and condition, calibration, prior, speed.
 
     python bench/bench_tseng1991.py timing [--rounds 15] [--before TREE]
+    python bench/bench_tseng1991.py detection [--images 10] [--seed 0] [--shapes vs_cube]
     nice -n 10 python bench/bench_tseng1991.py [--poses 20] [--seed 0]
         [--shapes vs_cube truncated_pyramid] [--calibration-trials 10] [--prior-seeds 5]
         [--timing-rounds 5] [--ros-poses 10]
@@ -17,6 +18,14 @@ background plane); then the ROS scenario in-process (``--ros-poses`` poses, two 
 clean and 4 grey levels of noise): the scene and laser_grid nodes in lockstep against the same
 poses measured by the batch run (:func:`ilc_ros.systems.tseng1991.core.batch.run`), wall time
 per pose and the node's time per image, with every route and with the refine route only.
+
+``timing`` prints only the time per image by stage (median of ``--rounds``; with ``--before``
+a source tree, e.g. ``git archive <commit> ilc_ros | tar -x -C /tmp/before``, the same for it)
+and the line ``ratio grid / baseline, background in view: R`` against one
+``cv2.adaptiveThreshold`` plus one ``cv2.connectedComponentsWithStats`` pass on the same image,
+measured in the same rounds. ``detection`` prints the share of eligible faces found per
+condition on varied images (:mod:`ilc_ros.systems.tseng1991.core.variation`; the tests use
+other seeds).
 """
 
 import argparse
@@ -153,6 +162,23 @@ def print_timing(rounds, before=None):
             print(f'ratio grid / baseline, cube only: {after["ratio"]:.1f}')
 
 
+def print_detection(n_images, seed, shape):
+    """The detection mode: share of eligible faces found per varied condition (a table)."""
+    from ilc_ros.systems.tseng1991.core import variation
+    t0 = time.perf_counter()
+    rates = variation.detection_rates(n_images, seed, shape=shape)
+    print(f'== detection on varied images ({shape}, {n_images} images per condition, seed '
+          f'{seed}; {time.perf_counter() - t0:.0f} s) ==')
+    print(f'{"condition":<11} {"varies":<44} {"found":>9} {"rate":>7} {"blank":>6}')
+    for name, r in rates.items():
+        what = {'nominal': 'nothing', 'all': 'all at once', 'overall': 'every varied image'}.get(
+            name, ', '.join(f'{f} {variation.RANGES[f][0]:g}..{variation.RANGES[f][1]:g}'
+                            for f in variation.CONDITIONS[name]))
+        print(f'{name:<11} {what:<44} {r["found"]:4d}/{r["eligible"]:<4d} '
+              f'{100 * r["rate"]:6.1f}% {r["blank_with_full_face"]:6d}')
+    print('blank: images with a fully visible eligible face answered by no face at all')
+
+
 def ros_timing(n_poses):
     """Lockstep over DDS (in-process nodes) against the batch run: seconds and ms per image."""
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
@@ -191,8 +217,11 @@ def ros_timing(n_poses):
 def main():
     """Measure and print."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('mode', nargs='?', default='all', choices=('all', 'timing'),
-                        help='timing: the per-image time breakdown and ratio only (< 1 min)')
+    parser.add_argument('mode', nargs='?', default='all', choices=('all', 'timing', 'detection'),
+                        help='timing: the per-image time breakdown and ratio only (< 1 min); '
+                             'detection: eligible faces found on varied images, per condition')
+    parser.add_argument('--images', type=int, default=10,
+                        help='detection mode: images per condition')
     parser.add_argument('--before', metavar='TREE',
                         help='timing mode: also time the pipeline of this source tree (a '
                              'checkout of an earlier commit, e.g. from git archive)')
@@ -205,8 +234,12 @@ def main():
     parser.add_argument('--timing-rounds', type=int, default=5)
     parser.add_argument('--ros-poses', type=int, default=10)
     args = parser.parse_args()
-    if args.mode == 'timing':
-        print_timing(args.rounds, args.before)
+    if args.mode in ('timing', 'detection'):
+        print(f'load average at start: {os.getloadavg()[0]:.2f} (2 cores)')
+        if args.mode == 'timing':
+            print_timing(args.rounds, args.before)
+        else:
+            print_detection(args.images, args.seed, args.shapes[0])
         print(f'load average at end: {os.getloadavg()[0]:.2f}')
         return
     from ilc_ros.systems.tseng1991.core import accuracy
