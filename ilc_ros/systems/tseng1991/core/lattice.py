@@ -182,6 +182,7 @@ def _merge_faces(grown, q, nbr, tol):
         if key not in models:
             models[key] = LatticeModel(grown[i][1], q[grown[i][0]])
         return models[key]
+    tried = set()          # pairs (by their faces' size and first node) whose union failed
     changed = True
     while changed and len(grown) > 1:
         changed = False
@@ -199,8 +200,10 @@ def _merge_faces(grown, q, nbr, tol):
             others = {int(b) for b in np.unique(ow) if b >= 0 and b != a}
             for b in sorted(others):
                 nbn, lb = grown[b]
-                if len(nbn) < 3:
+                pair = (len(na), int(na[0]), len(nbn), int(nbn[0]))
+                if len(nbn) < 3 or pair in tried:
                     continue
+                tried.add(pair)
                 rows, cols = np.nonzero(ow == b)
                 u, v = na[rows[0]], nb[rows[0], cols[0]]
                 lu = la[rows[0]]
@@ -219,6 +222,15 @@ def _merge_faces(grown, q, nbr, tol):
                     P = np.eye(2, dtype=int)
                 mapped = lb @ P.T + (lv_a - P @ lv_b)
                 if np.intersect1d(_key(mapped), _key(la)).size:
+                    continue
+                # A face three times the other's size fixes the union's homography: if its
+                # own model misses the smaller face by that much, their union cannot fit
+                # within tol (saves the union's fit, the bulk of the merging time).
+                if len(na) >= 3 * len(nbn) and np.median(
+                        np.linalg.norm(q[nbn] - ma(mapped), axis=1)) > 3.0 * tol:
+                    continue
+                if len(nbn) >= 3 * len(na) and len(lb) >= 5 and np.median(np.linalg.norm(
+                        q[na] - model_of(b)((la - (lv_a - P @ lv_b)) @ P), axis=1)) > 3.0 * tol:
                     continue
                 labels = np.vstack((la, mapped))
                 nodes = np.concatenate((na, nbn))
