@@ -116,23 +116,35 @@ class FaceData:
             # near creases and face borders. With samples they only hold the labels' lattice.
             self.w_p = JUNCTION_WEIGHT * self.w_s
 
+    def _kept(self):
+        """The kept measurements, arranged once per state of ``keep_p`` and ``keep_s``.
+
+        Returns ``(labels * d (Np, 2), points (Np, 2), on axis 0 (Ns,) float, sheet offsets
+        k d (Ns,), sheet normals N_ax (Ns, 3), homogeneous samples (Ns, 3))``.
+        """
+        key = (self.keep_p.tobytes(), self.keep_s.tobytes())
+        if getattr(self, '_kept_key', None) != key:
+            ax = self.s_axis[self.keep_s]
+            x = self.samples[self.keep_s]
+            self._kept_val = (self.labels[self.keep_p] * self.d, self.points[self.keep_p],
+                              (ax == 0).astype(float), self.s_index[self.keep_s] * self.d,
+                              np.where(ax[:, None] == 0, self.Na, self.Nb),
+                              np.column_stack((x, np.ones(len(x)))))
+            self._kept_key = key
+        return self._kept_val
+
     def residuals(self, n, h, c):
         """Residual vector (px): grid-point errors (2 per point) then sample distances."""
+        labd, pts, on0, kd, Nax, u = self._kept()
         A = np.vstack((n, self.Na, self.Nb))
-        lab = self.labels[self.keep_p]
-        rhs = np.column_stack((np.full(len(lab), -h), lab * self.d + c))
-        X = np.linalg.solve(A, rhs.T)
-        pred = (X[:2] / X[2]).T
-        r_p = (pred - self.points[self.keep_p]).ravel() * self.f
-        if not np.any(self.keep_s):
+        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
+        X = rhs @ np.linalg.inv(A).T
+        r_p = (X[:, :2] / X[:, 2:3] - pts).ravel() * self.f
+        if len(u) == 0:
             return r_p
-        ax = self.s_axis[self.keep_s]
-        idx = self.s_index[self.keep_s]
-        Nax = np.where(ax[:, None] == 0, self.Na, self.Nb)
-        cax = np.where(ax == 0, c[0], c[1])
-        L = (idx * self.d + cax)[:, None] * n + h * Nax
-        x = self.samples[self.keep_s]
-        dist = (L[:, 0] * x[:, 0] + L[:, 1] * x[:, 1] + L[:, 2]) / np.linalg.norm(L[:, :2], axis=1)
+        sk = kd + c[1] + on0 * (c[0] - c[1])
+        L = sk[:, None] * n + h * Nax
+        dist = np.einsum('ij,ij->i', L, u) / np.sqrt(L[:, 0] ** 2 + L[:, 1] ** 2)
         return np.concatenate((r_p, dist * self.f))
 
     def weighted_jacobian(self, n, h, c, dn):
@@ -142,10 +154,10 @@ class FaceData:
         ``c``): shape (M, P + 3), rows as :meth:`weighted`.
         """
         P = dn.shape[1]
+        labd, _, on0, kd, Nax, u = self._kept()
         A = np.vstack((n, self.Na, self.Nb))
         Ai = np.linalg.inv(A)
-        lab = self.labels[self.keep_p]
-        rhs = np.column_stack((np.full(len(lab), -h), lab * self.d + c))
+        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
         X = rhs @ Ai.T                                                    # (Np, 3)
         # dX = Ai (db - e0 (dn . X)): per parameter, (Np, 3)
         a0, a1, a2 = Ai[:, 0], Ai[:, 1], Ai[:, 2]
@@ -158,20 +170,14 @@ class FaceData:
         pred = X[:, :2] / z[:, None]
         dpred = (dX[:, :, :2] - pred[:, None, :] * dX[:, :, 2:3]) / z[:, None, None]
         J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
-        if not np.any(self.keep_s):
+        if len(u) == 0:
             return J_p
-        ax = self.s_axis[self.keep_s]
-        idx = self.s_index[self.keep_s]
-        Nax = np.where(ax[:, None] == 0, self.Na, self.Nb)
-        sk = idx * self.d + np.where(ax == 0, c[0], c[1])
+        sk = kd + c[1] + on0 * (c[0] - c[1])
         L = sk[:, None] * n + h * Nax
-        x = self.samples[self.keep_s]
-        u = np.column_stack((x, np.ones(len(x))))
         num = np.einsum('ij,ij->i', L, u)
         den = np.sqrt(np.einsum('ij,ij->i', L[:, :2], L[:, :2]))
         # d dist = d num / den - num d den / den^2, d den = L12 . d L12 / den, with
         # d L = s_k d n (tangent), N_ax d h, n d c_ax.
-        on0 = (ax == 0).astype(float)
         nu, nl = u @ n, L[:, :2] @ n[:2]
         dnum = np.column_stack((sk[:, None] * (u @ dn), np.einsum('ij,ij->i', Nax, u),
                                 on0 * nu, (1.0 - on0) * nu))
