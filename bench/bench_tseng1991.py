@@ -170,10 +170,13 @@ def print_detection(n_images, seed, shape):
     print(f'== detection on varied images ({shape}, {n_images} images per condition, seed '
           f'{seed}; {time.perf_counter() - t0:.0f} s) ==')
     print(f'{"condition":<11} {"varies":<44} {"found":>9} {"rate":>7} {"blank":>6}')
+    special = {'nominal': 'nothing', 'all': 'all at once', 'overall': 'every varied image'}
     for name, r in rates.items():
-        what = {'nominal': 'nothing', 'all': 'all at once', 'overall': 'every varied image'}.get(
-            name, ', '.join(f'{f} {variation.RANGES[f][0]:g}..{variation.RANGES[f][1]:g}'
-                            for f in variation.CONDITIONS[name]))
+        if name in special:
+            what = special[name]
+        else:
+            what = ', '.join(f'{f} {variation.RANGES[f][0]:g} to {variation.RANGES[f][1]:g}'
+                             for f in variation.CONDITIONS[name])
         print(f'{name:<11} {what:<44} {r["found"]:4d}/{r["eligible"]:<4d} '
               f'{100 * r["rate"]:6.1f}% {r["blank_with_full_face"]:6d}')
     print('blank: images with a fully visible eligible face answered by no face at all')
