@@ -117,7 +117,7 @@ def timing_breakdown(rounds, background=1.5):
 
 
 def _timing_subprocess(tree, rounds, background):
-    """:func:`timing_breakdown` run on another source tree (``tree`` first on sys.path)."""
+    """Run :func:`timing_breakdown` on another source tree (``tree`` first on sys.path)."""
     import json
     import subprocess
     code = ('import json, sys; sys.path.insert(0, sys.argv[2]); import bench_tseng1991 as b; '
@@ -135,7 +135,7 @@ def _timing_subprocess(tree, rounds, background):
 
 
 def print_timing(rounds, before=None):
-    """The timing mode: breakdown (before and after, if ``before`` is a source tree) and ratio."""
+    """Print the per-stage breakdown (and of ``before``, a source tree) and the ratio line."""
     print(f'== time per 640x480 image, refine route (median of {rounds} rounds; wall clock; '
           f'load average {os.getloadavg()[0]:.2f}, 2 cores) ==')
     for bg, what in ((1.5, 'background in view'), (0.0, 'cube only, no background')):
@@ -163,7 +163,7 @@ def print_timing(rounds, before=None):
 
 
 def print_detection(n_images, seed, shape):
-    """The detection mode: share of eligible faces found per varied condition (a table)."""
+    """Print the share of eligible faces found per varied condition (a table)."""
     from ilc_ros.systems.tseng1991.core import variation
     t0 = time.perf_counter()
     rates = variation.detection_rates(n_images, seed, shape=shape)

@@ -1,4 +1,4 @@
-"""Detection on varied images (stripe width, blur, noise, gamma, exposure, texture, pitch, occluder).
+"""Detection on varied images (stripes, blur, noise, gamma, exposure, texture, pitch, occluder).
 
 The bench (``python bench/bench_tseng1991.py detection``) develops on seed 0; these tests draw
 other seeds, so they check images the pipeline was not tuned on.

@@ -117,7 +117,7 @@ class FaceData:
             self.w_p = JUNCTION_WEIGHT * self.w_s
 
     def _kept(self):
-        """The kept measurements, arranged once per state of ``keep_p`` and ``keep_s``.
+        """Return the kept measurements, arranged once per state of ``keep_p`` and ``keep_s``.
 
         Returns ``(labels * d (Np, 2), points (Np, 2), on axis 0 (Ns,) float, sheet offsets
         k d (Ns,), sheet normals N_ax (Ns, 3), homogeneous samples (Ns, 3))``.

@@ -58,7 +58,7 @@ def draw_factors(rng, factors):
 
 
 def _texture(rng, shape, contrast):
-    """Multiplicative random texture (mean 1) of blobs from 2 to 40 px."""
+    """Return a multiplicative random texture (mean 1) of blobs from 2 to 40 px."""
     H, W = shape
     tex = np.zeros(shape, np.float32)
     for size in (2.0, 6.0, 15.0, 40.0):
@@ -70,7 +70,7 @@ def _texture(rng, shape, contrast):
 
 
 def _occluder(rng, camera, res, elig, cover):
-    """A bar mask (H, W) bool over about ``cover`` of one eligible face (or None)."""
+    """Return a bar mask (H, W) bool over about ``cover`` of one eligible face (or None)."""
     if not elig:
         return None
     fid = int(rng.choice(sorted(elig)))
