@@ -102,10 +102,14 @@ def timing_breakdown(rounds, background=1.5):
         baseline_once(img)
     rows = []
     for _ in range(rounds):
+        c0 = time.process_time()
         b = baseline_once(img)
+        c1 = time.process_time()
         rep = measure_report(img, cam, cal, routes=('refine',))
+        c2 = time.process_time()
         row = dict(rep.grid.timings, estimate=rep.timings['estimate'],
-                   total=rep.timings['total'], baseline=b)
+                   total=rep.timings['total'], baseline=b, total_cpu=c2 - c1,
+                   baseline_cpu=c1 - c0)
         rows.append(row)
     keys = set.intersection(*(set(r) for r in rows))
     out = {k: float(np.median([r[k] for r in rows])) for k in keys}
@@ -156,6 +160,11 @@ def print_timing(rounds, before=None):
             print(line)
         if prev:
             print(f'{"ratio to the baseline":<34} {after["ratio"]:9.1f} {prev["ratio"]:10.1f}')
+        cpu = f'{after["total_cpu"] * 1e3:.1f} ms against {after["baseline_cpu"] * 1e3:.1f} ms'
+        if prev and 'total_cpu' in prev:
+            cpu += (f' (before: {prev["total_cpu"] * 1e3:.1f} ms against '
+                    f'{prev["baseline_cpu"] * 1e3:.1f} ms)')
+        print(f'process CPU time (all threads), median: {cpu}')
         if bg:
             print(f'ratio grid / baseline, background in view: {after["ratio"]:.1f}')
         else:
