@@ -10,6 +10,8 @@ Pieces of one lattice (split where grid points are missing) are merged when one 
 their union. Labels are relative to each face (an unknown offset per axis).
 """
 
+import math
+
 import cv2
 import numpy as np
 
@@ -71,12 +73,19 @@ def _key(lab):
     return (lab[:, 0] << 21) + lab[:, 1]
 
 
-def _grow(seed, pos, nbr, free, tol):
+def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
     """Grow one face from ``seed``; returns ``(nodes (N,), labels (N, 2))`` (empty if unusable).
 
-    ``nbr`` (J, D) holds each node's neighbours, padded with -1.
+    ``nbr`` (J, D) holds each node's neighbours, padded with -1; ``pos_l`` and ``nbr_l`` are
+    the same as Python lists (``pos.tolist()``, each node's valid neighbours in order), built
+    once per image by :func:`grow_faces`. The waves run in plain Python: a face's frontier is
+    a few dozen candidates, for which NumPy's per-call overhead dominated.
     """
     empty = (np.zeros(0, int), np.zeros((0, 2), int))
+    if pos_l is None:
+        pos_l = pos.tolist()
+    if nbr_l is None:
+        nbr_l = [[int(v) for v in row if v >= 0] for row in nbr]
     nb = nbr[seed][nbr[seed] >= 0]
     nb = nb[free[nb]]
     if len(nb) != 4:
@@ -91,63 +100,83 @@ def _grow(seed, pos, nbr, free, tol):
     b = (vec[rest[0]] - vec[rest[1]]) / 2.0
     if abs(a[0] * b[1] - a[1] * b[0]) < 0.2 * np.linalg.norm(a) * np.linalg.norm(b):
         return empty
-    J_all = len(pos)
-    member = np.zeros(J_all, dtype=bool)
-    lab = np.zeros((J_all, 2), dtype=np.int64)
-    init = [seed, nb[0], nb[i1], nb[rest[0]], nb[rest[1]]]
-    lab[init] = [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)]
-    member[init] = True
-    taken = set(_key(lab[init]).tolist())
-    frontier = np.array(init)
+    free_l = free.tolist()
+    init = [seed, int(nb[0]), int(nb[i1]), int(nb[rest[0]]), int(nb[rest[1]])]
+    lab = dict(zip(init, [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)]))
+    taken = set(lab.values())
+    frontier = init
     wave = 0
     fitted = 0
-    while len(frontier):
-        n_mem = int(member.sum())
+    sqrt = math.sqrt
+    while frontier:
+        n_mem = len(lab)
         if wave < 3 or n_mem > 1.5 * fitted:      # refit when the face has grown enough
-            nodes = np.flatnonzero(member)
-            model = LatticeModel(lab[nodes], pos[nodes])
+            nodes = sorted(lab)
+            model = LatticeModel(np.array([lab[n] for n in nodes]), pos[nodes])
             fitted = n_mem
+            (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = model.H.tolist()
         wave_tol = tol * (2.0 if wave < 2 else 1.0)
-        uu = np.repeat(frontier, nbr.shape[1])
-        vv = nbr[frontier].ravel()
-        ok = vv >= 0
-        uu, vv = uu[ok], vv[ok]
-        ok = free[vv] & ~member[vv]
-        uu, vv = uu[ok], vv[ok]
-        if len(uu) == 0:
+        cand = []                                  # (r, order, v, label)
+        for uu in frontier:
+            ku, lu = lab[uu]
+            pux, puy = pos_l[uu]
+            w = h20 * ku + h21 * lu + h22
+            if w == 0.0:
+                continue
+            qx = (h00 * ku + h01 * lu + h02) / w
+            qy = (h10 * ku + h11 * lu + h12) / w
+            j00 = (h00 - qx * h20) / w
+            j01 = (h01 - qx * h21) / w
+            j10 = (h10 - qy * h20) / w
+            j11 = (h11 - qy * h21) / w
+            det = j00 * j11 - j01 * j10
+            if det == 0.0 or not math.isfinite(det):
+                continue
+            for vv in nbr_l[uu]:
+                if not free_l[vv] or vv in lab:
+                    continue
+                pvx, pvy = pos_l[vv]
+                dqx, dqy = pvx - pux, pvy - puy
+                d0 = (j11 * dqx - j01 * dqy) / det
+                d1 = (-j10 * dqx + j00 * dqy) / det
+                if not (math.isfinite(d0) and math.isfinite(d1)):
+                    continue
+                s0, s1 = round(d0), round(d1)
+                if abs(d0 - s0) > 0.3 or abs(d1 - s1) > 0.3 or (s0 != 0) == (s1 != 0) \
+                        or abs(s0) > 2 or abs(s1) > 2:
+                    continue
+                lv = (ku + s0, lu + s1)
+                if lv in taken:
+                    continue
+                wv = h20 * lv[0] + h21 * lv[1] + h22
+                if wv == 0.0:
+                    continue
+                ex = pvx - (h00 * lv[0] + h01 * lv[1] + h02) / wv
+                ey = pvy - (h10 * lv[0] + h11 * lv[1] + h12) / wv
+                r = sqrt(ex * ex + ey * ey)
+                if r < wave_tol:
+                    cand.append((r, len(cand), vv, lv))
+        if not cand:
             break
-        Jm = model.jacobians(lab[uu])                                    # (P, 2, 2)
-        det = Jm[:, 0, 0] * Jm[:, 1, 1] - Jm[:, 0, 1] * Jm[:, 1, 0]
-        dq = pos[vv] - pos[uu]
-        with np.errstate(divide='ignore', invalid='ignore'):
-            dl = np.column_stack((Jm[:, 1, 1] * dq[:, 0] - Jm[:, 0, 1] * dq[:, 1],
-                                  -Jm[:, 1, 0] * dq[:, 0] + Jm[:, 0, 0] * dq[:, 1])) / det[:,
-                                                                                           None]
-        step = np.round(dl)
-        ok = np.all(np.isfinite(dl), axis=1) & np.all(np.abs(dl - step) <= 0.3, axis=1) \
-            & (np.count_nonzero(step, axis=1) == 1) & (np.max(np.abs(step), axis=1) <= 2)
-        uu, vv, step = uu[ok], vv[ok], step[ok].astype(np.int64)
-        lv = lab[uu] + step
-        keys = _key(lv)
-        ok = np.fromiter((k not in taken for k in keys.tolist()), dtype=bool, count=len(keys))
-        uu, vv, lv, keys = uu[ok], vv[ok], lv[ok], keys[ok]
-        r = np.linalg.norm(pos[vv] - model(lv), axis=1)
-        ok = r < wave_tol
-        vv, lv, keys, r = vv[ok], lv[ok], keys[ok], r[ok]
-        order = np.argsort(r, kind='stable')
-        vv, lv, keys = vv[order], lv[order], keys[order]
-        _, first_v = np.unique(vv, return_index=True)
-        sel = np.zeros(len(vv), dtype=bool)
-        sel[first_v] = True
-        _, first_k = np.unique(np.where(sel, keys, -1 - np.arange(len(keys))), return_index=True)
-        sel2 = np.zeros(len(vv), dtype=bool)
-        sel2[first_k] = True
-        sel &= sel2
-        frontier = vv[sel]
-        member[frontier] = True
-        lab[frontier] = lv[sel]
-        taken.update(keys[sel].tolist())
+        cand.sort()
+        seen_v, seen_k, frontier = set(), set(), []
+        for _, _, vv, lv in cand:
+            if vv in seen_v:
+                continue
+            seen_v.add(vv)
+            if lv in seen_k:
+                continue
+            seen_k.add(lv)
+            frontier.append(vv)
+            lab[vv] = lv
+        taken |= seen_k
         wave += 1
+    member = np.zeros(len(pos), dtype=bool)
+    nodes = np.fromiter(lab, dtype=np.int64, count=len(lab))
+    member[nodes] = True
+    lab_a = np.zeros((len(pos), 2), dtype=np.int64)
+    lab_a[nodes] = np.array(list(lab.values()), dtype=np.int64)
+    lab = lab_a
     # Release members far from the final homography (refit after releasing).
     for _ in range(3):
         nodes = np.flatnonzero(member)
@@ -274,11 +303,13 @@ def grow_faces(q, adj, deg, tol):
         nbr[v, :len(nb)] = sorted(nb)
     score = deg + np.where(nbr >= 0, deg[np.maximum(nbr, 0)], 0).sum(axis=1)
     order = _seed_order(q, nbr, deg, score)
+    pos_l = q.tolist()
+    nbr_l = [sorted(nb) for nb in adj]
     grown = []
     for seed in order:
         if not free[seed]:
             continue
-        nodes, labels = _grow(int(seed), q, nbr, free, tol)
+        nodes, labels = _grow(int(seed), q, nbr, free, tol, pos_l, nbr_l)
         if len(nodes) == 0:
             continue
         free[nodes] = False
