@@ -146,7 +146,12 @@ def default_settings():
     dict
         One entry per row of :data:`SETTINGS` (list rows as tuples of floats).
     """
-    return {s.name: _core_value(s, s.default) for s in SETTINGS}
+    return dict(_DEFAULTS)
+
+
+#: The defaults as the core takes them, coerced once (values immutable: numbers, strings,
+#: tuples); :func:`default_settings` hands out shallow copies.
+_DEFAULTS = {s.name: _core_value(s, s.default) for s in SETTINGS}
 
 
 def merge_settings(overrides=None):
@@ -174,6 +179,8 @@ def merge_settings(overrides=None):
         spec = ROWS.get(name)
         if spec is None:
             raise IlcConfigError(f'unknown tseng1991 setting {name!r}; known: {sorted(ROWS)}')
+        if value is out[name]:
+            continue          # the default object itself (an already merged dict passed on)
         reason = check_value(spec, coerce_value(spec, value))
         if reason:
             raise IlcConfigError(reason)
