@@ -298,13 +298,12 @@ def grow_faces(q, adj, deg, tol):
     """
     free = np.ones(len(q), dtype=bool)
     deg_max = max(1, int(deg.max()))
-    nbr = -np.ones((len(q), deg_max), dtype=int)
-    for v, nb in enumerate(adj):
-        nbr[v, :len(nb)] = sorted(nb)
+    nbr_l = [sorted(nb) for nb in adj]
+    nbr = np.array([row + [-1] * (deg_max - len(row)) for row in nbr_l], dtype=int).reshape(
+        len(q), deg_max)
     score = deg + np.where(nbr >= 0, deg[np.maximum(nbr, 0)], 0).sum(axis=1)
     order = _seed_order(q, nbr, deg, score)
     pos_l = q.tolist()
-    nbr_l = [sorted(nb) for nb in adj]
     grown = []
     for seed in order:
         if not free[seed]:

@@ -37,10 +37,15 @@ def _pair(vec):
 
 
 def _pair_quads(pos, adj):
-    """:func:`_pair` for all nodes of degree 4 at once: ``{node: [[i, j], [m, n]]}``."""
+    """:func:`_pair` for all nodes of degree 4 at once.
+
+    Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
+    its two lines as pairs of indices into its sorted neighbours (nodes whose split is not two
+    crossing lines are left out).
+    """
     v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
     if len(v4) == 0:
-        return {}
+        return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
     nb = np.array([sorted(adj[v]) for v in v4])
     vec = pos[nb] - pos[v4][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
@@ -50,8 +55,8 @@ def _pair_quads(pos, adj):
     c13 = np.sum(uo[:, 1] * uo[:, 3], axis=1)
     cross = np.abs(uo[:, 0, 0] * uo[:, 1, 1] - uo[:, 0, 1] * uo[:, 1, 0])
     good = (c02 < -0.8) & (c13 < -0.8) & (cross > 0.5)
-    return {int(v): [[int(o[0]), int(o[2])], [int(o[1]), int(o[3])]]
-            for v, o in zip(v4[good], order[good])}
+    o = order[good]
+    return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
 
 
 def _pair_triples(pos, adj):
@@ -108,11 +113,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    quads = _pair_quads(pos, adj)
-    if quads:                                  # degree-4 nodes, vectorized
-        qv = np.array(sorted(quads))
-        nb = np.array([sorted(adj[v]) for v in qv])
-        pairs = np.array([quads[v] for v in qv])                     # (Q, 2, 2)
+    qv, nb, pairs = _pair_quads(pos, adj)
+    if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
             other = pairs[:, 1 - gi]
@@ -146,7 +148,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(tv)
-    done = set(quads) | set(tri[0].tolist())
+    done = set(qv.tolist()) | set(tri[0].tolist())
     for v, nb in enumerate(adj):
         if len(nb) < 2 or v in done:
             continue
