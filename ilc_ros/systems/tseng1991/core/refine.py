@@ -52,6 +52,7 @@ def _tangent_basis(n):
 
 
 MAX_SAMPLES = 1500       # line-centre samples used per face at most
+MAX_POINTS = 400         # grid points used per face at most when the samples are used
 JUNCTION_WEIGHT = 0.1    # weight of a grid point relative to a line-centre sample
 
 
@@ -78,6 +79,11 @@ class FaceData:
     def __init__(self, face, perm, normals, pitch, scale, use_samples=True):
         self.labels = face.labels.astype(float)
         self.points = face.points.copy()
+        if use_samples and len(face.samples) and len(self.points) > MAX_POINTS:
+            # With samples the grid points weigh JUNCTION_WEIGHT of a sample and only hold
+            # the lattice: beyond MAX_POINTS keep an even subset (2 rows each, the costlier).
+            step = int(np.ceil(len(self.points) / MAX_POINTS))
+            self.labels, self.points = self.labels[::step].copy(), self.points[::step].copy()
         self.Na, self.Nb = normals[perm[0]], normals[perm[1]]
         self.d = float(pitch)
         self.f = float(scale)
@@ -221,12 +227,14 @@ class _Fit:
         self.cost = 0.5 * float(fun @ fun)
 
 
-def _lm(fun, jac, x0, max_iter=100, tol=1e-10):
+def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
     """Levenberg-Marquardt (Marquardt's diagonal scaling) with an analytic Jacobian.
 
     Stops when a step changes the cost by less than ``tol`` of it or moves ``x`` by less
     than ``tol`` of its norm (the tolerances :func:`_solve` gives MINPACK), at a zero
-    gradient, or after ``max_iter`` steps; returns a :class:`_Fit`.
+    gradient, or after ``max_iter`` steps; returns a :class:`_Fit`. With ``final_jac`` false
+    the Jacobian at the last accepted step is not evaluated (the fit's ``jac`` is then the one
+    before it): for a pass whose solution alone is used.
     """
     x = np.asarray(x0, dtype=float).copy()
     r, J = fun(x), jac(x)
@@ -249,6 +257,8 @@ def _lm(fun, jac, x0, max_iter=100, tol=1e-10):
             step = np.linalg.norm(dx)
             small = (cost - cn) <= tol * cost or step <= tol * (np.linalg.norm(x) + tol)
             x, r, cost = xn, rn, cn
+            if small and not final_jac:
+                break
             J = jac(x)
             A, g = J.T @ J, J.T @ r
             lam = max(lam / 10.0, 1e-12)
@@ -325,7 +335,7 @@ def refine_face(data, n0, h0, c0):
         dn = -R @ S0 @ pin.Jexp3(w) @ E
         return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
     x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
-    res = _lm(fun, jac, x)
+    res = _lm(fun, jac, x, final_jac=False)       # only its solution is used
     n_rej = data.reject(*unpack(res.x))
     data.set_weights(*unpack(res.x))
     res = _lm(fun, jac, res.x)
