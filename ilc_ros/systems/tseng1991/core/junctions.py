@@ -81,8 +81,11 @@ def _junction_graph(skel):
     pts = cv2.findNonZero(touch)
     pts = np.zeros((0, 2), int) if pts is None else pts.reshape(-1, 2)
     ys, xs = pts[:, 1], pts[:, 0]
-    pairs = np.unique(np.column_stack((sl[ys, xs].astype(np.int64),
-                                       jl_d[ys, xs].astype(np.int64))), axis=0)
+    # Unique (segment, junction) pairs, in lexicographic order, through one integer key
+    # (np.unique(axis=0) sorts structured rows, several times slower).
+    base = np.int64(n_j + 1)
+    key = np.unique(sl[ys, xs].astype(np.int64) * base + jl_d[ys, xs].astype(np.int64))
+    pairs = np.column_stack((key // base, key % base))
     lengths = st_s[:, cv2.CC_STAT_AREA]
     edges = np.zeros((0, 3), dtype=int)
     if len(pairs):

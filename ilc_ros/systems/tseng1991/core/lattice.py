@@ -139,11 +139,11 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
                 dqx, dqy = pvx - pux, pvy - puy
                 d0 = (j11 * dqx - j01 * dqy) / det
                 d1 = (-j10 * dqx + j00 * dqy) / det
-                if not (math.isfinite(d0) and math.isfinite(d1)):
+                # |step| <= 2 within 0.3 means |d| <= 2.3 (false for NaN, as is '>' below).
+                if not (-2.3 <= d0 <= 2.3 and -2.3 <= d1 <= 2.3):
                     continue
                 s0, s1 = round(d0), round(d1)
-                if abs(d0 - s0) > 0.3 or abs(d1 - s1) > 0.3 or (s0 != 0) == (s1 != 0) \
-                        or abs(s0) > 2 or abs(s1) > 2:
+                if abs(d0 - s0) > 0.3 or abs(d1 - s1) > 0.3 or (s0 != 0) == (s1 != 0):
                     continue
                 lv = (ku + s0, lu + s1)
                 if lv in taken:
@@ -207,7 +207,9 @@ def _merge_faces(grown, q, nbr, tol):
     models = {}
 
     def model_of(i):
-        key = (i, len(grown[i][0]), int(grown[i][0][0]))
+        # Faces are disjoint: size and first node identify one across merges (which shift
+        # the list's indices).
+        key = (len(grown[i][0]), int(grown[i][0][0]))
         if key not in models:
             models[key] = LatticeModel(grown[i][1], q[grown[i][0]])
         return models[key]
