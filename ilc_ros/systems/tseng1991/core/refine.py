@@ -139,6 +139,14 @@ class FaceData:
             self._kept_key = key
         return self._kept_val
 
+    def _nu_kept(self, on0, on1, u):
+        """``N_ax . u`` (Ns,) of the kept samples (constant: cached per kept state)."""
+        key = getattr(self, '_kept_key', None)
+        if getattr(self, '_nu_key', None) != key or len(self._nu) != len(u):
+            self._nu = on0 * (u @ self.Na) + on1 * (u @ self.Nb)
+            self._nu_key = key
+        return self._nu
+
     def residuals(self, n, h, c):
         """Residual vector (px): grid-point errors (2 per point) then sample distances."""
         labd, pts, on0, kd, Nax, u = self._kept()
@@ -178,19 +186,32 @@ class FaceData:
         J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
         if len(u) == 0:
             return J_p
+        # Per sample, N_ax is one of two rows (Na, Nb): its products with n, dn and itself
+        # are per-axis constants, so only sk and the sample's own products vary.
         sk = kd + c[1] + on0 * (c[0] - c[1])
-        L = sk[:, None] * n + h * Nax
-        num = np.einsum('ij,ij->i', L, u)
-        den = np.sqrt(np.einsum('ij,ij->i', L[:, :2], L[:, :2]))
-        # d dist = d num / den - num d den / den^2, d den = L12 . d L12 / den, with
-        # d L = s_k d n (tangent), N_ax d h, n d c_ax.
-        nu, nl = u @ n, L[:, :2] @ n[:2]
-        dnum = np.column_stack((sk[:, None] * (u @ dn), np.einsum('ij,ij->i', Nax, u),
-                                on0 * nu, (1.0 - on0) * nu))
-        dden = np.column_stack((sk[:, None] * (L[:, :2] @ dn[:2]),
-                                np.einsum('ij,ij->i', Nax[:, :2], L[:, :2]),
-                                on0 * nl, (1.0 - on0) * nl)) / den[:, None]
-        J_s = (dnum / den[:, None] - (num / den ** 2)[:, None] * dden) * (self.f * self.w_s)
+        on1 = 1.0 - on0
+        n2 = n[:2]
+        Na2, Nb2 = self.Na[:2], self.Nb[:2]
+        nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                       # n_12 . N_12
+        NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                     # |N_12|^2
+        nn = n2 @ n2
+        nu = u @ n
+        num = sk * nu + h * self._nu_kept(on0, on1, u)                 # L . u
+        den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN              # |L_12|^2
+        den = np.sqrt(den2)
+        nl = sk * nn + h * nN                                          # L_12 . n_12
+        NL = sk * nN + h * NN                                          # N_12 . L_12
+        a = num / den2
+        # d dist = (d num - a d L_12 . L_12) / den.
+        Ldn = sk[:, None] * (n2 @ dn[:2])[None, :] + h * (
+            on0[:, None] * (Na2 @ dn[:2])[None, :] + on1[:, None] * (Nb2 @ dn[:2])[None, :])
+        J_s = np.empty((len(u), P + 3))
+        J_s[:, :P] = sk[:, None] * (u @ dn) - a[:, None] * (sk[:, None] * Ldn)
+        J_s[:, P] = self._nu_kept(on0, on1, u) - a * NL
+        t = nu - a * nl
+        J_s[:, P + 1] = on0 * t
+        J_s[:, P + 2] = on1 * t
+        J_s *= ((self.f * self.w_s) / den)[:, None]
         return np.vstack((J_p, J_s))
 
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
