@@ -251,9 +251,10 @@ class _Fit:
 def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
     """Levenberg-Marquardt (Marquardt's diagonal scaling) with an analytic Jacobian.
 
-    Stops when a step changes the cost by less than ``tol`` of it or moves ``x`` by less
-    than ``tol`` of its norm (the tolerances :func:`_solve` gives MINPACK), at a zero
-    gradient, or after ``max_iter`` steps; returns a :class:`_Fit`. With ``final_jac`` false
+    Stops when a step changes the cost by less than ``tol`` of it, or is predicted to (by the
+    quadratic model, before evaluating it), or moves ``x`` by less than ``tol`` of its norm
+    (the tolerances :func:`_solve` gives MINPACK), at a zero gradient, or after ``max_iter``
+    steps; returns a :class:`_Fit`. With ``final_jac`` false
     the Jacobian at the last accepted step is not evaluated (the fit's ``jac`` is then the one
     before it): for a pass whose solution alone is used.
     """
@@ -271,6 +272,10 @@ def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
+        # The step's predicted decrease (the damped quadratic model) below tol of the cost:
+        # converged (evaluating it would only trade rounding noise, step after rejected step).
+        if -(g @ dx) - 0.5 * (dx @ (A @ dx)) <= tol * cost:
+            break
         xn = x + dx
         rn = fun(xn)
         cn = 0.5 * float(rn @ rn)
