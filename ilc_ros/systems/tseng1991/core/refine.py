@@ -52,6 +52,7 @@ def _tangent_basis(n):
 
 
 MAX_SAMPLES = 1500       # line-centre samples used per face at most
+MAX_POINTS = 400         # grid points used per face at most when the samples are used
 JUNCTION_WEIGHT = 0.1    # weight of a grid point relative to a line-centre sample
 
 
@@ -78,6 +79,11 @@ class FaceData:
     def __init__(self, face, perm, normals, pitch, scale, use_samples=True):
         self.labels = face.labels.astype(float)
         self.points = face.points.copy()
+        if use_samples and len(face.samples) and len(self.points) > MAX_POINTS:
+            # With samples the grid points weigh JUNCTION_WEIGHT of a sample and only hold
+            # the lattice: beyond MAX_POINTS keep an even subset (2 rows each, the costlier).
+            step = int(np.ceil(len(self.points) / MAX_POINTS))
+            self.labels, self.points = self.labels[::step].copy(), self.points[::step].copy()
         self.Na, self.Nb = normals[perm[0]], normals[perm[1]]
         self.d = float(pitch)
         self.f = float(scale)
@@ -116,24 +122,97 @@ class FaceData:
             # near creases and face borders. With samples they only hold the labels' lattice.
             self.w_p = JUNCTION_WEIGHT * self.w_s
 
+    def _kept(self):
+        """Return the kept measurements, arranged once per state of ``keep_p`` and ``keep_s``.
+
+        Returns ``(labels * d (Np, 2), points (Np, 2), on axis 0 (Ns,) float, sheet offsets
+        k d (Ns,), sheet normals N_ax (Ns, 3), homogeneous samples (Ns, 3))``.
+        """
+        key = (self.keep_p.tobytes(), self.keep_s.tobytes())
+        if getattr(self, '_kept_key', None) != key:
+            ax = self.s_axis[self.keep_s]
+            x = self.samples[self.keep_s]
+            self._kept_val = (self.labels[self.keep_p] * self.d, self.points[self.keep_p],
+                              (ax == 0).astype(float), self.s_index[self.keep_s] * self.d,
+                              np.where(ax[:, None] == 0, self.Na, self.Nb),
+                              np.column_stack((x, np.ones(len(x)))))
+            self._kept_key = key
+        return self._kept_val
+
+    def _nu_kept(self, on0, on1, u):
+        """``N_ax . u`` (Ns,) of the kept samples (constant: cached per kept state)."""
+        key = getattr(self, '_kept_key', None)
+        if getattr(self, '_nu_key', None) != key or len(self._nu) != len(u):
+            self._nu = on0 * (u @ self.Na) + on1 * (u @ self.Nb)
+            self._nu_key = key
+        return self._nu
+
     def residuals(self, n, h, c):
         """Residual vector (px): grid-point errors (2 per point) then sample distances."""
+        labd, pts, on0, kd, Nax, u = self._kept()
         A = np.vstack((n, self.Na, self.Nb))
-        lab = self.labels[self.keep_p]
-        rhs = np.column_stack((np.full(len(lab), -h), lab * self.d + c))
-        X = np.linalg.solve(A, rhs.T)
-        pred = (X[:2] / X[2]).T
-        r_p = (pred - self.points[self.keep_p]).ravel() * self.f
-        if not np.any(self.keep_s):
+        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
+        X = rhs @ np.linalg.inv(A).T
+        r_p = (X[:, :2] / X[:, 2:3] - pts).ravel() * self.f
+        if len(u) == 0:
             return r_p
-        ax = self.s_axis[self.keep_s]
-        idx = self.s_index[self.keep_s]
-        Nax = np.where(ax[:, None] == 0, self.Na, self.Nb)
-        cax = np.where(ax == 0, c[0], c[1])
-        L = (idx * self.d + cax)[:, None] * n + h * Nax
-        x = self.samples[self.keep_s]
-        dist = (L[:, 0] * x[:, 0] + L[:, 1] * x[:, 1] + L[:, 2]) / np.linalg.norm(L[:, :2], axis=1)
+        sk = kd + c[1] + on0 * (c[0] - c[1])
+        L = sk[:, None] * n + h * Nax
+        dist = np.einsum('ij,ij->i', L, u) / np.sqrt(L[:, 0] ** 2 + L[:, 1] ** 2)
         return np.concatenate((r_p, dist * self.f))
+
+    def weighted_jacobian(self, n, h, c, dn):
+        """Jacobian of :meth:`weighted` w.r.t. ``(w, h, c_a, c_b)``; ``dn`` (3, P) = d n / d w.
+
+        Analytic (the residuals of (R1) and of the sample lines are rational in ``n``, ``h``,
+        ``c``): shape (M, P + 3), rows as :meth:`weighted`.
+        """
+        P = dn.shape[1]
+        labd, _, on0, kd, Nax, u = self._kept()
+        A = np.vstack((n, self.Na, self.Nb))
+        Ai = np.linalg.inv(A)
+        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
+        X = rhs @ Ai.T                                                    # (Np, 3)
+        # dX = Ai (db - e0 (dn . X)): per parameter, (Np, 3)
+        a0, a1, a2 = Ai[:, 0], Ai[:, 1], Ai[:, 2]
+        dX = np.empty((len(X), P + 3, 3))
+        dX[:, :P, :] = -(X @ dn)[:, :, None] * a0[None, None, :]
+        dX[:, P, :] = -a0
+        dX[:, P + 1, :] = a1
+        dX[:, P + 2, :] = a2
+        z = X[:, 2]
+        pred = X[:, :2] / z[:, None]
+        dpred = (dX[:, :, :2] - pred[:, None, :] * dX[:, :, 2:3]) / z[:, None, None]
+        J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
+        if len(u) == 0:
+            return J_p
+        # Per sample, N_ax is one of two rows (Na, Nb): its products with n, dn and itself
+        # are per-axis constants, so only sk and the sample's own products vary.
+        sk = kd + c[1] + on0 * (c[0] - c[1])
+        on1 = 1.0 - on0
+        n2 = n[:2]
+        Na2, Nb2 = self.Na[:2], self.Nb[:2]
+        nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                       # n_12 . N_12
+        NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                     # |N_12|^2
+        nn = n2 @ n2
+        nu = u @ n
+        num = sk * nu + h * self._nu_kept(on0, on1, u)                 # L . u
+        den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN              # |L_12|^2
+        den = np.sqrt(den2)
+        nl = sk * nn + h * nN                                          # L_12 . n_12
+        NL = sk * nN + h * NN                                          # N_12 . L_12
+        a = num / den2
+        # d dist = (d num - a d L_12 . L_12) / den.
+        Ldn = sk[:, None] * (n2 @ dn[:2])[None, :] + h * (
+            on0[:, None] * (Na2 @ dn[:2])[None, :] + on1[:, None] * (Nb2 @ dn[:2])[None, :])
+        J_s = np.empty((len(u), P + 3))
+        J_s[:, :P] = sk[:, None] * (u @ dn) - a[:, None] * (sk[:, None] * Ldn)
+        J_s[:, P] = self._nu_kept(on0, on1, u) - a * NL
+        t = nu - a * nl
+        J_s[:, P + 1] = on0 * t
+        J_s[:, P + 2] = on1 * t
+        J_s *= ((self.f * self.w_s) / den)[:, None]
+        return np.vstack((J_p, J_s))
 
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
         """Drop measurements beyond ``max(k sigma, floor_px)``; returns how many were dropped."""
@@ -153,11 +232,71 @@ class FaceData:
         return int(bad_p.sum() + bad_s.sum())
 
 
-def _solve(fun, x0):
-    res = least_squares(fun, x0, method='lm', xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=400)
+def _solve(fun, x0, jac='2-point'):
+    res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                        max_nfev=400)
     if not np.all(np.isfinite(res.x)):
         raise IlcValueError('the grid-model fit diverged')
     return res
+
+
+class _Fit:
+    """A solution ``x`` with its residuals ``fun``, ``cost = |fun|^2 / 2`` and Jacobian."""
+
+    def __init__(self, x, fun, jac):
+        self.x, self.fun, self.jac = x, fun, jac
+        self.cost = 0.5 * float(fun @ fun)
+
+
+def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
+    """Levenberg-Marquardt (Marquardt's diagonal scaling) with an analytic Jacobian.
+
+    Stops when a step changes the cost by less than ``tol`` of it, or is predicted to (by the
+    quadratic model, before evaluating it), or moves ``x`` by less than ``tol`` of its norm
+    (the tolerances :func:`_solve` gives MINPACK), at a zero gradient, or after ``max_iter``
+    steps; returns a :class:`_Fit`. With ``final_jac`` false
+    the Jacobian at the last accepted step is not evaluated (the fit's ``jac`` is then the one
+    before it): for a pass whose solution alone is used.
+    """
+    x = np.asarray(x0, dtype=float).copy()
+    r, J = fun(x), jac(x)
+    cost = 0.5 * float(r @ r)
+    A, g = J.T @ J, J.T @ r
+    lam = 1e-6                      # nearly Gauss-Newton: the starts are close
+    for _ in range(int(max_iter)):
+        if not np.all(np.isfinite(g)) or np.max(np.abs(g)) <= 1e-300:
+            break
+        D = np.maximum(np.diag(A), 1e-300)
+        try:
+            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        # The step's predicted decrease (the damped quadratic model) below tol of the cost:
+        # converged (evaluating it would only trade rounding noise, step after rejected step).
+        if -(g @ dx) - 0.5 * (dx @ (A @ dx)) <= tol * cost:
+            break
+        xn = x + dx
+        rn = fun(xn)
+        cn = 0.5 * float(rn @ rn)
+        if np.isfinite(cn) and cn <= cost:
+            step = np.linalg.norm(dx)
+            small = (cost - cn) <= tol * cost or step <= tol * (np.linalg.norm(x) + tol)
+            x, r, cost = xn, rn, cn
+            if small and not final_jac:
+                break
+            J = jac(x)
+            A, g = J.T @ J, J.T @ r
+            lam = max(lam / 10.0, 1e-12)
+            if small:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e12:
+                break
+    if not np.all(np.isfinite(x)):
+        raise IlcValueError('the grid-model fit diverged')
+    return _Fit(x, r, J)
 
 
 def _covariance(res, n_par):
@@ -211,11 +350,21 @@ def refine_face(data, n0, h0, c0):
     def fun(x):
         n, h, c = unpack(x)
         return data.weighted(n, h, c)
+
+    E = np.column_stack((e1, e2))
+    S0 = pin.skew(n0)
+
+    def jac(x):
+        # n = exp3(E w) n0: d n = -exp3(E w) [n0]x Jexp3(E w) E dw (Jexp3: right Jacobian).
+        w = E @ x[:2]
+        R = pin.exp3(w)
+        dn = -R @ S0 @ pin.Jexp3(w) @ E
+        return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
     x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
-    res = _solve(fun, x)
+    res = _lm(fun, jac, x, final_jac=False)       # only its solution is used
     n_rej = data.reject(*unpack(res.x))
     data.set_weights(*unpack(res.x))
-    res = _solve(fun, res.x)
+    res = _lm(fun, jac, res.x)
     n, h, c = unpack(res.x)
     cov, _ = _covariance(res, 5)
     rms = float(np.sqrt(np.mean(data.residuals(n, h, c) ** 2)))

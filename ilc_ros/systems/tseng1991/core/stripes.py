@@ -39,6 +39,9 @@ def _tables():
 
 
 _STEP1, _STEP2, _COUNT, _CROSSINGS = _tables()
+_STEP1_U8, _STEP2_U8 = _STEP1.astype(np.uint8), _STEP2.astype(np.uint8)
+_CROSSINGS_U8 = _CROSSINGS.astype(np.uint8)
+_END_U8 = (_COUNT <= 1).astype(np.uint8)          # end pixel (or isolated) by its code
 
 
 def thin(mask):
@@ -54,20 +57,29 @@ def thin(mask):
     numpy.ndarray, shape (H, W), uint8
         The skeleton (0 or 1).
     """
-    img = (np.asarray(mask) > 0).astype(np.uint8)
-    if img.ndim != 2:
-        raise IlcDimensionError(f'mask must be 2-D; got shape {img.shape}')
+    m = (np.asarray(mask) > 0).astype(np.uint8)
+    if m.ndim != 2:
+        raise IlcDimensionError(f'mask must be 2-D; got shape {m.shape}')
+    out = np.zeros_like(m)
+    ys, xs = np.nonzero(m)
+    if len(ys) == 0:
+        return out
+    # Only the bounding box of the foreground (one pixel of margin) is thinned; the 8-bit
+    # neighbour code (weights sum to 255) and look-up tables run in OpenCV.
+    y0, y1 = max(int(ys.min()) - 1, 0), int(ys.max()) + 2
+    x0, x1 = max(int(xs.min()) - 1, 0), int(xs.max()) + 2
+    img = np.ascontiguousarray(m[y0:y1, x0:x1])
     while True:
         changed = False
-        for table in (_STEP1, _STEP2):
-            code = cv2.filter2D(img.astype(np.float32), -1, _NEIGHBOUR_KERNEL,
-                                borderType=cv2.BORDER_CONSTANT).astype(np.int32)
-            kill = (img == 1) & table[code]
-            if np.any(kill):
-                img[kill] = 0
+        for table in (_STEP1_U8, _STEP2_U8):
+            code = cv2.filter2D(img, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+            kill = cv2.bitwise_and(cv2.LUT(code, table), img)
+            if cv2.countNonZero(kill):
+                cv2.subtract(img, kill, dst=img)
                 changed = True
         if not changed:
-            return img
+            out[y0:y1, x0:x1] = img
+            return out
 
 
 def neighbour_code(skel):
@@ -78,12 +90,13 @@ def neighbour_code(skel):
 
 def prune(skel, length):
     """Remove end pixels ``length`` times (spurs shorter than that disappear)."""
-    sk = skel.copy()
+    sk = np.ascontiguousarray(skel, dtype=np.uint8).copy()
     for _ in range(int(length)):
-        ends = (sk == 1) & (_COUNT[neighbour_code(sk)] <= 1)
-        if not np.any(ends):
+        code = cv2.filter2D(sk, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+        ends = cv2.bitwise_and(cv2.LUT(code, _END_U8), sk)
+        if not cv2.countNonZero(ends):
             break
-        sk[ends] = 0
+        cv2.subtract(sk, ends, dst=sk)
     return sk
 
 
@@ -107,7 +120,9 @@ def line_mask(darkness, settings):
 
 def crossing_number(skel):
     """Crossing number (0..4) of the 8-neighbourhood of every pixel of a 0/1 image."""
-    return _CROSSINGS[neighbour_code(skel)]
+    code = cv2.filter2D(np.ascontiguousarray(skel, dtype=np.uint8), cv2.CV_8U,
+                        _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+    return cv2.LUT(code, _CROSSINGS_U8)
 
 
 def profile_centres(darkness, p0, p1, fracs, half, across=None):
@@ -131,15 +146,15 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     offs = np.linspace(-1.0, 1.0, 13)
     centre = np.zeros(len(base))
     valid = np.ones(len(base), dtype=bool)
+    steps = offs[None, :] * half[:, None]                                     # (P, 13)
     for _ in range(2):
-        s = centre[:, None] + offs[None, :] * half[:, None]                 # (P, 13)
-        pts = base[:, None, :] + s[..., None] * nrm[:, None, :]
-        mx = pts[..., 0].astype(np.float32)
-        my = pts[..., 1].astype(np.float32)
+        s = steps + centre[:, None]
+        mx = (base[:, 0:1] + s * nrm[:, 0:1]).astype(np.float32)
+        my = (base[:, 1:2] + s * nrm[:, 1:2]).astype(np.float32)
         w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        w = np.maximum(w - w.min(axis=1, keepdims=True), 0.0)
-        tot = w.sum(axis=1)
+        w -= w.min(axis=1, keepdims=True)
+        tot = w.sum(axis=1, dtype=np.float64)
         valid &= tot > 1e-6
-        centre = np.where(valid, (w * s).sum(axis=1) / np.maximum(tot, 1e-9), centre)
+        centre = np.where(valid, np.einsum('ij,ij->i', w, s) / np.maximum(tot, 1e-9), centre)
     valid &= np.abs(centre) < 0.6 * half
     return base + centre[:, None] * nrm, valid

@@ -37,10 +37,15 @@ def _pair(vec):
 
 
 def _pair_quads(pos, adj):
-    """:func:`_pair` for all nodes of degree 4 at once: ``{node: [[i, j], [m, n]]}``."""
+    """:func:`_pair` for all nodes of degree 4 at once.
+
+    Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
+    its two lines as pairs of indices into its sorted neighbours (nodes whose split is not two
+    crossing lines are left out).
+    """
     v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
     if len(v4) == 0:
-        return {}
+        return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
     nb = np.array([sorted(adj[v]) for v in v4])
     vec = pos[nb] - pos[v4][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
@@ -50,8 +55,33 @@ def _pair_quads(pos, adj):
     c13 = np.sum(uo[:, 1] * uo[:, 3], axis=1)
     cross = np.abs(uo[:, 0, 0] * uo[:, 1, 1] - uo[:, 0, 1] * uo[:, 1, 0])
     good = (c02 < -0.8) & (c13 < -0.8) & (cross > 0.5)
-    return {int(v): [[int(o[0]), int(o[2])], [int(o[1]), int(o[3])]]
-            for v, o in zip(v4[good], order[good])}
+    o = order[good]
+    return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
+
+
+def _pair_triples(pos, adj):
+    """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
+
+    Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
+    opposite pair (the most negative cosine, below -0.8) and the remaining edge, which must
+    cross the pair's line (|sin| > 0.5); other degree-3 nodes are left to :func:`_pair`.
+    """
+    v3 = np.array([v for v, nb in enumerate(adj) if len(nb) == 3], dtype=int)
+    empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
+    if len(v3) == 0:
+        return empty
+    nb = np.array([sorted(adj[v]) for v in v3])
+    vec = pos[nb] - pos[v3][:, None, :]
+    u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
+    pairs = np.array([(0, 1), (0, 2), (1, 2)])
+    third = np.array([2, 1, 0])
+    C = np.stack([np.sum(u[:, i] * u[:, j], axis=1) for i, j in pairs], axis=1)   # (T, 3)
+    best = np.argmin(C, axis=1)          # first of equal minima, as _pair's strict '<'
+    T = np.arange(len(v3))
+    p, t = pairs[best], third[best]
+    f, o = u[T, p[:, 0]], u[T, t]
+    good = (C[T, best] < -0.8) & (np.abs(f[:, 0] * o[:, 1] - f[:, 1] * o[:, 0]) > 0.5)
+    return v3[good], nb[good], p[good], t[good]
 
 
 def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
@@ -83,11 +113,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    quads = _pair_quads(pos, adj)
-    if quads:                                  # degree-4 nodes, vectorized
-        qv = np.array(sorted(quads))
-        nb = np.array([sorted(adj[v]) for v in qv])
-        pairs = np.array([quads[v] for v in qv])                     # (Q, 2, 2)
+    qv, nb, pairs = _pair_quads(pos, adj)
+    if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
             other = pairs[:, 1 - gi]
@@ -102,8 +129,28 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
+    tri = _pair_triples(pos, adj)
+    if len(tri[0]):                            # degree-3 nodes: a line and a line's end
+        tv, tnb, tpair, tsingle = tri
+        T = np.arange(len(tv))
+        vec = pos[tnb] - pos[tv][:, None, :]                       # (T, 3, 2)
+        v_single = vec[T, tsingle]
+        v_pair = (vec[T, tpair[:, 0]] - vec[T, tpair[:, 1]]) / 2.0
+        for gi, ov, ends in ((0, v_single, (tpair[:, 0], tpair[:, 1])),
+                             (1, v_pair, (tsingle,))):
+            olen = np.linalg.norm(ov, axis=1)
+            gid = n_groups + T
+            node_groups[tv, gi] = gid
+            for e in ends:
+                src.append(tv)
+                dst.append(tnb[T, e])
+                grp.append(gid)
+                acr.append(ov / np.maximum(olen, 1e-9)[:, None])
+                half.append(np.clip(0.35 * olen, 1.5, 8.0))
+            n_groups += len(tv)
+    done = set(qv.tolist()) | set(tri[0].tolist())
     for v, nb in enumerate(adj):
-        if len(nb) < 2 or v in quads:
+        if len(nb) < 2 or v in done:
             continue
         nb = sorted(nb)
         vec = pos[nb] - pos[v]
