@@ -116,8 +116,11 @@ def _numbers(values):
     return out
 
 
+# spacearm's is the longest (about 25 s); its nodes are covered over DDS by test_spacearm_nodes
+# and by the side-by-side run with kuc1991 (test_ros_user), so it runs with the long tests.
 @pytest.mark.slow
-@pytest.mark.parametrize('name', SYSTEMS)
+@pytest.mark.parametrize('name', [pytest.param(n, marks=pytest.mark.long) if n == 'spacearm'
+                                  else n for n in SYSTEMS])
 def test_short_experiment_in_process_and_over_dds(name, tmp_path, domain_id):
     """Two trials in the batch run and over DDS: same figures; the bag: the declared topics."""
     from ilc_ros.cli.analyze import analyse

@@ -218,6 +218,7 @@ def test_variant_holds_the_floor_for_60_trials_and_the_paper_law_drifts():
     assert all(r.completed or r.stop_reason for r in ff_recs)
 
 
+@pytest.mark.long          # 15 s: two 60-trial runs
 def test_float32_features_change_the_variant_by_less_than_5_percent():
     """Rounding the measured pixels to float32 (PolygonStamped): < 5 % per trial, 60 trials."""
     runs = [errors(run_visual_batch(VisualExperiment(config=VisualIlcConfig(**VARIANT),
