@@ -197,6 +197,11 @@ class BagWriter:
         self._mcap.flush()
         self._after_write(force=True)
 
+    @property
+    def closed(self):
+        """Whether :meth:`close` was called (writes then raise BagError)."""
+        return self._closed
+
     def close(self):
         """Finish the MCAP file (summary, footer) and write the final metadata.yaml."""
         if self._closed:

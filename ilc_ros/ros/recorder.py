@@ -137,7 +137,11 @@ class TrialRecorderNode(Node):
                 self._metrics(data)
         else:
             cb = write
-        return cb
+
+        def guarded(data):
+            if not self.writer.closed:   # a message taken just before close(): dropped
+                cb(data)
+        return guarded
 
     # ---------------------------------------------------------------- viewer topics
     def _add_viewer_topics(self):
@@ -157,6 +161,8 @@ class TrialRecorderNode(Node):
         self._decode_state = None
 
     def _on_diagnostics(self, data):
+        if self.writer.closed:
+            return
         from diagnostic_msgs.msg import DiagnosticArray
         from ilc_ros.ros import diagnostics
         from rclpy.serialization import deserialize_message
@@ -258,6 +264,8 @@ class TrialRecorderNode(Node):
 
     def _got_settings(self, exe, names, future):
         self._busy.discard(exe)
+        if self.writer.closed:
+            return
         try:
             values = future.result().values
         except Exception as exc:  # noqa: B902 -- a failed service call only loses metadata

@@ -102,7 +102,9 @@ def test_kuc1991_gain_between_trials_start_only_refused_and_described(ros, tmp_p
     assert plant.params['t_f'] == 0.2
     run_more(ros, tool, plant, 'kuc1991_controller', 2, K=[150.0, 250.0, 150.0])
     assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=10)
-    ros.spin_for(0.2)
+    assert ros.spin_until(lambda: len(tool.of('/iteration')) >= 2 and tool.of(
+        'kuc1991_controller/parameters') and len(tool.of('kuc1991_plant/trial')) >= 2,
+        timeout=10), tool.reports
     iterations = {v['iteration']: v for v in tool.of('/iteration')}
     assert iterations[1]['K'] == [100.0, 200.0, 100.0]
     assert iterations[2]['K'] == [150.0, 250.0, 150.0]
@@ -146,7 +148,8 @@ def test_jiang2002_gain_between_trials(ros):
     assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=10)
     assert ctrl.ctrl is not before and (ctrl.ctrl.cfg.gain, ctrl.ctrl.cfg.Kd) == (5.0, 8.0)
     assert ctrl.ctrl.iteration == 3 and ctrl.memory.n_completed == 2
-    ros.spin_for(0.2)
+    assert ros.spin_until(lambda: tool.of('jiang2002_controller/parameters'), timeout=10), \
+        tool.reports
     report, = tool.of('jiang2002_controller/parameters')
     assert report['iteration'] == 2 and report['parameters'] == {'Kd': 8.0, 'gain': 5.0}
 
@@ -170,7 +173,8 @@ def test_spacearm_gain_between_trials_and_t_f_refused(ros):
     assert list(beta) != [0.3] * beta.size and list(ctrl.session.gains.beta) == \
         [0.3] * beta.size and ctrl.ctrl.gains.beta.tolist() == [0.3] * beta.size
     assert ctrl.memory.n_completed == 3 and ctrl.ctrl.iteration == 4
-    ros.spin_for(0.2)
+    assert ros.spin_until(lambda: tool.of('spacearm_controller/parameters'), timeout=10), \
+        tool.reports
     report, = tool.of('spacearm_controller/parameters')
     assert report['iteration'] == 2 and report['parameters'] == {'beta': [0.3]}
 
