@@ -68,7 +68,6 @@ class TrialControllerNode(LifecycleNode):
         self._reset_requested = False
         self.router = None             # made by configure (the lifecycle's or the start-up's)
         self.memory = None
-        self.active = False
         self._entities = None          # what configure created (destroyed by cleanup)
         self._params_report = None     # (iteration, changes) applied at the last trial start
         self._setup_changes = {}
@@ -390,6 +389,11 @@ class TrialControllerNode(LifecycleNode):
                             f'parameters applied from iteration {iteration} on',
                             {'start_ns': start, 'iteration': iteration, 'parameters': changes})
 
+    @property
+    def active(self):
+        """Whether samples go to the learning controller (configured, not inactive)."""
+        return self.router is not None and 'on_sample' not in self.__dict__
+
     def _params_changed(self, names):
         if self.router is not None:
             self.params_changed(names)
@@ -423,7 +427,6 @@ class TrialControllerNode(LifecycleNode):
         if self.ctrl is not None and not self.ctrl.in_trial:
             # The trial that ran while inactive is over: the next reference starts afresh.
             self.router.trial = None
-        self.active = True
         self.get_logger().info('active: learning from the next trial')
         return TransitionCallbackReturn.SUCCESS
 
@@ -435,7 +438,6 @@ class TrialControllerNode(LifecycleNode):
     def _deactivate(self, why):
         if not self.active:
             return
-        self.active = False
         self.on_sample = self._inactive_sample
         if self.ctrl is not None and self.ctrl.in_trial:
             self.router.discard(why)
