@@ -1,7 +1,7 @@
 """ilc_ros.core.tf against MuJoCo and hand-derived kinematics; the TFMessage CDR."""
 
+from mujoco_reference import mujoco_link_poses
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from ilc_ros.bag.definitions import message_definition
@@ -13,26 +13,6 @@ from ilc_ros.core.tf import compose, Transform, TreePoses
 RNG = np.random.default_rng(18)
 
 
-def _mujoco_poses(urdf, names, q):
-    """World poses ``{body: (4, 4)}`` of the same URDF by MuJoCo (xpos, xquat)."""
-    mujoco = pytest.importorskip('mujoco')
-    spec = mujoco.MjSpec.from_string(urdf)
-    spec.compiler.fusestatic = False
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    for name, value in zip(names, q):
-        data.qpos[model.joint(name).qposadr[0]] = value
-    mujoco.mj_kinematics(model, data)
-    out = {}
-    for b in range(1, model.nbody):
-        pose = np.eye(4)
-        w, x, y, z = data.xquat[b]
-        pose[:3, :3] = pin.Quaternion(w, x, y, z).toRotationMatrix()
-        pose[:3, 3] = data.xpos[b]
-        out[model.body(b).name] = pose
-    return out
-
-
 @pytest.mark.parametrize('robot', ['puma560', 'puma560_6dof'])
 def test_transforms_compose_to_mujocos_link_poses(robot):
     """Chained parent-child transforms equal MuJoCo's xpos/xquat of every link (1e-9 m, rad)."""
@@ -42,7 +22,7 @@ def test_transforms_compose_to_mujocos_link_poses(robot):
     for _ in range(5):
         q = RNG.uniform(-2.5, 2.5, len(names))
         transforms = tree.moving(names, q) + tree.static()
-        mj = _mujoco_poses(urdf, names, q)
+        mj = mujoco_link_poses(urdf, names, q)
         checked = 0
         for link, pose in mj.items():
             if link == tree.root:

@@ -9,9 +9,8 @@ import json
 from pathlib import Path
 import re
 
+from mujoco_reference import mujoco_link_poses
 import numpy as np
-import pinocchio as pin
-import pytest
 from rclpy.parameter import Parameter
 
 from ilc_ros import interface
@@ -73,19 +72,6 @@ def test_the_layout_is_valid_and_reads_only_topics_the_arm_bags_record():
         recorded = {'/' + t.name.lstrip('/') for t in system.topics} | set(viewer_topics(system))
         assert layout_topics(layout) <= recorded, (name, layout_topics(layout) - recorded)
     assert set(viewer_topics(get_system('arm'))) == {'/diagnostics', '/tf', '/tf_static'}
-
-
-def _mujoco_world(urdf, names, q):
-    mujoco = pytest.importorskip('mujoco')
-    spec = mujoco.MjSpec.from_string(urdf)
-    spec.compiler.fusestatic = False
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    for name, value in zip(names, q):
-        data.qpos[model.joint(name).qposadr[0]] = value
-    mujoco.mj_kinematics(model, data)
-    return {model.body(b).name: (data.xpos[b].copy(), data.xquat[b].copy())
-            for b in range(1, model.nbody)}
 
 
 def test_diagnostics_live_and_tf_in_the_bag(ros, tmp_path):
@@ -153,13 +139,11 @@ def test_diagnostics_live_and_tf_in_the_bag(ros, tmp_path):
     for stamp, (_, transforms) in list(zip(stamps, tf))[::7]:
         names, q = states[stamp]
         chain = [ours(t) for t in transforms] + [ours(t) for t in static]
-        mj = _mujoco_world(puma560_urdf(), names, q)
+        mj = mujoco_link_poses(puma560_urdf(), names, q)
         for link in ('link1', 'link2', 'link3', 'wrist_centre'):
             pose = compose(chain, 'base_link', link)
-            pos, (w, x, y, z) = mj[link]
-            assert np.abs(pose[:3, 3] - pos).max() < 1e-9, (stamp, link)
-            rot = pin.Quaternion(w, x, y, z).toRotationMatrix()
-            assert np.abs(pose[:3, :3] - rot).max() < 1e-9, (stamp, link)
+            assert np.abs(pose[:3, 3] - mj[link][:3, 3]).max() < 1e-9, (stamp, link)
+            assert np.abs(pose[:3, :3] - mj[link][:3, :3]).max() < 1e-9, (stamp, link)
         moved = max(moved, float(np.linalg.norm(np.subtract(q, states[stamps[0]][1]))))
     assert moved > 0.05                            # the arm moves in the bag
     # The shipped layout reads topics this bag holds, and the error plot the right numbers.
