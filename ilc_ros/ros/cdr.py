@@ -120,43 +120,62 @@ def clock_bytes(ns):
     return ENCAPSULATION + _STAMP.pack(*divmod(int(ns), 1_000_000_000))
 
 
-class _Reader:
-    __slots__ = ('data', 'pos', 'end')
+class CdrReader:
+    """Read the fields of one message's CDR bytes in order, checking every length.
 
-    def __init__(self, data):
-        self.data, self.pos, self.end = data, len(ENCAPSULATION), len(data)
+    ``what`` names the message in the errors (IlcValueError, one line). Positions start after
+    the encapsulation header; the caller has checked it. Shared by the JointState decoder and
+    jiang2002's per-sample messages (:mod:`ilc_ros.systems.jiang2002.nodes.wire`).
+    """
 
-    def need(self, n, what):
+    __slots__ = ('data', 'pos', 'end', 'what')
+
+    def __init__(self, data, what='JointState'):
+        self.data, self.pos, self.end, self.what = data, len(ENCAPSULATION), len(data), what
+
+    def need(self, n, field):
         if n < 0 or self.pos + n > self.end:
-            raise IlcValueError(f'JointState bytes end inside {what} ({self.end} bytes)')
+            raise IlcValueError(f'{self.what} bytes end inside {field} ({self.end} bytes)')
 
-    def u32(self, what):
+    def align(self, size):
+        self.pos += _pad(self.pos, size)
+
+    def u32(self, field):
         self.pos += _pad(self.pos, 4)
-        self.need(4, what)
+        self.need(4, field)
         (value,) = _U32.unpack_from(self.data, self.pos)
         self.pos += 4
         return value
 
-    def string(self, what):
-        length = self.u32(what)
+    def stamp_ns(self):
+        """Read a ``builtin_interfaces/Time`` as integer ns (the header's first field)."""
+        self.need(_STAMP.size, 'header.stamp')
+        sec, nanosec = _STAMP.unpack_from(self.data, self.pos)
+        self.pos += _STAMP.size
+        return sec * 1_000_000_000 + nanosec
+
+    def string(self, field):
+        length = self.u32(field)
         if length == 0:
-            raise IlcValueError(f'JointState bytes: {what} has length 0 (no NUL)')
-        self.need(length, what)
+            raise IlcValueError(f'{self.what} bytes: {field} has length 0 (no NUL)')
+        self.need(length, field)
         raw = bytes(self.data[self.pos:self.pos + length])
         self.pos += length
         if raw[-1:] != b'\x00' or b'\x00' in raw[:-1]:
-            raise IlcValueError(f'JointState bytes: {what} is not a NUL-terminated string')
+            raise IlcValueError(f'{self.what} bytes: {field} is not a NUL-terminated string')
         try:
             return raw[:-1].decode('utf-8')
         except UnicodeDecodeError:
-            raise IlcValueError(f'JointState bytes: {what} is not UTF-8') from None
+            raise IlcValueError(f'{self.what} bytes: {field} is not UTF-8') from None
 
-    def doubles(self, what):
-        count = self.u32(what)
+    def doubles(self, field, count=None):
+        """Read float64 values: a sequence (its count first) or, given ``count``, an array."""
+        if count is None:
+            count = self.u32(field)
         if count == 0:
             return _EMPTY
         self.pos += _pad(self.pos, 8)
-        self.need(8 * count, what)
+        self.need(8 * count, field)
         arr = np.frombuffer(self.data, dtype='<f8', count=count, offset=self.pos)
         self.pos += 8 * count
         return arr
@@ -188,7 +207,7 @@ class JointStateDecoder:
             raise IlcValueError(f'JointState bytes: unsupported encapsulation {data[:4].hex()} '
                                 '(little-endian CDR expected)')
         sec, nanosec = _STAMP.unpack_from(data, len(ENCAPSULATION))
-        r = _Reader(data)
+        r = CdrReader(data)
         r.pos += _STAMP.size
         start = r.pos
         key = self._names_key

@@ -20,17 +20,10 @@ import struct
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
+from ilc_ros.ros.cdr import _pad, _STAMP, _U32, CdrReader, ENCAPSULATION
 from ilc_ros.ros.conversions import quaternion_xyzw, rotation_from_xyzw
 
-ENCAPSULATION = b'\x00\x01\x00\x00'
-_ORIGIN = 4
-_U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iI')
 NS = 1_000_000_000
-
-
-def _pad(offset, size):
-    return (-(offset - _ORIGIN)) % size
 
 
 def _header(ns, frame_id):
@@ -41,58 +34,13 @@ def _header(ns, frame_id):
     return out, len(out)
 
 
-class _Reader:
-    """Read a message's header, then its fields, checking every length."""
-
-    __slots__ = ('data', 'pos', 'what')
-
-    def __init__(self, data, what):
-        if not isinstance(data, (bytes, bytearray, memoryview)):
-            raise IlcValueError(f'{what}: bytes expected; got {type(data).__name__}')
-        self.data, self.what = data, what
-        if len(data) < len(ENCAPSULATION) + _STAMP.size + 4 or data[:2] != ENCAPSULATION[:2]:
-            raise IlcValueError(f'{what}: not a little-endian CDR message '
-                                f'({len(data)} bytes)')
-        self.pos = len(ENCAPSULATION)
-
-    def need(self, n, field):
-        if n < 0 or self.pos + n > len(self.data):
-            raise IlcValueError(f'{self.what}: the bytes end inside {field} '
-                                f'({len(self.data)} bytes)')
-
-    def align(self, size):
-        self.pos += _pad(self.pos, size)
-
-    def u32(self, field):
-        self.align(4)
-        self.need(4, field)
-        (value,) = _U32.unpack_from(self.data, self.pos)
-        self.pos += 4
-        return value
-
-    def string(self, field):
-        n = self.u32(field)
-        self.need(n, field)
-        raw = bytes(self.data[self.pos:self.pos + n])
-        self.pos += n
-        if n == 0 or raw[-1:] != b'\x00':
-            raise IlcValueError(f'{self.what}: {field} is not a NUL-terminated string')
-        try:
-            return raw[:-1].decode('utf-8')
-        except UnicodeDecodeError:
-            raise IlcValueError(f'{self.what}: {field} is not UTF-8') from None
-
-    def stamp_ns(self):
-        sec, nanosec = _STAMP.unpack_from(self.data, self.pos)
-        self.pos += _STAMP.size
-        return sec * NS + nanosec
-
-    def doubles(self, count, field):
-        self.align(8)
-        self.need(8 * count, field)
-        arr = np.frombuffer(self.data, dtype='<f8', count=count, offset=self.pos)
-        self.pos += 8 * count
-        return arr
+def _reader(data, what):
+    """Return a :class:`~ilc_ros.ros.cdr.CdrReader` over ``data``, checked to be CDR bytes."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise IlcValueError(f'{what}: bytes expected; got {type(data).__name__}')
+    if len(data) < len(ENCAPSULATION) + _STAMP.size + 4 or data[:2] != ENCAPSULATION[:2]:
+        raise IlcValueError(f'{what}: not a little-endian CDR message ({len(data)} bytes)')
+    return CdrReader(data, what)
 
 
 # ---------------------------------------------------------------- geometry_msgs/PolygonStamped
@@ -111,7 +59,7 @@ def decode_polygon(data, n_points=3, what='features'):
 
     Checks the count and finiteness, as :func:`.conversions.parse_polygon` does.
     """
-    r = _Reader(data, what)
+    r = _reader(data, what)
     stamp = r.stamp_ns()
     r.string('header.frame_id')
     count = r.u32('polygon.points')
@@ -140,10 +88,10 @@ def pose_bytes(ns, frame_id, R, p):
 
 def decode_pose(data, what='tool pose'):
     """Return ``(stamp_ns, R (3, 3), p (3,))`` of PoseStamped bytes; checks finite, unit."""
-    r = _Reader(data, what)
+    r = _reader(data, what)
     stamp = r.stamp_ns()
     r.string('header.frame_id')
-    v = r.doubles(7, 'pose')
+    v = r.doubles('pose', 7)
     if not np.all(np.isfinite(v)):
         raise IlcValueError(f'{what}: NaN or Inf in the pose')
     return stamp, rotation_from_xyzw(v[3:], what), v[:3].copy()
@@ -156,12 +104,12 @@ def twist_bytes(ns, frame_id, twist):
 
 def decode_twist(data, frame_id, what='twist'):
     """Return ``(stamp_ns, twist (6,))`` of TwistStamped bytes; frame and values checked."""
-    r = _Reader(data, what)
+    r = _reader(data, what)
     stamp = r.stamp_ns()
     frame = r.string('header.frame_id')
     if frame != frame_id:
         raise IlcValueError(f'{what}: frame_id {frame!r}, expected {frame_id!r}')
-    t = r.doubles(6, 'twist').copy()
+    t = r.doubles('twist', 6).copy()
     if not np.all(np.isfinite(t)):
         raise IlcValueError(f'{what}: NaN or Inf: {t.tolist()}')
     return stamp, t
@@ -190,7 +138,7 @@ def decode_image(data, what='image'):
 
     The array is a read-only view over ``data`` (rows of ``step`` bytes, padding dropped).
     """
-    r = _Reader(data, what)
+    r = _reader(data, what)
     stamp = r.stamp_ns()
     frame_id = r.string('header.frame_id')
     height, width = r.u32('height'), r.u32('width')
