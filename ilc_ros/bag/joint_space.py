@@ -74,13 +74,16 @@ class BagAnalysis:
     limits: tuple = ()            # the effort limits the figures count saturation against
 
     def law(self):
-        """Return the learning law and its parameters, from the recorded controller settings."""
-        import json
-        try:
-            values = json.loads(self.custom_data.get(f'{self.controller}.parameters', '{}'))
-        except ValueError:
-            values = {}
-        law = values.get('law', 'kuc') if isinstance(values, dict) else 'kuc'
+        """Return the learning law and its parameters, from the recorded controller settings.
+
+        Read back from the running controller; failing that, what it was started with (a law
+        it was not given is its default, ``kuc``); ``'unknown'`` when the bag holds neither.
+        """
+        from ilc_ros.bag.trials import recorded_settings
+        values, source = recorded_settings(self.custom_data, self.controller)
+        if source is None:
+            return {'law': 'unknown'}
+        law = values.get('law', 'kuc')
         keys = {'kuc': ('beta', 'shift'),
                 'norm_optimal': ('model_error', 'noilc_q_e', 'noilc_q_de', 'noilc_r'),
                 'pd_q': ('pdq_kp', 'pdq_kd', 'shift', 'pdq_cutoff', 'pdq_order',

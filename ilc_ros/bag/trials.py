@@ -24,6 +24,44 @@ from ilc_ros.core.errors import BagError
 NS = 1_000_000_000
 
 
+def recorded_settings(custom_data, executable):
+    """Return ``(settings, source)``: a node's parameters as a bag recorded them.
+
+    ``source`` is ``'read back'`` when the recorder read them from the running node (what it
+    ran with, defaults included); ``'start-up'`` when it could not (a node that never answered)
+    and the values are those ``ilc_experiment`` started the node with (its resolved parameter
+    file and the command line's overrides; parameters left at their defaults are absent); and
+    ``None`` with ``{}`` when the bag holds neither.
+    """
+    try:
+        value = json.loads(custom_data.get(f'{executable}.parameters', 'null'))
+    except ValueError:
+        value = None
+    if isinstance(value, dict):
+        return value, 'read back'
+    out, found = {}, False
+    text = custom_data.get('experiment.params_resolved')
+    if text:
+        import yaml
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError:
+            doc = None
+        for key, body in (doc.items() if isinstance(doc, dict) else ()):
+            params = body.get('ros__parameters') if isinstance(body, dict) else None
+            if str(key).rstrip('/').rsplit('/', 1)[-1] == executable and isinstance(params, dict):
+                out.update(params)
+                found = True
+    try:
+        overrides = json.loads(custom_data.get('experiment.overrides', '{}'))
+    except ValueError:
+        overrides = {}
+    if isinstance(overrides, dict) and isinstance(overrides.get(executable), dict):
+        out.update(overrides[executable])
+        found = True
+    return (out, 'start-up') if found else ({}, None)
+
+
 def stamp_ns(stamp):
     """Integer nanoseconds of a decoded ``builtin_interfaces/Time`` or ``Duration``."""
     return int(stamp.sec) * NS + int(stamp.nanosec)
@@ -121,12 +159,8 @@ class BagTrials:
         return f'{ns}/{name}'
 
     def settings(self, executable):
-        """Return the recorded parameters of a node (``{}`` if they were not recorded)."""
-        try:
-            value = json.loads(self.custom_data.get(f'{executable}.parameters', '{}'))
-        except ValueError:
-            return {}
-        return value if isinstance(value, dict) else {}
+        """Return the recorded parameters of a node (:func:`recorded_settings`; ``{}`` if none)."""
+        return recorded_settings(self.custom_data, executable)[0]
 
     def locate(self, stamp):
         """Return ``(trial, k)`` of a sample stamp, or ``(None, None)`` (outside, off-grid)."""

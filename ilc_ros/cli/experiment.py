@@ -254,6 +254,11 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
                     and recorder.n_iterations >= run_status.get('complete', 0) \
                     and recorder.settings_recorded:
                 break
+        if not recorder.settings_recorded:
+            recorder.get_logger().warning(
+                'the settings of ' + ', '.join(sorted(recorder.settings_missing)) + ' could not '
+                'be read back; the bag has what they were started with '
+                '(experiment.params_resolved)')
     finally:
         bar.close()
         for p in procs.values():

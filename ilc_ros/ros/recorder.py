@@ -38,6 +38,7 @@ from ilc_ros.ros.node import run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems import get as get_system
 
+SETTINGS_ANSWER_TIMEOUT = 1.0  # s without an answer to a settings request: asked again
 TF_PERIOD_NS = 20_000_000        # /tf at most every 20 ms of sim time (50 Hz: a smooth 3D view)
 
 
@@ -99,7 +100,7 @@ class TrialRecorderNode(Node):
         self._settings_clients = {
             exe: self.create_client(GetParameters, f'{exe}/get_parameters')
             for exe in self._nodes}
-        self._busy = set()
+        self._busy = {}                  # executable -> (future, monotonic time asked)
         self._settings_timer = steady_timer(self, 0.2, self._fetch_settings)
         self._add_viewer_topics()
         self.get_logger().info(f'recording the {len(self.system.topics)} topics of '
@@ -244,6 +245,15 @@ class TrialRecorderNode(Node):
                 self.on_status(conv.parse_values(status), conv.status_level(status))
 
     def _fetch_settings(self):
+        now = time.monotonic()
+        for exe, (future, asked) in list(self._busy.items()):
+            if now - asked > SETTINGS_ANSWER_TIMEOUT:
+                # A request sent the moment the service was discovered can lose its answer
+                # (the server's reply writer had not matched this client's reader yet): the
+                # call is given up and made again, instead of waiting on it for ever.
+                self._settings_clients[exe].remove_pending_request(future)
+                del self._busy[exe]
+                self.get_logger().debug(f'{exe} did not answer the settings request; asking again')
         wanted = [exe for exe in self._nodes if exe not in self._busy
                   and (exe in self._settings_pending or exe not in self._fetched)]
         for exe in wanted:
@@ -251,8 +261,8 @@ class TrialRecorderNode(Node):
             if not client.service_is_ready():
                 continue
             names = [s.name for s in self._nodes[exe].table]
-            self._busy.add(exe)
             future = client.call_async(GetParameters.Request(names=names))
+            self._busy[exe] = (future, now)
             future.add_done_callback(lambda f, exe=exe, names=names:
                                      self._got_settings(exe, names, f))
         if not self._settings_pending and len(self._fetched) == len(self._nodes):
@@ -263,8 +273,9 @@ class TrialRecorderNode(Node):
         return {k.split('.')[0] for k in self.writer.custom_data if k.endswith('.parameters')}
 
     def _got_settings(self, exe, names, future):
-        self._busy.discard(exe)
-        if self.writer.closed:
+        if self._busy.get(exe, (None,))[0] is future:
+            del self._busy[exe]
+        if self.writer.closed or future.cancelled():
             return
         try:
             values = future.result().values
@@ -295,6 +306,11 @@ class TrialRecorderNode(Node):
     def settings_recorded(self):
         """Whether the parameters of every experiment node went into the bag's custom data."""
         return not self._settings_pending
+
+    @property
+    def settings_missing(self):
+        """Return the experiment nodes whose parameters the bag does not have (yet)."""
+        return set(self._settings_pending)
 
     @property
     def counts(self):

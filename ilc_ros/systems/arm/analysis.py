@@ -12,7 +12,6 @@ command of sample k clipped to the effort limits: what a user re-simulating the 
 on).
 """
 
-import json
 import os
 
 import numpy as np
@@ -90,13 +89,10 @@ def load_bag(path, allow_truncated=False):
                            f'the reference {list(names)}')
         return arm.effort_limits
     from ilc_ros.bag.reader import open_bag
-    try:
-        ctrl = json.loads(open_bag(path, allow_truncated=allow_truncated).custom_data.get(
-            f'{CONTROLLER}.parameters', '{}'))
-    except ValueError:
-        ctrl = {}
-    commands = 'position' if isinstance(ctrl, dict) and ctrl.get('interface') == 'jtc' \
-        else 'effort'
+    from ilc_ros.bag.trials import recorded_settings
+    ctrl = recorded_settings(open_bag(path, allow_truncated=allow_truncated).custom_data,
+                             CONTROLLER)[0]
+    commands = 'position' if ctrl.get('interface') == 'jtc' else 'effort'
     analysis = joint_space.load_bag(path, SYSTEM, limits, allow_truncated, commands=commands)
     analysis.arm = holder['arm']
     analysis.plant_settings = holder['settings']
