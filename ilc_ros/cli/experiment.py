@@ -111,6 +111,23 @@ def node_cross_check(system, node, values):
     return None
 
 
+def _refuse_a_shared_graph(recorder, executables, namespace, domain_id):
+    """Raise UsageError if another run's nodes of our names share this domain and namespace.
+
+    Two experiments in one domain and namespace answer each other's samples and record each
+    other's topics; the trials of both are then worthless. Discovery names a node that was
+    there before this run within about 2 s on loopback, so the run checks every 0.5 s over its
+    first 6 s.
+    """
+    ns = '/' + (namespace or '').strip('/')
+    names = [n for n, node_ns in recorder.get_node_names_and_namespaces() if node_ns == ns]
+    twice = sorted({exe for exe in [*executables, recorder.get_name()] if names.count(exe) > 1})
+    if twice:
+        raise UsageError(f'another run uses ROS_DOMAIN_ID {domain_id} in namespace {ns}: '
+                         f'{", ".join(twice)} run twice there; pick a free --domain-id or '
+                         'another --namespace')
+
+
 def run_experiment(system, params_file, bag_path, overrides, domain_id, progress=True,
                    namespace=None, timeout_per_trial=60.0, custom_data=None, roles=None):
     """Run the system's nodes as processes and record the bag.
@@ -222,12 +239,17 @@ def run_experiment(system, params_file, bag_path, overrides, domain_id, progress
                 while time.monotonic() < t_wait and procs[node.executable].poll() is None and (
                         any(recorder.matched(t) < 1 for t in watched)):
                     executor.spin_once(timeout_sec=0.05)
+        ours = [n.executable for n in nodes]
+        graph_checks = [time.monotonic() + 0.5 * k for k in range(12)]
         deadline = time.monotonic() + 60.0 + timeout_per_trial * max(n_trials, 1)
         last_progress = (time.monotonic(), -1)
         exited_at = None
         while recorder.run_status is None:
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
+            if graph_checks and now >= graph_checks[0]:
+                graph_checks = [t for t in graph_checks if t > now]
+                _refuse_a_shared_graph(recorder, ours, namespace, domain_id)
             dead = {exe: p.returncode for exe, p in procs.items() if p.poll() is not None}
             if dead and exited_at is None:
                 exited_at = now           # let its last messages (the run status) arrive

@@ -127,3 +127,24 @@ def test_system_nodes_rate_limit_with_lograte_not_rclpy_throttle():
         text = (ROOT / 'ilc_ros' / 'systems' / (module.replace('.', '/') + '.py')).read_text(
             encoding='utf-8')
         assert 'LogRate(' in text, module
+
+
+def test_a_second_run_on_the_same_domain_is_refused(tmp_path, domain_id):
+    """Another run's kuc1991_plant already on the domain: exit 2 naming it, not mixed trials."""
+    import rclpy
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    stray = rclpy.create_node('kuc1991_plant', context=context)
+    try:
+        out = subprocess.run([sys.executable, '-m', 'ilc_ros.cli.experiment', 'kuc1991',
+                              '--iterations', '3', '--set', 'plant.t_f=0.5', '--no-progress',
+                              '--no-figure', '--bag', str(tmp_path / 'bag')],
+                             env=env_for(domain_id), capture_output=True, text=True,
+                             timeout=120, cwd=str(ROOT))
+    finally:
+        stray.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    assert f'another run uses ROS_DOMAIN_ID {domain_id} in namespace /: kuc1991_plant run ' \
+        'twice there' in out.stderr, out.stderr
+    assert 'Traceback' not in out.stderr
