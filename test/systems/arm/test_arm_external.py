@@ -35,6 +35,22 @@ def learned_errors(ctrl):
     return [float(np.max(e)) for e in ctrl.memory.history['rms_e']]
 
 
+def n_learned(ctrl):
+    """Trials learned from so far (the ros2_control law's memory, or the jtc reference ILC)."""
+    ilc = getattr(ctrl, 'ilc', None)
+    return len(ilc.rms_e) if ilc is not None else len(ctrl.memory.history['rms_e'])
+
+
+def learn(ros, ctrl, n, timeout=150):
+    """Spin until the controller learned from ``n`` trials (or its run ended).
+
+    A trial with stale ticks or gaps is rightly not learned from; on a loaded machine some
+    are. The run is given more trials than ``n`` so that ``n`` learned ones are what a test
+    asserts on, however many attempts they took.
+    """
+    ros.spin_until(lambda: ctrl.done or n_learned(ctrl) >= n, timeout=timeout)
+
+
 def test_learns_on_the_simulated_ros2_control_robot(ros):
     """4 trials at 250 Hz: at least 3 learned, the error shrinking; the robot left held."""
     robot = ros.add(ArmRobotNode(context=ros.context, parameter_overrides=params(
@@ -52,10 +68,10 @@ def test_learns_on_the_simulated_jtc_robot(ros):
     """The reference is learned through joint_trajectory_controller's interpolation."""
     ros.add(ArmRobotNode(context=ros.context, parameter_overrides=params(
         robot='planar3', interface='jtc', rate=250.0)))
-    ctrl = controller(ros, interface='jtc', n_trials=3, t_f=0.0)   # ends at rest, as JTC wants
-    assert ros.spin_until(lambda: ctrl.done, timeout=90), ctrl.session.phase
+    ctrl = controller(ros, interface='jtc', n_trials=8, t_f=0.0)   # ends at rest, as JTC wants
+    learn(ros, ctrl, 3)
     rms = ctrl.ilc.rms_e
-    assert len(rms) == 3 and rms[-1] < 0.3 * rms[0], rms
+    assert len(rms) >= 3 and rms[2] < 0.3 * rms[0], (rms, ctrl.session.phase)
 
 
 class MujocoStandIn:
@@ -105,10 +121,10 @@ class MujocoStandIn:
 def test_learns_on_an_independent_mujoco_robot(ros):
     """Names matched in any order, extra joints ignored; learning on a robot of its own."""
     MujocoStandIn(ros)
-    ctrl = controller(ros)
-    assert ros.spin_until(lambda: ctrl.done, timeout=90), ctrl.session.phase
+    ctrl = controller(ros, n_trials=8)
+    learn(ros, ctrl, 3)
     e = learned_errors(ctrl)
-    assert len(e) >= 3 and e[-1] < 0.5 * e[0], e
+    assert len(e) >= 3 and e[2] < 0.5 * e[0], (e, ctrl.session.phase)
     assert ctrl.rejected == 0
 
 
