@@ -14,7 +14,10 @@ each tick asks the session for the effort to send. Per trial:
 3. **learning** between trials, from the grid states (the feedforward law of the joint-space
    controller, :class:`~ilc_ros.core.joint_space.JointLearningController`).
 
-After the last trial, when the run fails, when ``joint_states`` stop for longer than
+The owner may **pause** a run (:meth:`EffortSession.pause`: a lifecycle deactivate): the
+running trial ends, not learned from, and the robot is held until :meth:`~EffortSession.resume`
+homes it to the start of the next trial; what was learned is kept. After the last trial, when
+the run fails, when ``joint_states`` stop for longer than
 ``state_timeout``, or when the owner stops it, the session **holds** the robot: PD plus gravity
 compensation about where it is (``hold_position``) or zero effort (``zero_effort``), from
 :mod:`~.hold`. Everything the owner must publish (a trial's start with its reference, its end
@@ -32,8 +35,43 @@ from ilc_ros.core.external.hold import make_hold, StaleInput
 from ilc_ros.core.external.homing import Homing
 from ilc_ros.core.external.resample import GridSampler
 
-PHASES = ('waiting', 'homing', 'trial', 'finishing', 'holding', 'done', 'failed')
+PHASES = ('waiting', 'homing', 'trial', 'finishing', 'paused', 'holding', 'done', 'failed')
 HOLDS = ('hold_position', 'zero_effort')
+
+
+class _Pausable:
+    """Pause and resume, shared by both sessions (module docstring)."""
+
+    def pause(self, now_ns, reason='paused by the owner'):
+        """Pause: end the running trial (not learned from) and hold; ``(command, events)``.
+
+        Nothing happens to a run that has ended. A paused run whose ended trial was its last
+        ends (``holding``, with its ``run_end``).
+        """
+        events = []
+        if self.phase in ('done', 'failed', 'holding', 'paused'):
+            return self._hold_command(now_ns), events
+        if self.phase in ('trial', 'finishing'):
+            self._abort_running()
+            self.aborted += 1
+            events.append(Event('trial_end', now_ns, {'trial': self.trial, 'start_ns': self.t0,
+                                                      'reason': reason}, f'aborted: {reason}'))
+        if self.trial >= self.n_trials and events:
+            self.phase = 'holding'
+            events.append(Event('run_end', now_ns, {'trials': self.trial,
+                                                    'complete': self.learned,
+                                                    'aborted': self.aborted}, 'done'))
+        else:
+            self.phase = 'paused'
+        self._capture_hold()
+        return self._hold_command(now_ns), events
+
+    def resume(self):
+        """Resume a paused run: home to the start of the next trial. False if not paused."""
+        if self.phase != 'paused':
+            return False
+        self.phase = 'waiting'         # (joint_states that stopped meanwhile: the next tick fails)
+        return True
 
 
 @dataclass
@@ -82,7 +120,7 @@ def _take_state(session, stamp_ns, q, dq, now_ns):
     return q, dq
 
 
-class EffortSession:
+class EffortSession(_Pausable):
     """Trials of the joint-space controller on an effort-commanded robot (module docstring).
 
     Parameters
@@ -155,7 +193,7 @@ class EffortSession:
             d = (now_ns - self._tick_anchor + self.dt_ns // 2) % self.dt_ns - self.dt_ns // 2
             if d < 0:
                 self._tick_anchor += int(d)
-        if self.phase in ('done', 'failed', 'holding'):
+        if self.phase in ('done', 'failed', 'holding', 'paused'):
             return self._hold_effort(), events
         if self.latest is None:
             return None, events        # nothing known about the robot yet: send nothing
@@ -305,6 +343,12 @@ class EffortSession:
         q = self.latest[1] if self.latest is not None else self.ctrl.reference.q[0]
         self._hold = make_hold(self.settings.hold, self.arm, q, self.kp, self.kd)
 
+    def _abort_running(self):
+        self.ctrl.abort_trial()
+
+    def _hold_command(self, now_ns):
+        return self._hold_effort()
+
     def _hold_effort(self):
         if self._hold is None:
             self._capture_hold()
@@ -345,7 +389,7 @@ class TrajectoryCommand:
     velocities: np.ndarray         # (m, n) rad/s
 
 
-class JtcSession:
+class JtcSession(_Pausable):
     """Trials on a position-controlled robot through joint_trajectory_controller (no fast loop).
 
     Each trial is one trajectory of commanded positions and velocities on the trial's grid (every
@@ -398,6 +442,15 @@ class JtcSession:
             return self.sampler.add(int(stamp_ns), q, dq, now_ns=now_ns)
         return []
 
+    def _abort_running(self):
+        pass                           # the reference ILC learns only from a finished trial
+
+    def _capture_hold(self):
+        pass                           # held where it is when the command is made
+
+    def _hold_command(self, now_ns):
+        return self._hold_here(now_ns)
+
     def _hold_here(self, now_ns):
         q = self.latest[1] if self.latest is not None else self.ilc.q_d[0]
         return TrajectoryCommand(int(now_ns), np.array([0.1]), q[None].copy(),
@@ -423,7 +476,7 @@ class JtcSession:
     def tick(self, now_ns):
         """Return ``(TrajectoryCommand or None, events)`` for a tick at ``now_ns``."""
         events = []
-        if self.phase in ('holding', 'failed') or self.latest is None:
+        if self.phase in ('holding', 'failed', 'paused') or self.latest is None:
             return None, events
         if self._stale.stale(now_ns / 1e9):
             age = self._stale.age(now_ns / 1e9)

@@ -52,13 +52,15 @@ def learn(ros, ctrl, n, timeout=150):
 
 
 def test_learns_on_the_simulated_ros2_control_robot(ros):
-    """4 trials at 250 Hz: at least 3 learned, the error shrinking; the robot left held."""
+    """At 250 Hz: 3 trials learned, the error shrinking; the robot left held at the end."""
     robot = ros.add(ArmRobotNode(context=ros.context, parameter_overrides=params(
         robot='planar3', interface='ros2_control', rate=250.0)))
-    ctrl = controller(ros)
-    assert ros.spin_until(lambda: ctrl.done, timeout=90), ctrl.session.phase
+    ctrl = controller(ros, n_trials=8)
+    learn(ros, ctrl, 3)
     e = learned_errors(ctrl)
-    assert len(e) >= 3 and e[-1] < 0.5 * e[0], e
+    assert len(e) >= 3 and e[2] < 0.5 * e[0], (e, ctrl.session.phase)
+    ctrl.session.n_trials = ctrl.session.trial      # the run ends with the running trial
+    assert ros.spin_until(lambda: ctrl.done, timeout=30), ctrl.session.phase
     assert ctrl.session.phase == 'holding'
     assert robot.stats['refused_commands'] == 0
     assert np.all(np.isfinite(robot.effort)) and np.any(robot.effort != 0)   # held, not 0
@@ -156,3 +158,37 @@ def test_a_robot_that_never_settles_fails_the_homing_with_the_reason(ros):
     assert ros.spin_until(lambda: ctrl.done, timeout=60)
     assert ctrl.session.phase == 'failed' and 'did not settle' in ctrl.session.reason
     assert robot.stats['commands'] == 0
+
+
+def test_a_managed_controller_holds_when_deactivated_and_goes_on_when_activated(ros):
+    """Lifecycle on a ros2_control robot: held when deactivated, learning when activated.
+
+    Nothing is sent until it is active; deactivated mid-trial, that trial is not learned from
+    and the robot is held; activated again, the next trial is learned from.
+    """
+    from lifecycle_msgs.msg import State
+    from rclpy.lifecycle import TransitionCallbackReturn as Rc
+    robot = ros.add(ArmRobotNode(context=ros.context, parameter_overrides=params(
+        robot='planar3', interface='ros2_control', rate=250.0)))
+    ctrl = controller(ros, managed=True, n_trials=8, exit_when_done=False)
+    assert ctrl.session is None
+    assert ctrl.trigger_configure() == Rc.SUCCESS
+    ros.spin_for(1.0)
+    assert robot.stats['commands'] == 0 and ctrl.session.phase == 'waiting'   # left alone
+    assert ctrl.trigger_activate() == Rc.SUCCESS
+    assert ros.spin_until(lambda: ctrl.session.phase == 'trial', timeout=30), ctrl.session.phase
+    ros.spin_for(0.3)
+    assert ctrl.trigger_deactivate() == Rc.SUCCESS
+    assert ctrl._state_machine.current_state[0] == State.PRIMARY_STATE_INACTIVE
+    assert ctrl.session.phase == 'paused' and ctrl.session.aborted == 1
+    assert n_learned(ctrl) == 0
+    sent = robot.stats['commands']
+    ros.spin_for(0.5)
+    assert robot.stats['commands'] > sent                  # the hold goes on while inactive
+    assert np.all(np.isfinite(robot.effort)) and np.any(robot.effort != 0)
+    assert ctrl.session.phase == 'paused'                  # and no trial starts
+    assert ctrl.trigger_activate() == Rc.SUCCESS
+    learn(ros, ctrl, 1, timeout=60)
+    assert n_learned(ctrl) >= 1 and ctrl.session.trial >= 2, ctrl.session.phase
+    assert ctrl.trigger_shutdown() == Rc.SUCCESS and ctrl.done
+    assert np.all(np.isfinite(robot.effort))

@@ -8,6 +8,14 @@ hole is not learned from), learns between trials and saves the memory atomically
 last trial, on a fault (a robot that does not settle, joint_states that stop) and on SIGINT it
 holds the robot (``on_stop``: PD plus gravity about where it is, or zero effort) and exits.
 
+Lifecycle (``rclpy.lifecycle``, as ros2_control users expect of a controller): *configure*
+loads the robot, the trajectory and the memory and creates the topics (nothing is sent to the
+robot); *activate* starts (or resumes) the run: homing, then the trials; *deactivate* ends the
+running trial (not learned from) and holds the robot (``on_stop``), the memory kept, until
+activated again (homing to the start of the next trial); *cleanup* destroys what configure
+made (the robot keeps its last command: the hold); *shutdown* holds and ends the node. With
+``managed`` false (the default, ``ros2 run``) it configures and activates itself at start-up.
+
 Subscribes
     joint_states (sensor_msgs/JointState): the robot's joints in any order, extra joints
         ignored, at its own rate, stamped with its clock (sim or wall time: set use_sim_time
@@ -25,14 +33,14 @@ Publishes
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ilc_ros import interface
 from ilc_ros.core.arrayfile import read_arrays_checked, write_arrays_atomic
-from ilc_ros.core.errors import IlcConfigError, IlcError, MemoryFileError
+from ilc_ros.core.errors import IlcError, MemoryFileError
 from ilc_ros.core.external.resample import JointOrder
 from ilc_ros.core.external.session import EffortSession, HomingSettings, JtcSession
 from ilc_ros.core.joint_space import (JointLearningController, LawSettings, LearningMemory,
@@ -42,6 +50,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
+from ilc_ros.ros.entities import CreatedEntities
 from ilc_ros.ros.node import steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
@@ -51,7 +60,7 @@ from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, memo
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
 
 
-class ExternalControllerNode(Node):
+class ExternalControllerNode(LifecycleNode):
     """The arm's learning controller on a ros2_control robot; see the module docstring."""
 
     SYSTEM = SYSTEM
@@ -63,12 +72,84 @@ class ExternalControllerNode(Node):
         # Read at every trial; the other rows at start-up (ParameterTable refuses them then).
         self.params = ParameterTable(self, spec.table, applies={
             name: ('immediately', '') for name in ('memory_keep_trials', 'exit_when_done')})
-        v = self.params.values
-        if v['managed']:
-            raise IlcConfigError(f'invalid parameter: managed: the {v["interface"]} interface of '
-                                 'arm_controller is not a managed node (interface trial is)')
         self.done, self.exit_code = False, 0
-        self.mode = v['interface']
+        self.mode = self.params['interface']
+        self.session = None
+        self.active = False
+        self._made = None
+        self._configure_error = None
+        if self.params['managed']:
+            self.get_logger().info(
+                'managed: unconfigured; configure and activate it with ros2 lifecycle set '
+                f'{self.get_fully_qualified_name()} configure (then activate)')
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise self._configure_error or IlcError('configure failed')
+        self.trigger_activate()
+
+    # ---------------------------------------------------------------- lifecycle
+    def on_configure(self, state):
+        """Lifecycle configure: robot, trajectory, memory, topics; nothing sent to the robot."""
+        self._made = CreatedEntities(self)
+        try:
+            with self._made:
+                self._configure()
+        except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
+            self._configure_error = exc
+            if isinstance(exc, IlcError) and self.params['managed']:
+                self.get_logger().error(f'configure failed: {exc}')
+            self._made.destroy()
+            self.session = None
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """Lifecycle activate: start the run, or resume a paused one (homing first)."""
+        if self.session.resume():
+            self.get_logger().info(f'active again: homing to the start of trial '
+                                   f'{self.session.trial + 1}')
+        elif self.session.phase in ('holding', 'failed', 'done'):
+            self.get_logger().info(f'active, but the run has ended ({self.session.phase}): '
+                                   'the robot stays held')
+        self.active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """Lifecycle deactivate: end the running trial (not learned from), hold the robot."""
+        self._pause('the controller was deactivated during it')
+        self.get_logger().info('inactive: the robot is held'
+                               + (f' ({self.params["on_stop"]})' if self.mode == 'ros2_control'
+                                  else '') + '; the memory is kept')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        """Lifecycle cleanup: destroy what configure made (the robot keeps the hold command)."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        """Lifecycle shutdown: hold the robot, release everything; the process then exits."""
+        if self.session is not None:
+            self._pause('the controller was shut down during it')
+        self._release()
+        self.done = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def _pause(self, why):
+        self.active = False
+        command, events = self.session.pause(self._now(), why)
+        self._send(command)
+        for event in events:
+            self._publish_event(event)
+
+    def _release(self):
+        if self._made is not None:
+            self._made.destroy()
+        self.session = None
+        self.active = False
+
+    def _configure(self):
+        v = self.params.values
         self.arm = robot_from(v)
         self.names = list(self.arm.joint_names)
         order = list(v['joints']) or self.names
@@ -191,8 +272,10 @@ class ExternalControllerNode(Node):
 
     # ---------------------------------------------------------------- ticks
     def _tick(self):
-        if self.done:
+        if self.done or self.session is None:
             return
+        if not self.active and self.session.phase == 'waiting':
+            return                      # configured, not yet active: the robot is left alone
         now = self._now()
         pub = self.pub_cmd if self.mode == 'ros2_control' else self.pub_traj
         if pub.get_subscription_count() == 0 and self._log_due('no_robot'):
@@ -321,6 +404,8 @@ class ExternalControllerNode(Node):
 
     def close(self):
         """Leave the robot held (or at zero effort): the last command it gets says so."""
+        if self.session is None:
+            return
         try:
             command, events = self.session.stop(self._now(), 'stopped (SIGINT or shutdown)')
             self._send(command)
