@@ -916,3 +916,57 @@ def test_effort_session_does_not_learn_from_a_gap_and_fails_safely_when_states_s
     assert session.phase == 'failed' and 'joint_states stopped' in session.reason
     effort = session.tick(6e9)[0]
     assert effort is not None and np.all(np.isfinite(effort))   # held, never NaN
+
+
+def test_a_paused_session_holds_and_a_resumed_one_homes_and_goes_on():
+    """Paused in trial 2 (a lifecycle deactivate): not learned from, held; resumed: homed again."""
+    from ilc_ros.core.engines import make_plant
+    arm, ref, session = _session_setup(n_trials=3)
+    robot = make_plant(arm, 'pinocchio', 0.001, 1)
+    robot.reset(ref.q[0] + 0.2, np.zeros(arm.n))
+    effort, ends, held = np.zeros(arm.n), [], []
+    for step in range(120_000):
+        t_ns = step * 1_000_000
+        session.on_state(t_ns, robot.q.copy(), robot.dq.copy(), now_ns=t_ns + 100_000)
+        if session.phase == 'trial' and session.trial == 2 and t_ns >= session.t0 + 400e6 \
+                and not held:
+            effort, events = session.pause(t_ns + 300_000, 'deactivated')
+            ends += [ev for ev in events if ev.kind == 'trial_end']
+            held.append((t_ns, robot.q.copy()))
+        elif held and session.phase == 'paused' and t_ns >= held[0][0] + 2e9:
+            q_paused = robot.q.copy()
+            assert session.resume() and session.phase == 'waiting'
+        if step % 4 == 0:
+            e, events = session.tick(t_ns + 300_000)
+            if e is not None:
+                effort = e
+            ends += [ev for ev in events if ev.kind == 'trial_end']
+        robot.step(effort)
+        if session.phase == 'holding':
+            break
+    assert [ev.message for ev in ends] == ['complete', 'aborted: deactivated', 'complete']
+    assert session.trial == 3 and session.learned == 2 and session.aborted == 1
+    # Held while paused: 2 s later the arm is where it was stopped (PD plus gravity).
+    assert np.max(np.abs(q_paused - held[0][1])) < 0.05, q_paused - held[0][1]
+    assert session.resume() is False                      # only a paused run resumes
+    assert session.pause(200e9)[1] == [] and session.phase == 'holding'   # an ended run stays
+
+
+def test_a_paused_jtc_session_holds_where_the_robot_is():
+    from ilc_ros.core.external.session import HomingSettings, JtcSession
+    from ilc_ros.core.models.robot import load_arm
+    arm = load_arm(robot='planar3')
+    ilc = ReferenceIlc(smooth_reference(dt=0.004, tf=0.4), [0.5] * 3,
+                       joint_names=list(arm.joint_names))
+    session = JtcSession(arm, ilc, 2, HomingSettings(timeout=5.0))
+    q = np.array([0.1, 0.2, 0.3])
+    session.on_state(0, q, np.zeros(3), now_ns=0)
+    command, _ = session.tick(1_000_000)
+    assert session.phase == 'homing' and len(command.times) > 1
+    hold, events = session.pause(2_000_000)
+    assert session.phase == 'paused' and events == []      # homing: no trial to end
+    assert hold.stamp_ns == 2_000_000 and len(hold.times) == 1
+    np.testing.assert_array_equal(hold.positions[0], q)
+    np.testing.assert_array_equal(hold.velocities[0], 0.0)
+    assert session.tick(3_000_000) == (None, [])            # nothing sent while paused
+    assert session.resume() and session.tick(4_000_000)[0] is not None   # homing again
