@@ -179,18 +179,19 @@ def test_spacearm_gain_between_trials_and_t_f_refused(ros):
     assert report['iteration'] == 2 and report['parameters'] == {'beta': [0.3]}
 
 
-def test_controller_lifecycle(ros):
+def test_controller_lifecycle(ros, tmp_path):
     """A managed controller goes through every state as ros2 lifecycle set drives it.
 
     unconfigured -> configure -> activate (learns) -> deactivate (the trial is answered with
-    zero torque, nothing learned, memory kept) -> activate (learns on) -> cleanup -> shutdown.
+    zero torque, nothing learned, memory kept) -> activate (learns on) -> cleanup -> configure
+    (the memory file read back) -> shutdown.
     """
     from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
     from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
     tool = Tool(ros)
     name = 'kuc1991_controller'
     ctrl = ros.add(Kuc1991ControllerNode(context=ros.context, parameter_overrides=params(
-        managed=True, check_convergence=False)))
+        managed=True, check_convergence=False, memory_path=str(tmp_path / 'memory.npz'))))
     assert tool.state(name) == State.PRIMARY_STATE_UNCONFIGURED and ctrl.router is None
     assert tool.transition(name, Transition.TRANSITION_CONFIGURE)
     assert tool.state(name) == State.PRIMARY_STATE_INACTIVE
@@ -214,7 +215,9 @@ def test_controller_lifecycle(ros):
     assert tool.transition(name, Transition.TRANSITION_CLEANUP)
     assert tool.state(name) == State.PRIMARY_STATE_UNCONFIGURED and ctrl.router is None
     assert '/kuc1991_controller/save_memory' not in dict(tool.node.get_service_names_and_types())
-    assert tool.transition(name, Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
+    assert tool.transition(name, Transition.TRANSITION_CONFIGURE)
+    assert tool.state(name) == State.PRIMARY_STATE_INACTIVE and ctrl.memory.n_completed == 2
+    assert tool.transition(name, Transition.TRANSITION_INACTIVE_SHUTDOWN)
     assert tool.state(name) == State.PRIMARY_STATE_FINALIZED and ctrl.done
 
 
@@ -254,17 +257,25 @@ def test_nodes_outside_the_trial_bases_tell_the_truth(ros, tmp_path):
     recorder.close()
 
 
-def test_external_arm_controller_refuses_managed_and_start_rows(ros):
-    """The ros2_control interface refuses managed:=true at start; its gains are start-only."""
-    import pytest
-    from ilc_ros.core.errors import IlcConfigError
+def test_external_arm_controller_lifecycle_services_and_start_rows(ros):
+    """The ros2_control interface managed through ros2 lifecycle; its gains are start-only."""
     from ilc_ros.systems.arm.nodes.external import ExternalControllerNode
     base = {'robot': 'planar3', 'interface': 'ros2_control', 't_f': 1.0}
-    with pytest.raises(IlcConfigError, match='managed: the ros2_control interface'):
-        ExternalControllerNode(context=ros.context, parameter_overrides=params(
-            managed=True, **base))
     tool = Tool(ros)
+    managed = ros.add(ExternalControllerNode(context=ros.context, namespace='m',
+                                             parameter_overrides=params(managed=True, **base)))
+    assert tool.state('m/arm_controller') == State.PRIMARY_STATE_UNCONFIGURED
+    assert managed.session is None
+    assert tool.transition('m/arm_controller', Transition.TRANSITION_CONFIGURE)
+    assert tool.state('m/arm_controller') == State.PRIMARY_STATE_INACTIVE
+    assert tool.transition('m/arm_controller', Transition.TRANSITION_ACTIVATE)
+    assert tool.state('m/arm_controller') == State.PRIMARY_STATE_ACTIVE and managed.active
+    assert tool.transition('m/arm_controller', Transition.TRANSITION_DEACTIVATE)
+    assert tool.transition('m/arm_controller', Transition.TRANSITION_CLEANUP)
+    assert tool.state('m/arm_controller') == State.PRIMARY_STATE_UNCONFIGURED
+    assert managed.session is None
     ros.add(ExternalControllerNode(context=ros.context, parameter_overrides=params(**base)))
+    assert tool.state('arm_controller') == State.PRIMARY_STATE_ACTIVE
     refused = tool.set_params('arm_controller', beta=[0.3])[0]
     assert refused.reason.startswith('beta is read-only while running: this node reads it at '
                                      'start-up only')
