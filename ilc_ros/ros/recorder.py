@@ -36,6 +36,7 @@ from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
+from ilc_ros.ros.services import AskAgain
 from ilc_ros.systems import get as get_system
 
 SETTINGS_ANSWER_TIMEOUT = 1.0  # s without an answer to a settings request: asked again
@@ -97,10 +98,9 @@ class TrialRecorderNode(Node):
                 qos.subscriber(spec.qos), raw=True)
         self._nodes = {n.executable: n for n in self.system.nodes}
         self._settings_pending = {n.executable for n in self.system.nodes if n.in_experiment}
-        self._settings_clients = {
-            exe: self.create_client(GetParameters, f'{exe}/get_parameters')
-            for exe in self._nodes}
-        self._busy = {}                  # executable -> (future, monotonic time asked)
+        self._settings_calls = {      # a lost reply is asked again (AskAgain)
+            exe: AskAgain(self.create_client(GetParameters, f'{exe}/get_parameters'),
+                          SETTINGS_ANSWER_TIMEOUT) for exe in self._nodes}
         self._settings_timer = steady_timer(self, 0.2, self._fetch_settings)
         self._add_viewer_topics()
         self.get_logger().info(f'recording the {len(self.system.topics)} topics of '
@@ -245,26 +245,12 @@ class TrialRecorderNode(Node):
                 self.on_status(conv.parse_values(status), conv.status_level(status))
 
     def _fetch_settings(self):
-        now = time.monotonic()
-        for exe, (future, asked) in list(self._busy.items()):
-            if now - asked > SETTINGS_ANSWER_TIMEOUT:
-                # A request sent the moment the service was discovered can lose its answer
-                # (the server's reply writer had not matched this client's reader yet): the
-                # call is given up and made again, instead of waiting on it for ever.
-                self._settings_clients[exe].remove_pending_request(future)
-                del self._busy[exe]
-                self.get_logger().debug(f'{exe} did not answer the settings request; asking again')
-        wanted = [exe for exe in self._nodes if exe not in self._busy
-                  and (exe in self._settings_pending or exe not in self._fetched)]
-        for exe in wanted:
-            client = self._settings_clients[exe]
-            if not client.service_is_ready():
-                continue
-            names = [s.name for s in self._nodes[exe].table]
-            future = client.call_async(GetParameters.Request(names=names))
-            self._busy[exe] = (future, now)
-            future.add_done_callback(lambda f, exe=exe, names=names:
-                                     self._got_settings(exe, names, f))
+        for exe in self._nodes:
+            if exe in self._settings_pending or exe not in self._fetched:
+                names = [s.name for s in self._nodes[exe].table]
+                self._settings_calls[exe].poll(
+                    lambda names=names: GetParameters.Request(names=names),
+                    lambda f, exe=exe, names=names: self._got_settings(exe, names, f))
         if not self._settings_pending and len(self._fetched) == len(self._nodes):
             self._settings_timer.cancel()
 
@@ -273,8 +259,6 @@ class TrialRecorderNode(Node):
         return {k.split('.')[0] for k in self.writer.custom_data if k.endswith('.parameters')}
 
     def _got_settings(self, exe, names, future):
-        if self._busy.get(exe, (None,))[0] is future:
-            del self._busy[exe]
         if self.writer.closed or future.cancelled():
             return
         try:

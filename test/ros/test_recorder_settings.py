@@ -47,8 +47,8 @@ def test_an_unanswered_settings_request_is_made_again(ros, tmp_path, monkeypatch
     monkeypatch.setattr(recorder_module.time, 'monotonic', lambda: now[0])
     exe = kuc1991.SYSTEM.node('controller').executable
     lost = Service(lose=1)
-    for name in rec._settings_clients:
-        rec._settings_clients[name] = lost if name == exe else Service(lose=0)
+    for name, call in rec._settings_calls.items():
+        call.client = lost if name == exe else Service(lose=0)
     rec._fetch_settings()
     assert len(lost.calls) == 1 and not lost.calls[0].done()
     now[0] += 0.5 * recorder_module.SETTINGS_ANSWER_TIMEOUT
@@ -86,3 +86,28 @@ def test_the_law_of_a_bag_without_settings_is_unknown_not_the_default():
                           custom_data={'experiment.overrides': json.dumps(
                               {'kuc1991_controller': {'law': 'pd_q', 'pdq_kp': 0.5}})})
     assert started.law() == {'law': 'pd_q', 'pdq_kp': 0.5}
+
+
+def test_ask_again_ignores_the_late_answer_of_a_call_it_gave_up():
+    from ilc_ros.ros.services import AskAgain
+    now = [0.0]
+    service, answers = Service(lose=5), []
+    call = AskAgain(service, timeout=1.0, clock=lambda: now[0])
+    assert call.poll(lambda: _request(), answers.append) and call.busy
+    now[0] = 0.9
+    call.poll(lambda: _request(), answers.append)
+    assert len(service.calls) == 1
+    now[0] = 1.5
+    call.poll(lambda: _request(), answers.append)
+    assert service.removed == [service.calls[0]] and len(service.calls) == 2
+    assert call.retries == 1
+    late = service.calls[0]
+    late.set_result('late')                      # answered after it was given up: ignored
+    assert answers == [] and call.busy
+    service.calls[1].set_result('on time')
+    assert answers == [service.calls[1]] and not call.busy
+
+
+def _request():
+    from rcl_interfaces.srv import GetParameters
+    return GetParameters.Request(names=['a'])

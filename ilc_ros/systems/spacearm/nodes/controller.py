@@ -54,6 +54,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.node import run, steady_timer
+from ilc_ros.ros.services import AskAgain
 from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.spacearm import SYSTEM
 from ilc_ros.systems.spacearm.core.controllers import AdaptationRunaway
@@ -112,12 +113,12 @@ class SpaceArmControllerNode(TrialControllerNode):
         if self.session.measured_base:
             self.create_subscription(Odometry, 'base/odom', self._on_odom, qos.STREAM)
         self._truth_wanted = bool(self.params['monitor']) and not self.session.ilc
-        self._truth_busy = False
         self._truth_given_up = False
         self._waiting_since = None
         if self._truth_wanted:
             plant = self.SYSTEM.node('plant').executable
             self._truth_client = self.create_client(GetParameters, f'{plant}/get_parameters')
+            self._truth_call = AskAgain(self._truth_client)     # a lost reply: asked again
             self._truth_timer = steady_timer(self, 0.05, self._fetch_truth)
 
     # ---------------------------------------------------------------- the truth (diagnostics)
@@ -135,14 +136,10 @@ class SpaceArmControllerNode(TrialControllerNode):
                 'first trial: running without the true parameters (V, theta_error and '
                 'model_torque_error are not reported until they arrive)')
             self.advance()
-        if self._truth_busy or not self._truth_client.service_is_ready():
-            return
-        self._truth_busy = True
-        future = self._truth_client.call_async(GetParameters.Request(names=list(TRUTH_PARAMS)))
-        future.add_done_callback(self._got_truth)
+        self._truth_call.poll(lambda: GetParameters.Request(names=list(TRUTH_PARAMS)),
+                              self._got_truth)
 
     def _got_truth(self, future):
-        self._truth_busy = False
         try:
             from rclpy.parameter import parameter_value_to_python
             values = dict(zip(TRUTH_PARAMS, (parameter_value_to_python(v)
