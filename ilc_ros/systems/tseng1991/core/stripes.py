@@ -137,24 +137,29 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     Returns samples (E * len(fracs), 2) px and a validity mask.
     """
     d = p1 - p0
-    L = np.linalg.norm(d, axis=1, keepdims=True)
-    t = d / np.maximum(L, 1e-9)
-    nrm = np.column_stack((-t[:, 1], t[:, 0])) if across is None else np.asarray(across, float)
+    if across is None:
+        t = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        nrm = np.column_stack((-t[:, 1], t[:, 0]))
+    else:
+        nrm = np.asarray(across, float)
     base = (p0[:, None, :] + fracs[None, :, None] * d[:, None, :]).reshape(-1, 2)
     nrm = np.repeat(nrm, len(fracs), axis=0)
     half = np.repeat(half, len(fracs))
     offs = np.linspace(-1.0, 1.0, 13)
     centre = np.zeros(len(base))
     valid = np.ones(len(base), dtype=bool)
-    steps = offs[None, :] * half[:, None]                                     # (P, 13)
+    # Profiles as columns (13, P): the reductions over a profile then run along contiguous
+    # rows (NumPy reduces a short last axis several times slower).
+    steps = offs[:, None] * half[None, :]                                     # (13, P)
+    bx, by, nx, ny = base[:, 0], base[:, 1], nrm[:, 0], nrm[:, 1]
     for _ in range(2):
-        s = steps + centre[:, None]
-        mx = (base[:, 0:1] + s * nrm[:, 0:1]).astype(np.float32)
-        my = (base[:, 1:2] + s * nrm[:, 1:2]).astype(np.float32)
+        s = steps + centre
+        mx = (bx + s * nx).astype(np.float32)
+        my = (by + s * ny).astype(np.float32)
         w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        w -= w.min(axis=1, keepdims=True)
-        tot = w.sum(axis=1, dtype=np.float64)
+        w -= np.minimum.reduce(w, axis=0)
+        tot = np.add.reduce(w, axis=0, dtype=np.float64)
         valid &= tot > 1e-6
-        centre = np.where(valid, np.einsum('ij,ij->i', w, s) / np.maximum(tot, 1e-9), centre)
+        centre = np.where(valid, np.add.reduce(w * s, axis=0) / np.maximum(tot, 1e-9), centre)
     valid &= np.abs(centre) < 0.6 * half
     return base + centre[:, None] * nrm, valid
