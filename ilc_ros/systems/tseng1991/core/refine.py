@@ -147,58 +147,77 @@ class FaceData:
             self._nu_key = key
         return self._nu
 
+    def _eval(self, n, h, c):
+        """Residual intermediates at ``(n, h, c)``, kept for the Jacobian at the same point.
+
+        Returns ``(kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, r)`` with
+        ``kept`` from :meth:`_kept` and ``r`` the residual vector (px) of :meth:`residuals`.
+        """
+        kept = self._kept()
+        key = (n[0], n[1], n[2], h, c[0], c[1])
+        ev = getattr(self, '_ev', None)
+        if ev is not None and ev[0] == key and ev[1][0] is kept:
+            return ev[1]
+        labd, pts, on0, kd, Nax, u = kept
+        Ai = np.linalg.inv(np.vstack((n, self.Na, self.Nb)))
+        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
+        X = rhs @ Ai.T                                                    # (Np, 3)
+        pred = X[:, :2] / X[:, 2:3]
+        r_p = (pred - pts).ravel() * self.f
+        if len(u) == 0:
+            r_p.flags.writeable = False
+            out = (kept, Ai, X, pred) + (None,) * 10 + (r_p,)
+        else:
+            # Per sample, N_ax is one of two rows (Na, Nb): its products with n and itself
+            # are per-axis constants, so only sk and the sample's own products vary. The
+            # sample's line is L = sk n + h N_ax; its distance L . u / |L_12|.
+            sk = kd + c[1] + on0 * (c[0] - c[1])
+            on1 = 1.0 - on0
+            n2, Na2, Nb2 = n[:2], self.Na[:2], self.Nb[:2]
+            nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                   # n_12 . N_12
+            NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                 # |N_12|^2
+            nn = n2 @ n2
+            nu = u @ n
+            num = sk * nu + h * self._nu_kept(on0, on1, u)             # L . u
+            den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN          # |L_12|^2
+            den = np.sqrt(den2)
+            r = np.concatenate((r_p, (num / den) * self.f))
+            r.flags.writeable = False
+            out = (kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, r)
+        self._ev = (key, out)
+        return out
+
     def residuals(self, n, h, c):
         """Residual vector (px): grid-point errors (2 per point) then sample distances."""
-        labd, pts, on0, kd, Nax, u = self._kept()
-        A = np.vstack((n, self.Na, self.Nb))
-        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
-        X = rhs @ np.linalg.inv(A).T
-        r_p = (X[:, :2] / X[:, 2:3] - pts).ravel() * self.f
-        if len(u) == 0:
-            return r_p
-        sk = kd + c[1] + on0 * (c[0] - c[1])
-        L = sk[:, None] * n + h * Nax
-        dist = np.einsum('ij,ij->i', L, u) / np.sqrt(L[:, 0] ** 2 + L[:, 1] ** 2)
-        return np.concatenate((r_p, dist * self.f))
+        return self._eval(n, h, c)[-1]
 
     def weighted_jacobian(self, n, h, c, dn):
         """Jacobian of :meth:`weighted` w.r.t. ``(w, h, c_a, c_b)``; ``dn`` (3, P) = d n / d w.
 
         Analytic (the residuals of (R1) and of the sample lines are rational in ``n``, ``h``,
-        ``c``): shape (M, P + 3), rows as :meth:`weighted`.
+        ``c``): shape (M, P + 3), rows as :meth:`weighted`. Shares its intermediates with
+        :meth:`residuals` at the same point.
         """
         P = dn.shape[1]
-        labd, _, on0, kd, Nax, u = self._kept()
-        A = np.vstack((n, self.Na, self.Nb))
-        Ai = np.linalg.inv(A)
-        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
-        X = rhs @ Ai.T                                                    # (Np, 3)
-        # dX = Ai (db - e0 (dn . X)): per parameter, (Np, 3)
-        a0, a1, a2 = Ai[:, 0], Ai[:, 1], Ai[:, 2]
-        dX = np.empty((len(X), P + 3, 3))
-        dX[:, :P, :] = -(X @ dn)[:, :, None] * a0[None, None, :]
-        dX[:, P, :] = -a0
-        dX[:, P + 1, :] = a1
-        dX[:, P + 2, :] = a2
-        z = X[:, 2]
-        pred = X[:, :2] / z[:, None]
-        dpred = (dX[:, :, :2] - pred[:, None, :] * dX[:, :, 2:3]) / z[:, None, None]
-        J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
+        kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, _ = \
+            self._eval(n, h, c)
+        u = kept[5]
+        # dX = Ai (db - e0 (dn . X)); d pred = (dX_12 - pred dX_3) / X_3. For the columns
+        # a_j of Ai: g_j = (a_j,12 - pred a_j,3) / X_3 (Np, 2); d pred / d w = -(X . dn) g_0,
+        # d / d h = -g_0, d / d c_a = g_1, d / d c_b = g_2.
+        iz = 1.0 / X[:, 2:3]
+        g = [(Ai[:2, j] - pred * Ai[2, j]) * iz for j in range(3)]
+        J_p = np.empty((len(X), 2, P + 3))
+        J_p[:, :, :P] = -(X @ dn)[:, None, :] * g[0][:, :, None]
+        J_p[:, :, P] = -g[0]
+        J_p[:, :, P + 1] = g[1]
+        J_p[:, :, P + 2] = g[2]
+        J_p = J_p.reshape(-1, P + 3)
+        J_p *= self.f * self.w_p
         if len(u) == 0:
             return J_p
-        # Per sample, N_ax is one of two rows (Na, Nb): its products with n, dn and itself
-        # are per-axis constants, so only sk and the sample's own products vary.
-        sk = kd + c[1] + on0 * (c[0] - c[1])
-        on1 = 1.0 - on0
         n2 = n[:2]
         Na2, Nb2 = self.Na[:2], self.Nb[:2]
-        nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                       # n_12 . N_12
-        NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                     # |N_12|^2
-        nn = n2 @ n2
-        nu = u @ n
-        num = sk * nu + h * self._nu_kept(on0, on1, u)                 # L . u
-        den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN              # |L_12|^2
-        den = np.sqrt(den2)
         nl = sk * nn + h * nN                                          # L_12 . n_12
         NL = sk * nN + h * NN                                          # N_12 . L_12
         a = num / den2
@@ -356,7 +375,8 @@ def refine_face(data, n0, h0, c0):
 
     def jac(x):
         # n = exp3(E w) n0: d n = -exp3(E w) [n0]x Jexp3(E w) E dw (Jexp3: right Jacobian).
-        w = E @ x[:2]
+        # (w and n computed as in unpack, so that the residuals' intermediates are shared.)
+        w = x[0] * e1 + x[1] * e2
         R = pin.exp3(w)
         dn = -R @ S0 @ pin.Jexp3(w) @ E
         return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
