@@ -119,15 +119,16 @@ def extract_grid(image, camera, settings=None):
     grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'])
     times['lattice'] = time.perf_counter() - t0
     rejected, faces = [], []
-    for nodes, labels in grown:
+    for nodes, labels, model in grown:
         if len(nodes) < s['min_points']:
             if len(nodes) >= 6:
                 rejected.append(f'face with {len(nodes)} grid points < min_points '
                                 f'{s["min_points"]}')
             continue
-        labels = labels - labels.min(axis=0)
-        model = LatticeModel(labels, q[nodes])
+        if model is None:
+            model = LatticeModel(labels, q[nodes])
         rms = float(np.sqrt(np.mean(np.sum((q[nodes] - model(labels)) ** 2, axis=1))))
+        labels = labels - labels.min(axis=0)
         faces.append(face_with_samples(labels, pos_px[nodes], pos_n[nodes], nodes, nbr,
                                        dark, camera, s, rms))
     times['faces'] = time.perf_counter() - t0

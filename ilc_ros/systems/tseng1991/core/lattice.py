@@ -37,6 +37,15 @@ class LatticeModel:
         p = np.column_stack((lab, np.ones(len(lab)))) @ self.H.T
         return p[:, :2] / p[:, 2:3]
 
+    def jacobian_at(self, k, m):
+        """``d q / d (k, l)`` at one label ``(k, m)``, as tuples ``((j00, j01), (j10, j11))``."""
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self.H.tolist()
+        w = h20 * k + h21 * m + h22
+        qx = (h00 * k + h01 * m + h02) / w
+        qy = (h10 * k + h11 * m + h12) / w
+        return (((h00 - qx * h20) / w, (h01 - qx * h21) / w),
+                ((h10 - qy * h20) / w, (h11 - qy * h21) / w))
+
     def jacobians(self, labels):
         """``d q / d (k, l)`` (N, 2, 2) at labels (N, 2)."""
         h = self.H
@@ -74,14 +83,16 @@ def _key(lab):
 
 
 def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
-    """Grow one face from ``seed``; returns ``(nodes (N,), labels (N, 2))`` (empty if unusable).
+    """Grow one face from ``seed``: ``(nodes (N,), labels (N, 2), model)`` (empty if unusable).
 
     ``nbr`` (J, D) holds each node's neighbours, padded with -1; ``pos_l`` and ``nbr_l`` are
     the same as Python lists (``pos.tolist()``, each node's valid neighbours in order), built
     once per image by :func:`grow_faces`. The waves run in plain Python: a face's frontier is
-    a few dozen candidates, for which NumPy's per-call overhead dominated.
+    a few dozen candidates, for which NumPy's per-call overhead dominated (as it does over the
+    waves of the largest face, measured). ``model`` is the :class:`LatticeModel` of exactly
+    the returned points (None if the last fit was not).
     """
-    empty = (np.zeros(0, int), np.zeros((0, 2), int))
+    empty = (np.zeros(0, int), np.zeros((0, 2), int), None)
     if pos_l is None:
         pos_l = pos.tolist()
     if nbr_l is None:
@@ -178,22 +189,35 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
     lab_a[nodes] = np.array(list(lab.values()), dtype=np.int64)
     lab = lab_a
     # Release members far from the final homography (refit after releasing).
+    final = None
     for _ in range(3):
         nodes = np.flatnonzero(member)
         model = LatticeModel(lab[nodes], pos[nodes])
         bad = np.linalg.norm(pos[nodes] - model(lab[nodes]), axis=1) > tol
         if not np.any(bad):
+            final = model
             break
         member[nodes[bad]] = False
         if member.sum() < 5:
             return empty
     nodes = np.flatnonzero(member)
-    return nodes, lab[nodes].astype(int)
+    return nodes, lab[nodes].astype(int), final
 
 
 _SIGNED_PERMS = [np.array(m) for m in (
     ((1, 0), (0, 1)), ((-1, 0), (0, 1)), ((1, 0), (0, -1)), ((-1, 0), (0, -1)),
     ((0, 1), (1, 0)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)), ((0, -1), (-1, 0)))]
+
+
+def _perm_misfit(Ja, M, Jb):
+    """Squared Frobenius norm of ``Ja @ M - Jb`` (2 x 2, nested sequences; M signed perm)."""
+    (m00, m01), (m10, m11) = M.tolist() if hasattr(M, 'tolist') else M
+    s = 0.0
+    for (a0, a1), (b0, b1) in zip(Ja, Jb):
+        e0 = a0 * m00 + a1 * m10 - b0
+        e1 = a0 * m01 + a1 * m11 - b1
+        s += e0 * e0 + e1 * e1
+    return s
 
 
 def _merge_faces(grown, q, nbr, tol):
@@ -203,8 +227,8 @@ def _merge_faces(grown, q, nbr, tol):
     first's frame (signed axis permutation from the models' Jacobians, offset from the
     joining edge), give a union that one homography fits within ``tol`` everywhere.
     """
-    grown = [(np.asarray(n), np.asarray(lab)) for n, lab in grown]
-    models = {}
+    models = {(len(n), int(n[0])): m for n, _, m in grown if m is not None}
+    grown = [(np.asarray(n), np.asarray(lab)) for n, lab, _ in grown]
 
     def model_of(i):
         # Faces are disjoint: size and first node identify one across merges (which shift
@@ -217,6 +241,7 @@ def _merge_faces(grown, q, nbr, tol):
     changed = True
     while changed and len(grown) > 1:
         changed = False
+        key_sets = {}      # label keys per face (indices valid until the next merge)
         owner = -np.ones(len(q), dtype=int)
         for fi, (n, _) in enumerate(grown):
             owner[n] = fi
@@ -238,21 +263,24 @@ def _merge_faces(grown, q, nbr, tol):
                 rows, cols = np.nonzero(ow == b)
                 u, v = na[rows[0]], nb[rows[0], cols[0]]
                 lu = la[rows[0]]
-                J = ma.jacobians([lu])[0]
-                try:
-                    step = np.round(np.linalg.solve(J, q[v] - q[u])).astype(int)
-                except np.linalg.LinAlgError:
+                (j00, j01), (j10, j11) = ma.jacobian_at(*lu.tolist())
+                det = j00 * j11 - j01 * j10
+                if det == 0.0 or not math.isfinite(det):
                     continue
-                lv_a = lu + step
+                dqx, dqy = (q[v] - q[u]).tolist()
+                lv_a = lu + np.array([round((j11 * dqx - j01 * dqy) / det),
+                                      round((-j10 * dqx + j00 * dqy) / det)])
                 lv_b = lb[int(np.flatnonzero(nbn == v)[0])]
                 if len(lb) >= 5:
-                    Jb = model_of(b).jacobians([lv_b])[0]
-                    Ja = ma.jacobians([lv_a])[0]
-                    P = min(_SIGNED_PERMS, key=lambda M: np.linalg.norm(Ja @ M - Jb))
+                    Jb = model_of(b).jacobian_at(*lv_b.tolist())
+                    Ja = ma.jacobian_at(*lv_a.tolist())
+                    P = min(_SIGNED_PERMS, key=lambda M: _perm_misfit(Ja, M, Jb))
                 else:
                     P = np.eye(2, dtype=int)
                 mapped = lb @ P.T + (lv_a - P @ lv_b)
-                if np.intersect1d(_key(mapped), _key(la)).size:
+                if a not in key_sets:
+                    key_sets[a] = set(_key(la).tolist())
+                if not key_sets[a].isdisjoint(_key(mapped).tolist()):
                     continue
                 # A face three times the other's size fixes the union's homography: if its
                 # own model misses the smaller face by that much, their union cannot fit
@@ -268,12 +296,13 @@ def _merge_faces(grown, q, nbr, tol):
                 m = LatticeModel(labels, q[nodes])
                 if np.max(np.linalg.norm(q[nodes] - m(labels), axis=1)) < tol:
                     grown[a] = (nodes, labels)
+                    models[(len(nodes), int(nodes[0]))] = m
                     del grown[b]
                     changed = True
                     break
             if changed:
                 break
-    return grown
+    return [(n, lab, models.get((len(n), int(n[0])))) for n, lab in grown]
 
 
 def grow_faces(q, adj, deg, tol):
@@ -293,8 +322,9 @@ def grow_faces(q, adj, deg, tol):
 
     Returns
     -------
-    grown : list of (numpy.ndarray (N,), numpy.ndarray (N, 2))
-        Per face its grid points (indices into ``q``) and their lattice labels.
+    grown : list of (numpy.ndarray (N,), numpy.ndarray (N, 2), LatticeModel or None)
+        Per face its grid points (indices into ``q``), their lattice labels and the lattice
+        model fitted to exactly those (None where none was).
     nbr : numpy.ndarray, shape (J, D), int
         Each point's neighbours, sorted, padded with -1.
     """
@@ -310,9 +340,9 @@ def grow_faces(q, adj, deg, tol):
     for seed in order:
         if not free[seed]:
             continue
-        nodes, labels = _grow(int(seed), q, nbr, free, tol, pos_l, nbr_l)
+        nodes, labels, model = _grow(int(seed), q, nbr, free, tol, pos_l, nbr_l)
         if len(nodes) == 0:
             continue
         free[nodes] = False
-        grown.append((nodes, labels))
+        grown.append((nodes, labels, model))
     return _merge_faces(grown, q, nbr, tol), nbr
