@@ -150,8 +150,12 @@ def clean_graph(pos, edges):
                 adj[v] = set()
                 alive[v] = False
                 changed = True
+    # A contracted node was removed from its neighbours' sets: the living reference only the
+    # living.
+    if alive.all():
+        return new_pos, adj
     keep = np.flatnonzero(alive)
     remap = -np.ones(len(uniq), dtype=int)
     remap[keep] = np.arange(len(keep))
-    adj2 = [{int(remap[w]) for w in adj[v] if alive[w]} for v in keep]
-    return new_pos[keep], adj2
+    remap = remap.tolist()
+    return new_pos[keep], [{remap[w] for w in adj[v]} for v in keep.tolist()]

@@ -209,10 +209,15 @@ def _routes(face, perm, ratio, camera, cal, routes, use_samples):
     k0, L0, S0, C0 = face.line_array(0)
     k1, L1, S1, C1 = face.line_array(1)
     n_dir, _ = normal_from_directions(L0, L1, N[perm[0]], N[perm[1]], ray, S0, S1)
+    fits = []
     for axis, (k, L, C) in enumerate(((k0, L0, C0), (k1, L1, C1))):
         fit = depth_mod.distance_from_pitch(k, L, n_dir, N[perm[axis]], d, C)
         if fit['slope'] < 0:
+            # Labels negated: the same straight-line fit of the ratios with the slope's sign
+            # turned (distance, sigma, intercept and rms unchanged).
             face = face.flip(axis)
+            fit = dict(fit, slope=-fit['slope'])
+        fits.append(fit)
     k0, L0, S0, C0 = face.line_array(0)
     k1, L1, S1, C1 = face.line_array(1)
     line_rms = _line_rms(face) * camera.fx
@@ -224,7 +229,7 @@ def _routes(face, perm, ratio, camera, cal, routes, use_samples):
         h, sh = depth_mod.combine(fits)
         return h, sh, fits
 
-    h_dir, sh_dir, fits = pitch_distance(n_dir)
+    h_dir, sh_dir = depth_mod.combine(fits)
     common = {'labels': face.labels.copy(), 'pixels': face.pixels.copy(),
               'families': tuple(perm), 'family_ratio': ratio}
     if 'direct' in routes:
@@ -263,11 +268,18 @@ def _unit(v):
 def _line_rms(face):
     """Rms distance (normalized units) of each face's grid points from their rectified lines."""
     d2 = []
-    for (axis, idx), line in face.lines.items():
-        on = face.labels[:, axis] == idx
+    for axis in (0, 1):
+        keys, L, _, _ = face.line_array(axis)
+        if len(keys) == 0:
+            continue
+        lab = face.labels[:, axis]
+        j = np.minimum(np.searchsorted(keys, lab), len(keys) - 1)
+        on = keys[j] == lab
         x = face.points[on]
-        d2.append((x @ line[:2] + line[2]) ** 2)
-    return float(np.sqrt(np.mean(np.concatenate(d2)))) if d2 else float('nan')
+        Lj = L[j[on]]
+        d2.append((x[:, 0] * Lj[:, 0] + x[:, 1] * Lj[:, 1] + Lj[:, 2]) ** 2)
+    d2 = np.concatenate(d2) if d2 else np.zeros(0)
+    return float(np.sqrt(np.mean(d2))) if len(d2) else float('nan')
 
 
 def estimate_faces(faces, camera, calibration, settings=None, routes=ROUTES, shape=None,

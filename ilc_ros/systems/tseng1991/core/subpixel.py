@@ -5,32 +5,41 @@ skeleton, within a pixel or so of the crossing; :func:`refine_junctions` fits th
 through each from line-centre samples (:func:`.stripes.profile_centres`) on its edges.
 """
 
+import math
+
 import numpy as np
 
 from ilc_ros.systems.tseng1991.core.stripes import profile_centres
 
 
 def _pair(vec):
-    """Split a node's edge vectors (D, 2) into up to two lines: ``[[i, j] or [i], [..]]``."""
-    u = vec / np.linalg.norm(vec, axis=1, keepdims=True)
-    C = u @ u.T
+    """Split a node's edge vectors (D, 2) into up to two lines: ``[[i, j] or [i], [..]]``.
+
+    Plain Python floats (a node has at most a handful of edges): ``vec`` is any sequence of
+    ``(x, y)``.
+    """
+    u = []
+    for x, y in vec:
+        r = math.sqrt(x * x + y * y)
+        u.append((x / r, y / r))
     D = len(u)
+    C = [[a[0] * b[0] + a[1] * b[1] for b in u] for a in u]
     best = None
     for i in range(D):
         for j in range(i + 1, D):
-            if C[i, j] < -0.8 and (best is None or C[i, j] < C[best[0], best[1]]):
+            if C[i][j] < -0.8 and (best is None or C[i][j] < C[best[0]][best[1]]):
                 best = (i, j)
     groups = [list(best)] if best else [[0]]
     rest = [i for i in range(D) if i not in groups[0]]
     first = u[groups[0][0]]
-    rest = [i for i in rest if abs(first[0] * u[i, 1] - first[1] * u[i, 0]) > 0.5]
+    rest = [i for i in rest if abs(first[0] * u[i][1] - first[1] * u[i][0]) > 0.5]
     if not rest:
         return groups
     best = None
     for a in range(len(rest)):
         for b in range(a + 1, len(rest)):
-            c = C[rest[a], rest[b]]
-            if c < -0.8 and (best is None or c < C[best[0], best[1]]):
+            c = C[rest[a]][rest[b]]
+            if c < -0.8 and (best is None or c < C[best[0]][best[1]]):
                 best = (rest[a], rest[b])
     groups.append(list(best) if best else [rest[0]])
     return groups
@@ -149,25 +158,40 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(tv)
     done = set(qv.tolist()) | set(tri[0].tolist())
-    for v, nb in enumerate(adj):
-        if len(nb) < 2 or v in done:
-            continue
-        nb = sorted(nb)
-        vec = pos[nb] - pos[v]
-        groups = _pair(vec)
-        if len(groups) < 2:
-            continue
-        for gi, g in enumerate(groups):
-            other = groups[1 - gi]
-            ov = vec[other[0]] if len(other) == 1 else (vec[other[0]] - vec[other[1]]) / 2.0
-            olen = float(np.linalg.norm(ov))
-            node_groups[v, gi] = n_groups
-            src.append(np.full(len(g), v))
-            dst.append(np.array([nb[i] for i in g]))
-            grp.append(np.full(len(g), n_groups))
-            acr.append(np.tile(ov / max(olen, 1e-9), (len(g), 1)))
-            half.append(np.full(len(g), min(max(0.35 * olen, 1.5), 8.0)))
-            n_groups += 1
+    rest = [v for v, nb in enumerate(adj) if len(nb) >= 2 and v not in done]
+    if rest:                                   # the other nodes, one by one in plain Python
+        pos_l = pos.tolist()
+        r_src, r_dst, r_grp, r_acr, r_half = [], [], [], [], []
+        for v in rest:
+            nb = sorted(adj[v])
+            pvx, pvy = pos_l[v]
+            vec = [(pos_l[w][0] - pvx, pos_l[w][1] - pvy) for w in nb]
+            groups = _pair(vec)
+            if len(groups) < 2:
+                continue
+            for gi, g in enumerate(groups):
+                other = groups[1 - gi]
+                if len(other) == 1:
+                    ox, oy = vec[other[0]]
+                else:
+                    ox = (vec[other[0]][0] - vec[other[1]][0]) / 2.0
+                    oy = (vec[other[0]][1] - vec[other[1]][1]) / 2.0
+                olen = math.sqrt(ox * ox + oy * oy)
+                node_groups[v, gi] = n_groups
+                o = max(olen, 1e-9)
+                for i in g:
+                    r_src.append(v)
+                    r_dst.append(nb[i])
+                    r_grp.append(n_groups)
+                    r_acr.append((ox / o, oy / o))
+                    r_half.append(min(max(0.35 * olen, 1.5), 8.0))
+                n_groups += 1
+        if r_src:
+            src.append(np.array(r_src, dtype=int))
+            dst.append(np.array(r_dst, dtype=int))
+            grp.append(np.array(r_grp, dtype=int))
+            acr.append(np.array(r_acr, dtype=float).reshape(-1, 2))
+            half.append(np.array(r_half, dtype=float))
     if not src:
         return pos
     src, dst, grp = np.concatenate(src), np.concatenate(dst), np.concatenate(grp)
