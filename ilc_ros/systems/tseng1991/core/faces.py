@@ -197,9 +197,10 @@ def rectify(face, min_points=2, scale=1600.0):
     line = np.zeros((G, 3))
     for _ in range(2):
         cnt, c, nrm = _group_fit(P, g, keep, G)
-        ln = np.column_stack((nrm, -np.sum(nrm * c, axis=1)))
+        ln = np.column_stack((nrm, -(nrm[:, 0] * c[:, 0] + nrm[:, 1] * c[:, 1])))
         line = np.where(done[:, None], line, ln)
-        dist = np.abs(np.sum(P * line[g, :2], axis=1) + line[g, 2])
+        lg = line[g]          # (the products summed by column: NumPy reduces a 2-axis slowly)
+        dist = np.abs((P[:, 0] * lg[:, 0] + P[:, 1] * lg[:, 1]) + lg[:, 2])
         rms = np.sqrt(np.bincount(g, np.where(keep, dist ** 2, 0.0), G) / np.maximum(cnt, 1))
         if _ == 0:
             rms_out = rms.copy()
@@ -216,12 +217,14 @@ def rectify(face, min_points=2, scale=1600.0):
             break
     cnt, c, _n = _group_fit(P, g, keep, G, direction=False)
     t = np.column_stack((-line[:, 1], line[:, 0]))
-    along = np.sum((P - c[g]) * t[g], axis=1)
+    cg, tg = c[g], t[g]
+    along = (P[:, 0] - cg[:, 0]) * tg[:, 0] + (P[:, 1] - cg[:, 1]) * tg[:, 1]
     spread = np.bincount(g, np.where(keep, along ** 2, 0.0), G)
     dof = np.maximum(cnt - 2, 1)
     sigma = np.maximum(rms_out * np.sqrt(cnt / dof), LINE_SIGMA_FLOOR_PX / scale)
     sg = sigma / np.sqrt(np.maximum(spread, 1e-30))
-    ctr = c - (np.sum(c * line[:, :2], axis=1) + line[:, 2])[:, None] * line[:, :2]
+    ctr = c - ((c[:, 0] * line[:, 0] + c[:, 1] * line[:, 1]) + line[:, 2])[:, None] \
+        * line[:, :2]
     for j in np.flatnonzero(ok_g):
         key = (int(uniq[j] // _KEY_SPAN), int(uniq[j] % _KEY_SPAN))
         if key[1] >= _KEY_SPAN // 2:

@@ -61,13 +61,13 @@ def thin(mask):
     if m.ndim != 2:
         raise IlcDimensionError(f'mask must be 2-D; got shape {m.shape}')
     out = np.zeros_like(m)
-    ys, xs = np.nonzero(m)
-    if len(ys) == 0:
+    bx, by, bw, bh = cv2.boundingRect(m)
+    if bw == 0:
         return out
     # Only the bounding box of the foreground (one pixel of margin) is thinned; the 8-bit
     # neighbour code (weights sum to 255) and look-up tables run in OpenCV.
-    y0, y1 = max(int(ys.min()) - 1, 0), int(ys.max()) + 2
-    x0, x1 = max(int(xs.min()) - 1, 0), int(xs.max()) + 2
+    y0, y1 = max(by - 1, 0), by + bh + 1
+    x0, x1 = max(bx - 1, 0), bx + bw + 1
     img = np.ascontiguousarray(m[y0:y1, x0:x1])
     while True:
         changed = False
