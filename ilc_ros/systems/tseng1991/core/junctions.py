@@ -45,8 +45,12 @@ def branch_pixels(skel, radius=2):
     pts = cv2.findNonZero(cand)
     pts = np.zeros((0, 2), int) if pts is None else pts.reshape(-1, 2)
     ys, xs = pts[:, 1], pts[:, 0]
-    vals = pad[ys[:, None] + radius + ring[None, :, 0], xs[:, None] + radius + ring[None, :, 1]]
-    runs = np.sum((vals == 1) & (np.roll(vals, 1, axis=1) == 0), axis=1)
+    # The ring's pixels as rows (R, N), gathered by flat index: the count of runs then
+    # reduces along contiguous rows.
+    Wp = pad.shape[1]
+    flat = (ys + radius) * Wp + (xs + radius)
+    vals = pad.ravel()[flat[None, :] + (ring[:, 0] * Wp + ring[:, 1])[:, None]]
+    runs = np.count_nonzero((vals == 1) & (np.roll(vals, 1, axis=0) == 0), axis=0)
     out = np.zeros_like(skel, dtype=np.uint8)
     out[ys[runs >= 3], xs[runs >= 3]] = 1
     out |= ((skel == 1) & (crossing_number(skel) >= 3)).astype(np.uint8)
