@@ -22,8 +22,9 @@ class LatticeModel:
     def __init__(self, labels, q):
         labels = np.asarray(labels, dtype=float)
         self.H = None
-        if len(labels) >= 8 and len(np.unique(labels[:, 0])) >= 3 \
-                and len(np.unique(labels[:, 1])) >= 3:
+        # At least three distinct labels per axis: some label strictly between its extremes.
+        if len(labels) >= 8 and np.all(np.any((labels > labels.min(axis=0))
+                                              & (labels < labels.max(axis=0)), axis=0)):
             H, _ = cv2.findHomography(labels, q, 0)
             if H is not None and np.all(np.isfinite(H)):
                 self.H = H
