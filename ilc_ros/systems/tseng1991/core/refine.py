@@ -44,6 +44,21 @@ from scipy.optimize import least_squares
 from ilc_ros.core.errors import IlcValueError
 
 
+def _inv3(a, b, c):
+    """Inverse of the 3 x 3 matrix with rows ``a``, ``b``, ``c`` (plain floats).
+
+    Its columns are ``b x c``, ``c x a``, ``a x b`` over the determinant.
+    """
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a, b, c
+    bc = (b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0)
+    ca = (c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0)
+    ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+    det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
+    if det == 0.0 or not np.isfinite(det):
+        raise np.linalg.LinAlgError('singular matrix')
+    return np.array((bc, ca, ab)).T / det
+
+
 def _tangent_basis(n):
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(n, a)
@@ -85,6 +100,7 @@ class FaceData:
             step = int(np.ceil(len(self.points) / MAX_POINTS))
             self.labels, self.points = self.labels[::step].copy(), self.points[::step].copy()
         self.Na, self.Nb = normals[perm[0]], normals[perm[1]]
+        self._Na_l, self._Nb_l = self.Na.tolist(), self.Nb.tolist()
         self.d = float(pitch)
         self.f = float(scale)
         if use_samples and len(face.samples):
@@ -159,9 +175,9 @@ class FaceData:
         if ev is not None and ev[0] == key and ev[1][0] is kept:
             return ev[1]
         labd, pts, on0, kd, Nax, u = kept
-        Ai = np.linalg.inv(np.vstack((n, self.Na, self.Nb)))
-        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
-        X = rhs @ Ai.T                                                    # (Np, 3)
+        Ai = _inv3(n.tolist(), self._Na_l, self._Nb_l)
+        # X = Ai (-h, k d + c_a, l d + c_b) for every grid point.
+        X = labd @ Ai[:, 1:].T + (Ai[:, 1:] @ c - h * Ai[:, 0])           # (Np, 3)
         pred = X[:, :2] / X[:, 2:3]
         r_p = (pred - pts).ravel() * self.f
         if len(u) == 0:
@@ -205,33 +221,32 @@ class FaceData:
         # dX = Ai (db - e0 (dn . X)); d pred = (dX_12 - pred dX_3) / X_3. For the columns
         # a_j of Ai: g_j = (a_j,12 - pred a_j,3) / X_3 (Np, 2); d pred / d w = -(X . dn) g_0,
         # d / d h = -g_0, d / d c_a = g_1, d / d c_b = g_2.
-        iz = 1.0 / X[:, 2:3]
-        g = [(Ai[:2, j] - pred * Ai[2, j]) * iz for j in range(3)]
-        J_p = np.empty((len(X), 2, P + 3))
-        J_p[:, :, :P] = -(X @ dn)[:, None, :] * g[0][:, :, None]
-        J_p[:, :, P] = -g[0]
-        J_p[:, :, P + 1] = g[1]
-        J_p[:, :, P + 2] = g[2]
-        J_p = J_p.reshape(-1, P + 3)
-        J_p *= self.f * self.w_p
+        # All three g_j at once: G[:, :, j] (Np, 2, 3).
+        G = (Ai[None, :2, :] - pred[:, :, None] * Ai[2][None, None, :]) / X[:, 2, None, None]
+        Np = len(X)
+        J = np.empty((2 * Np + len(u), P + 3))
+        J_p = J[:2 * Np].reshape(Np, 2, P + 3)
+        fw = self.f * self.w_p
+        J_p[:, :, :P] = (X @ dn)[:, None, :] * (-fw * G[:, :, 0:1])
+        J_p[:, :, P:] = G * np.array([-fw, fw, fw])
         if len(u) == 0:
-            return J_p
+            return J
         n2 = n[:2]
         Na2, Nb2 = self.Na[:2], self.Nb[:2]
         nl = sk * nn + h * nN                                          # L_12 . n_12
         NL = sk * nN + h * NN                                          # N_12 . L_12
         a = num / den2
         # d dist = (d num - a d L_12 . L_12) / den.
-        Ldn = sk[:, None] * (n2 @ dn[:2])[None, :] + h * (
-            on0[:, None] * (Na2 @ dn[:2])[None, :] + on1[:, None] * (Nb2 @ dn[:2])[None, :])
-        J_s = np.empty((len(u), P + 3))
-        J_s[:, :P] = sk[:, None] * (u @ dn) - a[:, None] * (sk[:, None] * Ldn)
+        nb_dn = h * (Nb2 @ dn[:2])
+        Ldn = sk[:, None] * (n2 @ dn[:2]) + on0[:, None] * (h * (Na2 @ dn[:2]) - nb_dn) + nb_dn
+        J_s = J[2 * Np:]
+        J_s[:, :P] = sk[:, None] * ((u @ dn) - a[:, None] * Ldn)
         J_s[:, P] = self._nu_kept(on0, on1, u) - a * NL
         t = nu - a * nl
         J_s[:, P + 1] = on0 * t
         J_s[:, P + 2] = on1 * t
         J_s *= ((self.f * self.w_s) / den)[:, None]
-        return np.vstack((J_p, J_s))
+        return J
 
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
         """Drop measurements beyond ``max(k sigma, floor_px)``; returns how many were dropped."""
