@@ -151,16 +151,11 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     # Profiles as columns (13, P): the reductions over a profile then run along contiguous
     # rows (NumPy reduces a short last axis several times slower).
     steps = offs[:, None] * half[None, :]                                     # (13, P)
-    # The maps in float32, as remap takes them (it places a sample to 1/32 px).
-    bx, by = base[:, 0].astype(np.float32), base[:, 1].astype(np.float32)
-    nx, ny = nrm[:, 0].astype(np.float32), nrm[:, 1].astype(np.float32)
+    bx, by, nx, ny = base[:, 0], base[:, 1], nrm[:, 0], nrm[:, 1]
     for _ in range(2):
         s = steps + centre
-        s32 = s.astype(np.float32)
-        mx = s32 * nx
-        mx += bx
-        my = s32 * ny
-        my += by
+        mx = (bx + s * nx).astype(np.float32)
+        my = (by + s * ny).astype(np.float32)
         w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         w -= np.minimum.reduce(w, axis=0)
         tot = np.add.reduce(w, axis=0, dtype=np.float64)
