@@ -28,7 +28,8 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 from ilc_ros.systems.tseng1991.core.faces import face_with_samples, FaceGrid, perturb
-from ilc_ros.systems.tseng1991.core.junctions import clean_graph, junction_graph
+from ilc_ros.systems.tseng1991.core.junctions import clean_graph, junction_graph, \
+    neighbour_table
 from ilc_ros.systems.tseng1991.core.lattice import grow_faces, LatticeModel
 from ilc_ros.systems.tseng1991.core.settings import merge_settings
 from ilc_ros.systems.tseng1991.core.stripes import line_darkness, line_mask, prune, thin
@@ -108,15 +109,16 @@ def extract_grid(image, camera, settings=None):
                            f'edges in {n_line} line pixels')
     pos_px, adj = clean_graph(pos_px, edges)
     deg = np.array([len(a) for a in adj])
+    table = neighbour_table(adj)
     t1 = time.perf_counter()
     times['junctions'] = t1 - t0
-    pos_px = refine_junctions(pos_px, adj, dark)
+    pos_px = refine_junctions(pos_px, adj, dark, nbr=table[1])
     times['subpixel'] = time.perf_counter() - t1
     times['grid_points'] = time.perf_counter() - t0
     t0 = time.perf_counter()
     pos_n = camera.normalize(pos_px)
     q = pos_n * camera.fx                    # undistorted, pixel-scaled: tolerances in px
-    grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'])
+    grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'], table)
     times['lattice'] = time.perf_counter() - t0
     rejected, faces = [], []
     for nodes, labels, model in grown:

@@ -8,6 +8,8 @@ crossing thinned into two branch points), and nodes with two collinear edges are
 spur's root). :mod:`.subpixel` then refines the junctions to sub-pixel accuracy.
 """
 
+import math
+
 import cv2
 import numpy as np
 
@@ -101,6 +103,19 @@ def _junction_graph(skel):
     return np.column_stack((cx[1:], cy[1:])), edges.reshape(-1, 3)
 
 
+def neighbour_table(adj):
+    """Each node's neighbours sorted: as lists, and as an array (J, D) padded with -1.
+
+    ``D`` is the largest degree (at least 1). Built once per image for :mod:`.subpixel` and
+    :mod:`.lattice`.
+    """
+    nbr_l = [sorted(nb) for nb in adj]
+    deg_max = max([1] + [len(row) for row in nbr_l])
+    nbr = np.array([row + [-1] * (deg_max - len(row)) for row in nbr_l], dtype=int).reshape(
+        len(adj), deg_max)
+    return nbr_l, nbr
+
+
 def clean_graph(pos, edges):
     """Merge nodes joined by short edges, drop nodes with two collinear edges: (pos, adj)."""
     n = len(pos)
@@ -137,6 +152,7 @@ def clean_graph(pos, edges):
         adj[b].add(a)
     # Contract degree-2 nodes with collinear edges (spur roots, broken crossings).
     alive = np.ones(len(uniq), dtype=bool)
+    pl = new_pos.tolist()                       # plain floats: a few 2-vectors per node
     changed = True
     while changed:
         changed = False
@@ -144,8 +160,10 @@ def clean_graph(pos, edges):
             if not alive[v] or len(adj[v]) != 2:
                 continue
             a, b = tuple(adj[v])
-            da, db = new_pos[a] - new_pos[v], new_pos[b] - new_pos[v]
-            cos = da @ db / (np.linalg.norm(da) * np.linalg.norm(db) + 1e-12)
+            dax, day = pl[a][0] - pl[v][0], pl[a][1] - pl[v][1]
+            dbx, dby = pl[b][0] - pl[v][0], pl[b][1] - pl[v][1]
+            cos = (dax * dbx + day * dby) / (math.sqrt(dax * dax + day * day)
+                                             * math.sqrt(dbx * dbx + dby * dby) + 1e-12)
             if cos < -0.94:
                 adj[a].discard(v)
                 adj[b].discard(v)

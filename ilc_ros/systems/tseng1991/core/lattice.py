@@ -15,6 +15,8 @@ import math
 import cv2
 import numpy as np
 
+from ilc_ros.systems.tseng1991.core.junctions import neighbour_table
+
 
 class LatticeModel:
     """Lattice-to-image model of a face: affine until a homography is well posed."""
@@ -306,7 +308,7 @@ def _merge_faces(grown, q, nbr, tol):
     return [(n, lab, models.get((len(n), int(n[0])))) for n, lab in grown]
 
 
-def grow_faces(q, adj, deg, tol):
+def grow_faces(q, adj, deg, tol, table=None):
     """Group the grid points into faces and label them (module docstring).
 
     Parameters
@@ -320,6 +322,8 @@ def grow_faces(q, adj, deg, tol):
         Degree of each point (``len(adj[v])``).
     tol : float
         ``face_tolerance_px``.
+    table : (list, numpy.ndarray), optional
+        :func:`.junctions.neighbour_table` of ``adj`` (built here if not given).
 
     Returns
     -------
@@ -330,10 +334,7 @@ def grow_faces(q, adj, deg, tol):
         Each point's neighbours, sorted, padded with -1.
     """
     free = np.ones(len(q), dtype=bool)
-    deg_max = max(1, int(deg.max()))
-    nbr_l = [sorted(nb) for nb in adj]
-    nbr = np.array([row + [-1] * (deg_max - len(row)) for row in nbr_l], dtype=int).reshape(
-        len(q), deg_max)
+    nbr_l, nbr = neighbour_table(adj) if table is None else table
     score = deg + np.where(nbr >= 0, deg[np.maximum(nbr, 0)], 0).sum(axis=1)
     order = _seed_order(q, nbr, deg, score)
     pos_l = q.tolist()

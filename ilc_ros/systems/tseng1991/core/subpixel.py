@@ -45,7 +45,7 @@ def _pair(vec):
     return groups
 
 
-def _pair_quads(pos, adj):
+def _pair_quads(pos, adj, nbr=None):
     """:func:`_pair` for all nodes of degree 4 at once.
 
     Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
@@ -55,7 +55,7 @@ def _pair_quads(pos, adj):
     v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
     if len(v4) == 0:
         return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
-    nb = np.array([sorted(adj[v]) for v in v4])
+    nb = np.array([sorted(adj[v]) for v in v4]) if nbr is None else nbr[v4, :4]
     vec = pos[nb] - pos[v4][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
     order = np.argsort(np.arctan2(u[..., 1], u[..., 0]), axis=1)
@@ -68,7 +68,7 @@ def _pair_quads(pos, adj):
     return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
 
 
-def _pair_triples(pos, adj):
+def _pair_triples(pos, adj, nbr=None):
     """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
 
     Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
@@ -79,7 +79,7 @@ def _pair_triples(pos, adj):
     empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
     if len(v3) == 0:
         return empty
-    nb = np.array([sorted(adj[v]) for v in v3])
+    nb = np.array([sorted(adj[v]) for v in v3]) if nbr is None else nbr[v3, :3]
     vec = pos[nb] - pos[v3][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
     pairs = np.array([(0, 1), (0, 2), (1, 2)])
@@ -93,7 +93,7 @@ def _pair_triples(pos, adj):
     return v3[good], nb[good], p[good], t[good]
 
 
-def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
+def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
     """Sub-pixel grid points: intersections of two lines fitted to nearby line-centre samples.
 
     For each grid point the incident edges are paired into its two lines (opposite edges); on
@@ -113,6 +113,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
         Line darkness (black-hat) image.
     fracs : sequence of float
         Where along each edge to sample.
+    nbr : numpy.ndarray, shape (J, D), optional
+        Sorted neighbours padded with -1 (:func:`.junctions.neighbour_table`).
 
     Returns
     -------
@@ -122,7 +124,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    qv, nb, pairs = _pair_quads(pos, adj)
+    qv, nb, pairs = _pair_quads(pos, adj, nbr)
     if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
@@ -138,7 +140,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
-    tri = _pair_triples(pos, adj)
+    tri = _pair_triples(pos, adj, nbr)
     if len(tri[0]):                            # degree-3 nodes: a line and a line's end
         tv, tnb, tpair, tsingle = tri
         T = np.arange(len(tv))
