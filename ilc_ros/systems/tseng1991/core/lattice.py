@@ -212,9 +212,12 @@ _SIGNED_PERMS = [np.array(m) for m in (
     ((0, 1), (1, 0)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)), ((0, -1), (-1, 0)))]
 
 
+_SIGNED_PERMS_T = [tuple(tuple(row) for row in M.tolist()) for M in _SIGNED_PERMS]
+
+
 def _perm_misfit(Ja, M, Jb):
     """Squared Frobenius norm of ``Ja @ M - Jb`` (2 x 2, nested sequences; M signed perm)."""
-    (m00, m01), (m10, m11) = M.tolist() if hasattr(M, 'tolist') else M
+    (m00, m01), (m10, m11) = M
     s = 0.0
     for (a0, a1), (b0, b1) in zip(Ja, Jb):
         e0 = a0 * m00 + a1 * m10 - b0
@@ -277,7 +280,8 @@ def _merge_faces(grown, q, nbr, tol):
                 if len(lb) >= 5:
                     Jb = model_of(b).jacobian_at(*lv_b.tolist())
                     Ja = ma.jacobian_at(*lv_a.tolist())
-                    P = min(_SIGNED_PERMS, key=lambda M: _perm_misfit(Ja, M, Jb))
+                    P = _SIGNED_PERMS[min(range(len(_SIGNED_PERMS_T)), key=lambda i: _perm_misfit(
+                        Ja, _SIGNED_PERMS_T[i], Jb))]
                 else:
                     P = np.eye(2, dtype=int)
                 mapped = lb @ P.T + (lv_a - P @ lv_b)
