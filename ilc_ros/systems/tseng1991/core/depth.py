@@ -117,13 +117,21 @@ def line_ratios(lines, normal, sheet_normal):
 
 
 def _slope_fit(k, y):
+    """Least-squares line ``y = a k + b``: ``(a, b, sigma of a, rms)`` (closed form)."""
     k = np.asarray(k, dtype=float)
-    A = np.column_stack((k, np.ones(len(k))))
-    (a, b), *_ = np.linalg.lstsq(A, y, rcond=None)
+    y = np.asarray(y, dtype=float)
+    km, ym = k.mean(), y.mean()
+    dk = k - km
+    sxx = float(dk @ dk)
+    if sxx == 0.0:                   # one index only: the minimum-norm solution
+        (a, b), *_ = np.linalg.lstsq(np.column_stack((k, np.ones(len(k)))), y, rcond=None)
+    else:
+        a = float(dk @ (y - ym)) / sxx
+        b = float(ym - a * km)
     if len(k) > 2:
-        res = y - A @ (a, b)
+        res = y - (a * k + b)
         s2 = float(res @ res) / (len(k) - 2)
-        sa = float(np.sqrt(s2 / np.sum((k - k.mean()) ** 2)))
+        sa = float(np.sqrt(s2 / sxx)) if sxx > 0 else float('inf')
     else:
         s2, sa = float('nan'), float('nan')
     return float(a), float(b), sa, float(np.sqrt(s2)) if np.isfinite(s2) else s2

@@ -157,6 +157,29 @@ def _direct(lines_a, lines_b, normal_a, normal_b, sigmas_a, sigmas_b):
     return np.linalg.eigh((T * w[:, None]).T @ T), len(T)
 
 
+def _direct_both(lines_a, lines_b, sheet_normals, sigmas_a, sigmas_b):
+    """:func:`_direct`'s eigen-decomposition for both assignments ``(0, 1)`` and ``(1, 0)``.
+
+    The same arithmetic as two calls of :func:`_direct`, with the lines normalized and the
+    weights formed once.
+    """
+    La, Lb = _lines(lines_a), _lines(lines_b)
+    w = np.concatenate((_weights(sigmas_a, len(La)), _weights(sigmas_b, len(Lb))))
+    out = {}
+    for ja, jb in ((0, 1), (1, 0)):
+        T = np.vstack((np.cross(La, sheet_normals[ja]), np.cross(Lb, sheet_normals[jb])))
+        out[(ja, jb)] = np.linalg.eigh((T * w[:, None]).T @ T)
+    return out
+
+
+def _normal_from_eig(eig, ray):
+    """:func:`normal_from_directions` from its eigen-decomposition ``(w, V)``."""
+    w, V = eig
+    if w[1] < 1e-12 * max(w[2], 1e-300):
+        raise IlcValueError('all line directions are parallel: the face normal is undetermined')
+    return orient_towards_camera(V[:, 0], ray), {'eigenvalues': w, 'chi2': float(max(w[0], 0))}
+
+
 def normal_from_directions(lines_a, lines_b, normal_a, normal_b, ray, sigmas_a=None,
                            sigmas_b=None):
     """Face normal from the directly available line directions (calibrated sheet normals).
@@ -217,10 +240,16 @@ def assign_families(lines_a, lines_b, sheet_normals, sigmas_a=None, sigmas_b=Non
         Residual of the rejected assignment over that of the chosen one (>= 1; near 1
         means ambiguous).
     """
+    perm, ratio, _ = _assign(lines_a, lines_b, sheet_normals, sigmas_a, sigmas_b)
+    return perm, ratio
+
+
+def _assign(lines_a, lines_b, sheet_normals, sigmas_a=None, sigmas_b=None):
+    """:func:`assign_families`, also returning both eigen-decompositions (by assignment)."""
     N = np.asarray(sheet_normals, dtype=float).reshape(2, 3)
-    (w01, _), _ = _direct(lines_a, lines_b, N[0], N[1], sigmas_a, sigmas_b)
-    (w10, _), _ = _direct(lines_a, lines_b, N[1], N[0], sigmas_a, sigmas_b)
+    eig = _direct_both(lines_a, lines_b, N, sigmas_a, sigmas_b)
+    w01, w10 = eig[(0, 1)][0], eig[(1, 0)][0]
     r01, r10 = max(w01[0], 1e-300), max(w10[0], 1e-300)
     if r01 <= r10:
-        return (0, 1), float(r10 / r01)
-    return (1, 0), float(r01 / r10)
+        return (0, 1), float(r10 / r01), eig
+    return (1, 0), float(r01 / r10), eig

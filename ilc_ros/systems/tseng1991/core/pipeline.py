@@ -27,7 +27,8 @@ import numpy as np
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.systems.tseng1991.core import depth as depth_mod
 from ilc_ros.systems.tseng1991.core.grid import extract_grid, GridNotFound
-from ilc_ros.systems.tseng1991.core.orientation import (assign_families, normal_from_directions,
+from ilc_ros.systems.tseng1991.core.orientation import (_assign, _normal_from_eig,
+                                                        normal_from_directions,
                                                         normal_from_vanishing_points)
 from ilc_ros.systems.tseng1991.core.projector import ProjectorCalibration
 from ilc_ros.systems.tseng1991.core.refine import FaceData, refine_face, refine_object
@@ -165,16 +166,17 @@ def estimate_face(face, camera, calibration, settings=None, routes=('vp', 'direc
     if min(len(L0), len(L1)) < max(2, s['min_lines']):
         raise IlcValueError(f'face has {len(L0)} and {len(L1)} rectified lines; need '
                             f'{max(2, s["min_lines"])} per family')
-    perm, ratio = assign_families(L0, L1, N, S0, S1)
+    perm, ratio, eig = _assign(L0, L1, N, S0, S1)
     if ratio >= s['family_ratio'] * FAMILY_SURE:
-        return _routes(face, tuple(perm), ratio, camera, cal, routes, use_samples)
+        return _routes(face, tuple(perm), ratio, camera, cal, routes, use_samples,
+                       eig[tuple(perm)])
     # Not clear-cut from the line directions: fit the full grid model (R1) with both
     # assignments; only the right one can explain the grid points.
     runs = []
     for cand in (tuple(perm), tuple(perm[::-1])):
         try:
             out = _routes(face, cand, ratio, camera, cal, tuple(routes) + ('refine',),
-                          use_samples)
+                          use_samples, eig[cand])
         except IlcValueError:
             continue
         runs.append(out)
@@ -202,13 +204,20 @@ def estimate_face(face, camera, calibration, settings=None, routes=('vp', 'direc
 FAMILY_SURE = 10.0    # direction ratio above family_ratio * FAMILY_SURE needs no model check
 
 
-def _routes(face, perm, ratio, camera, cal, routes, use_samples):
-    """All requested routes for one face and one family assignment ``perm``."""
+def _routes(face, perm, ratio, camera, cal, routes, use_samples, eig=None):
+    """All requested routes for one face and one family assignment ``perm``.
+
+    ``eig``: the direct route's eigen-decomposition for ``perm`` (from :func:`.orientation._assign`
+    on the same lines), else computed here.
+    """
     N, d = cal.normals, cal.pitch
     ray = np.append(face.points.mean(axis=0), 1.0)
     k0, L0, S0, C0 = face.line_array(0)
     k1, L1, S1, C1 = face.line_array(1)
-    n_dir, _ = normal_from_directions(L0, L1, N[perm[0]], N[perm[1]], ray, S0, S1)
+    if eig is None:
+        n_dir, _ = normal_from_directions(L0, L1, N[perm[0]], N[perm[1]], ray, S0, S1)
+    else:
+        n_dir, _ = _normal_from_eig(eig, ray)
     fits = []
     for axis, (k, L, C) in enumerate(((k0, L0, C0), (k1, L1, C1))):
         fit = depth_mod.distance_from_pitch(k, L, n_dir, N[perm[axis]], d, C)
