@@ -157,6 +157,13 @@ def _direct(lines_a, lines_b, normal_a, normal_b, sigmas_a, sigmas_b):
     return np.linalg.eigh((T * w[:, None]).T @ T), len(T)
 
 
+def _cross_rows(L, v):
+    """``np.cross(L, v)`` for rows L (K, 3) and one 3-vector (the same products, less overhead)."""
+    v0, v1, v2 = (float(x) for x in v)
+    x, y, z = L[:, 0], L[:, 1], L[:, 2]
+    return np.column_stack((y * v2 - z * v1, z * v0 - x * v2, x * v1 - y * v0))
+
+
 def _direct_both(lines_a, lines_b, sheet_normals, sigmas_a, sigmas_b):
     """:func:`_direct`'s eigen-decomposition for both assignments ``(0, 1)`` and ``(1, 0)``.
 
@@ -167,7 +174,7 @@ def _direct_both(lines_a, lines_b, sheet_normals, sigmas_a, sigmas_b):
     w = np.concatenate((_weights(sigmas_a, len(La)), _weights(sigmas_b, len(Lb))))
     out = {}
     for ja, jb in ((0, 1), (1, 0)):
-        T = np.vstack((np.cross(La, sheet_normals[ja]), np.cross(Lb, sheet_normals[jb])))
+        T = np.vstack((_cross_rows(La, sheet_normals[ja]), _cross_rows(Lb, sheet_normals[jb])))
         out[(ja, jb)] = np.linalg.eigh((T * w[:, None]).T @ T)
     return out
 

@@ -59,11 +59,18 @@ def _inv3(a, b, c):
     return np.array((bc, ca, ab)).T / det
 
 
+def _cross(a, b):
+    """``np.cross`` of two 3-vectors, as plain floats (the same products)."""
+    (a0, a1, a2), (b0, b1, b2) = a, b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _tangent_basis(n):
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
+    a = (1.0, 0.0, 0.0) if abs(n[0]) < 0.9 else (0.0, 1.0, 0.0)
+    nl = n.tolist()
+    e1 = _cross(nl, a)
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
+    return e1, _cross(nl, e1.tolist())
 
 
 MAX_SAMPLES = 1500       # line-centre samples used per face at most
