@@ -151,11 +151,16 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     # Profiles as columns (13, P): the reductions over a profile then run along contiguous
     # rows (NumPy reduces a short last axis several times slower).
     steps = offs[:, None] * half[None, :]                                     # (13, P)
-    bx, by, nx, ny = base[:, 0], base[:, 1], nrm[:, 0], nrm[:, 1]
+    bx, by, nx, ny = (np.ascontiguousarray(v) for v in (base[:, 0], base[:, 1], nrm[:, 0],
+                                                         nrm[:, 1]))
     for _ in range(2):
         s = steps + centre
-        mx = (bx + s * nx).astype(np.float32)
-        my = (by + s * ny).astype(np.float32)
+        t = s * nx
+        t += bx                                   # bx + s nx, as before, in place
+        mx = t.astype(np.float32)
+        np.multiply(s, ny, out=t)
+        t += by
+        my = t.astype(np.float32)
         w = cv2.remap(darkness, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         w -= np.minimum.reduce(w, axis=0)
         tot = np.add.reduce(w, axis=0, dtype=np.float64)
