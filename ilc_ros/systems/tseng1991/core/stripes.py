@@ -151,8 +151,8 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
     # Profiles as columns (13, P): the reductions over a profile then run along contiguous
     # rows (NumPy reduces a short last axis several times slower).
     steps = offs[:, None] * half[None, :]                                     # (13, P)
-    bx, by, nx, ny = (np.ascontiguousarray(v) for v in (base[:, 0], base[:, 1], nrm[:, 0],
-                                                         nrm[:, 1]))
+    cols = (base[:, 0], base[:, 1], nrm[:, 0], nrm[:, 1])
+    bx, by, nx, ny = (np.ascontiguousarray(v) for v in cols)
     for _ in range(2):
         s = steps + centre
         t = s * nx
