@@ -128,8 +128,13 @@ class FaceData:
     def weighted(self, n, h, c):
         """:meth:`residuals` divided by the per-kind noise levels (``w_p``, ``w_s``)."""
         r = self.residuals(n, h, c)
-        n_p = 2 * int(self.keep_p.sum())
-        return np.concatenate((r[:n_p] * self.w_p, r[n_p:] * self.w_s))
+        kept = self._kept()
+        wv = getattr(self, '_wv', None)
+        if wv is None or wv[0] is not kept or wv[1] != (self.w_p, self.w_s):
+            n_p = 2 * len(kept[0])
+            w = np.concatenate((np.full(n_p, self.w_p), np.full(len(r) - n_p, self.w_s)))
+            self._wv = wv = (kept, (self.w_p, self.w_s), w)
+        return r * wv[2]
 
     def set_weights(self, n, h, c):
         """Weights ``1 / sigma`` per kind, sigmas robust (MAD) from the residuals at a fit."""
