@@ -147,3 +147,38 @@ def test_too_few_grid_points_give_no_face():
     assert 4 <= len(truth) <= 25
     with pytest.raises(GridNotFound):
         measure(img, CAM, CAL, {'min_points': 40})
+
+
+def test_grid_model_jacobian_matches_central_differences(cube):
+    """The refinement's analytic Jacobian equals central differences of its residuals.
+
+    The Jacobian shares intermediates cached with the residuals: after the kept measurements
+    change (as a rejection does) both must follow.
+    """
+    import pinocchio as pin
+    from ilc_ros.systems.tseng1991.core.pipeline import estimate_face
+    _, rep = cube
+    est = estimate_face(rep.grid.faces[0], CAM, CAL, routes=('refine',))
+    data, r = est['_data'], est['_refine']
+    n0 = r['normal']
+    e1 = np.cross(n0, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    E = np.column_stack((e1, np.cross(n0, e1)))
+
+    def fun(x):
+        return data.weighted(pin.exp3(E @ x[:2]) @ n0, x[2], x[3:5])
+    x0 = np.concatenate(([2e-3, -1e-3, 1.002 * r['distance']], r['offsets'] + [1e-4, -1e-4]))
+    rows = []
+    for drop in (False, True):
+        if drop:
+            data.keep_s[::7] = False
+        w = E @ x0[:2]
+        R = pin.exp3(w)
+        J = data.weighted_jacobian(R @ n0, x0[2], x0[3:5], -R @ pin.skew(n0) @ pin.Jexp3(w) @ E)
+        step = 1e-7
+        Jn = np.column_stack([(fun(x0 + d) - fun(x0 - d)) / (2 * step)
+                              for d in np.eye(5) * step])
+        assert J.shape == Jn.shape == (len(fun(x0)), 5)
+        assert np.max(np.abs(J - Jn)) < 1e-5 * np.max(np.abs(Jn))
+        rows.append(len(J))
+    assert rows[1] < rows[0]
