@@ -44,11 +44,33 @@ from scipy.optimize import least_squares
 from ilc_ros.core.errors import IlcValueError
 
 
+def _inv3(a, b, c):
+    """Inverse of the 3 x 3 matrix with rows ``a``, ``b``, ``c`` (plain floats).
+
+    Its columns are ``b x c``, ``c x a``, ``a x b`` over the determinant.
+    """
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a, b, c
+    bc = (b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0)
+    ca = (c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0)
+    ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+    det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
+    if det == 0.0 or not np.isfinite(det):
+        raise np.linalg.LinAlgError('singular matrix')
+    return np.array((bc, ca, ab)).T / det
+
+
+def _cross(a, b):
+    """``np.cross`` of two 3-vectors, as plain floats (the same products)."""
+    (a0, a1, a2), (b0, b1, b2) = a, b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _tangent_basis(n):
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
+    a = (1.0, 0.0, 0.0) if abs(n[0]) < 0.9 else (0.0, 1.0, 0.0)
+    nl = n.tolist()
+    e1 = _cross(nl, a)
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
+    return e1, _cross(nl, e1.tolist())
 
 
 MAX_SAMPLES = 1500       # line-centre samples used per face at most
@@ -85,6 +107,7 @@ class FaceData:
             step = int(np.ceil(len(self.points) / MAX_POINTS))
             self.labels, self.points = self.labels[::step].copy(), self.points[::step].copy()
         self.Na, self.Nb = normals[perm[0]], normals[perm[1]]
+        self._Na_l, self._Nb_l = self.Na.tolist(), self.Nb.tolist()
         self.d = float(pitch)
         self.f = float(scale)
         if use_samples and len(face.samples):
@@ -105,8 +128,13 @@ class FaceData:
     def weighted(self, n, h, c):
         """:meth:`residuals` divided by the per-kind noise levels (``w_p``, ``w_s``)."""
         r = self.residuals(n, h, c)
-        n_p = 2 * int(self.keep_p.sum())
-        return np.concatenate((r[:n_p] * self.w_p, r[n_p:] * self.w_s))
+        kept = self._kept()
+        wv = getattr(self, '_wv', None)
+        if wv is None or wv[0] is not kept or wv[1] != (self.w_p, self.w_s):
+            n_p = 2 * len(kept[0])
+            w = np.concatenate((np.full(n_p, self.w_p), np.full(len(r) - n_p, self.w_s)))
+            self._wv = wv = (kept, (self.w_p, self.w_s), w)
+        return r * wv[2]
 
     def set_weights(self, n, h, c):
         """Weights ``1 / sigma`` per kind, sigmas robust (MAD) from the residuals at a fit."""
@@ -147,72 +175,90 @@ class FaceData:
             self._nu_key = key
         return self._nu
 
+    def _eval(self, n, h, c):
+        """Residual intermediates at ``(n, h, c)``, kept for the Jacobian at the same point.
+
+        Returns ``(kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, r)`` with
+        ``kept`` from :meth:`_kept` and ``r`` the residual vector (px) of :meth:`residuals`.
+        """
+        kept = self._kept()
+        key = (n[0], n[1], n[2], h, c[0], c[1])
+        ev = getattr(self, '_ev', None)
+        if ev is not None and ev[0] == key and ev[1][0] is kept:
+            return ev[1]
+        labd, pts, on0, kd, Nax, u = kept
+        Ai = _inv3(n.tolist(), self._Na_l, self._Nb_l)
+        # X = Ai (-h, k d + c_a, l d + c_b) for every grid point.
+        X = labd @ Ai[:, 1:].T + (Ai[:, 1:] @ c - h * Ai[:, 0])           # (Np, 3)
+        pred = X[:, :2] / X[:, 2:3]
+        r_p = (pred - pts).ravel() * self.f
+        if len(u) == 0:
+            r_p.flags.writeable = False
+            out = (kept, Ai, X, pred) + (None,) * 10 + (r_p,)
+        else:
+            # Per sample, N_ax is one of two rows (Na, Nb): its products with n and itself
+            # are per-axis constants, so only sk and the sample's own products vary. The
+            # sample's line is L = sk n + h N_ax; its distance L . u / |L_12|.
+            sk = kd + c[1] + on0 * (c[0] - c[1])
+            on1 = 1.0 - on0
+            n2, Na2, Nb2 = n[:2], self.Na[:2], self.Nb[:2]
+            nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                   # n_12 . N_12
+            NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                 # |N_12|^2
+            nn = n2 @ n2
+            nu = u @ n
+            num = sk * nu + h * self._nu_kept(on0, on1, u)             # L . u
+            den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN          # |L_12|^2
+            den = np.sqrt(den2)
+            r = np.concatenate((r_p, (num / den) * self.f))
+            r.flags.writeable = False
+            out = (kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, r)
+        self._ev = (key, out)
+        return out
+
     def residuals(self, n, h, c):
         """Residual vector (px): grid-point errors (2 per point) then sample distances."""
-        labd, pts, on0, kd, Nax, u = self._kept()
-        A = np.vstack((n, self.Na, self.Nb))
-        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
-        X = rhs @ np.linalg.inv(A).T
-        r_p = (X[:, :2] / X[:, 2:3] - pts).ravel() * self.f
-        if len(u) == 0:
-            return r_p
-        sk = kd + c[1] + on0 * (c[0] - c[1])
-        L = sk[:, None] * n + h * Nax
-        dist = np.einsum('ij,ij->i', L, u) / np.sqrt(L[:, 0] ** 2 + L[:, 1] ** 2)
-        return np.concatenate((r_p, dist * self.f))
+        return self._eval(n, h, c)[-1]
 
     def weighted_jacobian(self, n, h, c, dn):
         """Jacobian of :meth:`weighted` w.r.t. ``(w, h, c_a, c_b)``; ``dn`` (3, P) = d n / d w.
 
         Analytic (the residuals of (R1) and of the sample lines are rational in ``n``, ``h``,
-        ``c``): shape (M, P + 3), rows as :meth:`weighted`.
+        ``c``): shape (M, P + 3), rows as :meth:`weighted`. Shares its intermediates with
+        :meth:`residuals` at the same point.
         """
         P = dn.shape[1]
-        labd, _, on0, kd, Nax, u = self._kept()
-        A = np.vstack((n, self.Na, self.Nb))
-        Ai = np.linalg.inv(A)
-        rhs = np.column_stack((np.full(len(labd), -h), labd + c))
-        X = rhs @ Ai.T                                                    # (Np, 3)
-        # dX = Ai (db - e0 (dn . X)): per parameter, (Np, 3)
-        a0, a1, a2 = Ai[:, 0], Ai[:, 1], Ai[:, 2]
-        dX = np.empty((len(X), P + 3, 3))
-        dX[:, :P, :] = -(X @ dn)[:, :, None] * a0[None, None, :]
-        dX[:, P, :] = -a0
-        dX[:, P + 1, :] = a1
-        dX[:, P + 2, :] = a2
-        z = X[:, 2]
-        pred = X[:, :2] / z[:, None]
-        dpred = (dX[:, :, :2] - pred[:, None, :] * dX[:, :, 2:3]) / z[:, None, None]
-        J_p = np.transpose(dpred, (0, 2, 1)).reshape(-1, P + 3) * (self.f * self.w_p)
+        kept, Ai, X, pred, sk, on0, on1, nN, NN, nn, nu, num, den2, den, _ = \
+            self._eval(n, h, c)
+        u = kept[5]
+        # dX = Ai (db - e0 (dn . X)); d pred = (dX_12 - pred dX_3) / X_3. For the columns
+        # a_j of Ai: g_j = (a_j,12 - pred a_j,3) / X_3 (Np, 2); d pred / d w = -(X . dn) g_0,
+        # d / d h = -g_0, d / d c_a = g_1, d / d c_b = g_2.
+        # All three g_j at once: G[:, :, j] (Np, 2, 3).
+        G = (Ai[None, :2, :] - pred[:, :, None] * Ai[2][None, None, :]) / X[:, 2, None, None]
+        Np = len(X)
+        J = np.empty((2 * Np + len(u), P + 3))
+        J_p = J[:2 * Np].reshape(Np, 2, P + 3)
+        fw = self.f * self.w_p
+        J_p[:, :, :P] = (X @ dn)[:, None, :] * (-fw * G[:, :, 0:1])
+        J_p[:, :, P:] = G * np.array([-fw, fw, fw])
         if len(u) == 0:
-            return J_p
-        # Per sample, N_ax is one of two rows (Na, Nb): its products with n, dn and itself
-        # are per-axis constants, so only sk and the sample's own products vary.
-        sk = kd + c[1] + on0 * (c[0] - c[1])
-        on1 = 1.0 - on0
+            return J
         n2 = n[:2]
         Na2, Nb2 = self.Na[:2], self.Nb[:2]
-        nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                       # n_12 . N_12
-        NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                     # |N_12|^2
-        nn = n2 @ n2
-        nu = u @ n
-        num = sk * nu + h * self._nu_kept(on0, on1, u)                 # L . u
-        den2 = sk * (sk * nn + 2.0 * h * nN) + h * h * NN              # |L_12|^2
-        den = np.sqrt(den2)
         nl = sk * nn + h * nN                                          # L_12 . n_12
         NL = sk * nN + h * NN                                          # N_12 . L_12
         a = num / den2
         # d dist = (d num - a d L_12 . L_12) / den.
-        Ldn = sk[:, None] * (n2 @ dn[:2])[None, :] + h * (
-            on0[:, None] * (Na2 @ dn[:2])[None, :] + on1[:, None] * (Nb2 @ dn[:2])[None, :])
-        J_s = np.empty((len(u), P + 3))
-        J_s[:, :P] = sk[:, None] * (u @ dn) - a[:, None] * (sk[:, None] * Ldn)
+        nb_dn = h * (Nb2 @ dn[:2])
+        Ldn = sk[:, None] * (n2 @ dn[:2]) + on0[:, None] * (h * (Na2 @ dn[:2]) - nb_dn) + nb_dn
+        J_s = J[2 * Np:]
+        J_s[:, :P] = sk[:, None] * ((u @ dn) - a[:, None] * Ldn)
         J_s[:, P] = self._nu_kept(on0, on1, u) - a * NL
         t = nu - a * nl
         J_s[:, P + 1] = on0 * t
         J_s[:, P + 2] = on1 * t
         J_s *= ((self.f * self.w_s) / den)[:, None]
-        return np.vstack((J_p, J_s))
+        return J
 
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
         """Drop measurements beyond ``max(k sigma, floor_px)``; returns how many were dropped."""
@@ -356,7 +402,8 @@ def refine_face(data, n0, h0, c0):
 
     def jac(x):
         # n = exp3(E w) n0: d n = -exp3(E w) [n0]x Jexp3(E w) E dw (Jexp3: right Jacobian).
-        w = E @ x[:2]
+        # (w and n computed as in unpack, so that the residuals' intermediates are shared.)
+        w = x[0] * e1 + x[1] * e2
         R = pin.exp3(w)
         dn = -R @ S0 @ pin.Jexp3(w) @ E
         return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)

@@ -5,38 +5,47 @@ skeleton, within a pixel or so of the crossing; :func:`refine_junctions` fits th
 through each from line-centre samples (:func:`.stripes.profile_centres`) on its edges.
 """
 
+import math
+
 import numpy as np
 
 from ilc_ros.systems.tseng1991.core.stripes import profile_centres
 
 
 def _pair(vec):
-    """Split a node's edge vectors (D, 2) into up to two lines: ``[[i, j] or [i], [..]]``."""
-    u = vec / np.linalg.norm(vec, axis=1, keepdims=True)
-    C = u @ u.T
+    """Split a node's edge vectors (D, 2) into up to two lines: ``[[i, j] or [i], [..]]``.
+
+    Plain Python floats (a node has at most a handful of edges): ``vec`` is any sequence of
+    ``(x, y)``.
+    """
+    u = []
+    for x, y in vec:
+        r = math.sqrt(x * x + y * y)
+        u.append((x / r, y / r))
     D = len(u)
+    C = [[a[0] * b[0] + a[1] * b[1] for b in u] for a in u]
     best = None
     for i in range(D):
         for j in range(i + 1, D):
-            if C[i, j] < -0.8 and (best is None or C[i, j] < C[best[0], best[1]]):
+            if C[i][j] < -0.8 and (best is None or C[i][j] < C[best[0]][best[1]]):
                 best = (i, j)
     groups = [list(best)] if best else [[0]]
     rest = [i for i in range(D) if i not in groups[0]]
     first = u[groups[0][0]]
-    rest = [i for i in rest if abs(first[0] * u[i, 1] - first[1] * u[i, 0]) > 0.5]
+    rest = [i for i in rest if abs(first[0] * u[i][1] - first[1] * u[i][0]) > 0.5]
     if not rest:
         return groups
     best = None
     for a in range(len(rest)):
         for b in range(a + 1, len(rest)):
-            c = C[rest[a], rest[b]]
-            if c < -0.8 and (best is None or c < C[best[0], best[1]]):
+            c = C[rest[a]][rest[b]]
+            if c < -0.8 and (best is None or c < C[best[0]][best[1]]):
                 best = (rest[a], rest[b])
     groups.append(list(best) if best else [rest[0]])
     return groups
 
 
-def _pair_quads(pos, adj):
+def _pair_quads(pos, adj, nbr=None):
     """:func:`_pair` for all nodes of degree 4 at once.
 
     Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
@@ -46,7 +55,7 @@ def _pair_quads(pos, adj):
     v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
     if len(v4) == 0:
         return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
-    nb = np.array([sorted(adj[v]) for v in v4])
+    nb = np.array([sorted(adj[v]) for v in v4]) if nbr is None else nbr[v4, :4]
     vec = pos[nb] - pos[v4][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
     order = np.argsort(np.arctan2(u[..., 1], u[..., 0]), axis=1)
@@ -59,7 +68,7 @@ def _pair_quads(pos, adj):
     return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
 
 
-def _pair_triples(pos, adj):
+def _pair_triples(pos, adj, nbr=None):
     """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
 
     Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
@@ -70,7 +79,7 @@ def _pair_triples(pos, adj):
     empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
     if len(v3) == 0:
         return empty
-    nb = np.array([sorted(adj[v]) for v in v3])
+    nb = np.array([sorted(adj[v]) for v in v3]) if nbr is None else nbr[v3, :3]
     vec = pos[nb] - pos[v3][:, None, :]
     u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
     pairs = np.array([(0, 1), (0, 2), (1, 2)])
@@ -84,7 +93,7 @@ def _pair_triples(pos, adj):
     return v3[good], nb[good], p[good], t[good]
 
 
-def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
+def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
     """Sub-pixel grid points: intersections of two lines fitted to nearby line-centre samples.
 
     For each grid point the incident edges are paired into its two lines (opposite edges); on
@@ -104,6 +113,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
         Line darkness (black-hat) image.
     fracs : sequence of float
         Where along each edge to sample.
+    nbr : numpy.ndarray, shape (J, D), optional
+        Sorted neighbours padded with -1 (:func:`.junctions.neighbour_table`).
 
     Returns
     -------
@@ -113,7 +124,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    qv, nb, pairs = _pair_quads(pos, adj)
+    qv, nb, pairs = _pair_quads(pos, adj, nbr)
     if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
@@ -129,7 +140,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
-    tri = _pair_triples(pos, adj)
+    tri = _pair_triples(pos, adj, nbr)
     if len(tri[0]):                            # degree-3 nodes: a line and a line's end
         tv, tnb, tpair, tsingle = tri
         T = np.arange(len(tv))
@@ -149,25 +160,40 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54)):
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(tv)
     done = set(qv.tolist()) | set(tri[0].tolist())
-    for v, nb in enumerate(adj):
-        if len(nb) < 2 or v in done:
-            continue
-        nb = sorted(nb)
-        vec = pos[nb] - pos[v]
-        groups = _pair(vec)
-        if len(groups) < 2:
-            continue
-        for gi, g in enumerate(groups):
-            other = groups[1 - gi]
-            ov = vec[other[0]] if len(other) == 1 else (vec[other[0]] - vec[other[1]]) / 2.0
-            olen = float(np.linalg.norm(ov))
-            node_groups[v, gi] = n_groups
-            src.append(np.full(len(g), v))
-            dst.append(np.array([nb[i] for i in g]))
-            grp.append(np.full(len(g), n_groups))
-            acr.append(np.tile(ov / max(olen, 1e-9), (len(g), 1)))
-            half.append(np.full(len(g), min(max(0.35 * olen, 1.5), 8.0)))
-            n_groups += 1
+    rest = [v for v, nb in enumerate(adj) if len(nb) >= 2 and v not in done]
+    if rest:                                   # the other nodes, one by one in plain Python
+        pos_l = pos.tolist()
+        r_src, r_dst, r_grp, r_acr, r_half = [], [], [], [], []
+        for v in rest:
+            nb = sorted(adj[v])
+            pvx, pvy = pos_l[v]
+            vec = [(pos_l[w][0] - pvx, pos_l[w][1] - pvy) for w in nb]
+            groups = _pair(vec)
+            if len(groups) < 2:
+                continue
+            for gi, g in enumerate(groups):
+                other = groups[1 - gi]
+                if len(other) == 1:
+                    ox, oy = vec[other[0]]
+                else:
+                    ox = (vec[other[0]][0] - vec[other[1]][0]) / 2.0
+                    oy = (vec[other[0]][1] - vec[other[1]][1]) / 2.0
+                olen = math.sqrt(ox * ox + oy * oy)
+                node_groups[v, gi] = n_groups
+                o = max(olen, 1e-9)
+                for i in g:
+                    r_src.append(v)
+                    r_dst.append(nb[i])
+                    r_grp.append(n_groups)
+                    r_acr.append((ox / o, oy / o))
+                    r_half.append(min(max(0.35 * olen, 1.5), 8.0))
+                n_groups += 1
+        if r_src:
+            src.append(np.array(r_src, dtype=int))
+            dst.append(np.array(r_dst, dtype=int))
+            grp.append(np.array(r_grp, dtype=int))
+            acr.append(np.array(r_acr, dtype=float).reshape(-1, 2))
+            half.append(np.array(r_half, dtype=float))
     if not src:
         return pos
     src, dst, grp = np.concatenate(src), np.concatenate(dst), np.concatenate(grp)
