@@ -46,7 +46,18 @@ import numpy as np
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.ilc.filters import shift_rows, ZeroPhaseLowpass
 from ilc_ros.core.ilc.stability import positive_real
-from ilc_ros.core.models.camera import image_jacobian, theta_inverse
+
+try:    # LAPACK's det and solve without np.linalg's checks around them: the same routines and
+    # results, a few microseconds less per sample (J-hat is 6x6 float64, checked nonsingular)
+    from numpy.linalg import _umath_linalg
+
+    def _det(a):
+        return _umath_linalg.det(a, signature='d->d')
+
+    def _solve(a, b):
+        return _umath_linalg.solve1(a, b, signature='dd->d')
+except ImportError:       # pragma: no cover - another numpy layout: the public functions
+    _det, _solve = np.linalg.det, np.linalg.solve
 
 
 def kernel_check(kernel, a, learning_error='current'):
@@ -278,6 +289,14 @@ class VisualLearningController:
             ff[:-1] = np.diff(self.p_d, axis=0) / config.dt
             ff[-1] = ff[-2]
         self.u_ff = self._f6 * ff
+        # Per-run constants of the per-sample path.
+        self._pixel = config.coordinates == 'pixel'
+        self._hi, self._lo = box + config.box, box - config.box     # the prior box (27)
+        self._vxy = np.empty(6)
+        self._J = np.zeros((6, 6))          # J-hat, rebuilt in place each sample
+        self._J0 = np.zeros((6, 6))         # J with the prior's depths (det_rel_min)
+        self._theta_inv = np.eye(6)         # Theta^{-1} of the sample's tool origin
+        self._theta_inv[(0, 1, 2), (3, 4, 5)] = -0.0     # -skew(p)'s diagonal, as theta_inverse
 
     # ------------------------------------------------------------------ trial state
     @property
@@ -311,13 +330,18 @@ class VisualLearningController:
 
     def _pairing(self, s_d, xy, Vp):
         """``g_j = s_Dj . (V'_x - x_j V'_z, V'_y - y_j V'_z)`` of Theorem 2, (3,)."""
-        f6 = self._f6
-        v = np.empty(6)
-        for j in range(3):
-            v[2 * j] = f6[2 * j] * (Vp[0] - xy[j, 0] * Vp[2])
-            v[2 * j + 1] = f6[2 * j + 1] * (Vp[1] - xy[j, 1] * Vp[2])
-        self._v_norm = np.sqrt((v * v).reshape(3, 2).sum(axis=1))
-        return (s_d * v).reshape(3, 2).sum(axis=1)
+        # Elementwise on the (6,) rows x1, y1, x2, y2, x3, y3: the same operations, in the
+        # same order, as component by component (bit-identical), with fewer calls.
+        vxy = self._vxy                      # (V'_x, V'_y) for each point
+        vxy[0::2] = Vp[0]
+        vxy[1::2] = Vp[1]
+        v = vxy - np.asarray(xy).reshape(6) * Vp[2]
+        if self._pixel:
+            v = self._f6 * v
+        vv = v * v
+        self._v_norm = np.sqrt(vv[0::2] + vv[1::2])
+        sv = s_d * v
+        return sv[0::2] + sv[1::2]
 
     def _robust_sign(self, g, v_norm):
         """``sgn(g_j)`` of the robust term of Theorem 2, or its boundary layer (delta_smooth).
@@ -332,16 +356,37 @@ class VisualLearningController:
 
     def _bounded_step(self, P_hat, g, Rz, Z_o):
         """One step of the bounded scheme (27) on the estimates ``P_hat`` (3, 3); returns it."""
-        cfg = self.cfg
-        P_hat = P_hat.copy()
-        for j in range(3):
-            d = g[j] * Rz / Z_o ** 2
-            cand = P_hat[j] + cfg.G * d
-            hi, lo = self.prior[j] + cfg.box, self.prior[j] - cfg.box
-            cand = np.where((cand > hi) & (d > 0), hi, cand)
-            cand = np.where((cand < lo) & (d < 0), lo, cand)
-            P_hat[j] = cand
-        return P_hat
+        # All three points at once (row j: point j), elementwise as point by point.
+        d = g[:, None] * Rz / Z_o ** 2
+        cand = P_hat + self.cfg.G * d
+        cand = np.where((cand > self._hi) & (d > 0), self._hi, cand)
+        return np.where((cand < self._lo) & (d < 0), self._lo, cand)
+
+    def _jacobian(self, out, xy, Z):
+        """J of (24) for the points ``xy`` (3, 2) at depths ``Z`` (3,), written into ``out``.
+
+        The entries of :func:`~ilc_ros.core.models.camera.image_jacobian` (times the focal
+        lengths in pixel coordinates), computed by the same operations.
+        """
+        x, y = xy[:, 0], xy[:, 1]
+        out[0::2, 0] = out[1::2, 1] = 1.0 / Z
+        out[0::2, 2] = -x / Z
+        out[1::2, 2] = -y / Z
+        out[0::2, 3] = -x * y
+        out[1::2, 3] = -1.0 - y * y
+        out[0::2, 4] = 1.0 + x * x
+        out[1::2, 4] = x * y
+        out[0::2, 5] = -y
+        out[1::2, 5] = x
+        return self._f6[:, None] * out if self._pixel else out
+
+    def _theta_inverse(self, p):
+        """Theta^{-1} of (23) at the tool origin ``p`` (3,): the values of theta_inverse."""
+        th = self._theta_inv
+        th[0, 4], th[0, 5] = p[2], -p[1]
+        th[1, 3], th[1, 5] = -p[2], p[0]
+        th[2, 3], th[2, 4] = p[1], -p[0]
+        return th
 
     # ------------------------------------------------------------------ per sample
     def begin_trial(self):
@@ -363,7 +408,8 @@ class VisualLearningController:
         eps = self.eps[k]
         if eps <= 0:
             return s.copy()
-        return s - eps * np.clip(s / eps, -1.0, 1.0)
+        # sat = clip to [-1, 1] (np.minimum/np.maximum: the same values, a cheaper call)
+        return s - eps * np.minimum(np.maximum(s / eps, -1.0), 1.0)
 
     def command(self, k, xy, R, p_origin, Z_true=None, allow_gap=False):
         """Twist T (6,) for sample k from the measured normalized points ``xy`` (3, 2).
@@ -383,7 +429,9 @@ class VisualLearningController:
         # Pixel coordinates scale the errors and the Jacobian rows by the focal lengths
         # (u = fx x + cx), so eps0 is then in pixels; the twist law is otherwise the same.
         f6 = self._f6
-        s = f6 * (self.p_d[k] - xy.reshape(6))
+        s = self.p_d[k] - xy.reshape(6)
+        if self._pixel:
+            s = f6 * s
         s_d = self.deadzone(s, k)
         if cfg.deadzone == 'exponential':
             u_f = cfg.Kd * s
@@ -410,7 +458,7 @@ class VisualLearningController:
         Vp = self._last_twist_prime
         g = self._pairing(s_d, xy, Vp)
         sgn_g = self._robust_sign(g, self._v_norm)
-        P_hat = self.P_hat[k].copy()
+        P_hat = self.P_hat[k]          # (a view: _bounded_step returns a new array)
         P_use = P_hat
         aligned = cfg.depth_pairing == 'aligned'
         if cfg.learn_depth and cfg.learning:
@@ -434,10 +482,10 @@ class VisualLearningController:
         Z_hat = 1.0 / inv_Z if Z_true is None else np.asarray(Z_true, dtype=float)
         if Z_true is not None:
             inv_Z = 1.0 / Z_hat
-        J = f6[:, None] * image_jacobian(xy, Z_hat)
-        det = abs(np.linalg.det(J))
+        J = self._jacobian(self._J, xy, Z_hat)
+        det = abs(_det(J))
         b['s'][k], b['s_delta'][k], b['det_J'][k], b['depth_est'][k] = s, s_d, det, Z_hat
-        if np.any(inv_Z <= 0):
+        if (inv_Z <= 0).any():
             raise SingularJacobian(f'estimated depth not positive (1/Z = {inv_Z.tolist()}) at '
                                    f't = {self.t[k]:.2f} s (sample {k})')
         if not np.isfinite(det) or det <= cfg.det_min:
@@ -446,20 +494,20 @@ class VisualLearningController:
         if cfg.det_rel_min > 0:
             # The scale of the problem: |det J| with the prior's depths at the same points.
             inv_Z0 = 1.0 / Z_o - (self.prior @ Rz) / Z_o ** 2
-            det0 = (abs(np.linalg.det(f6[:, None] * image_jacobian(xy, 1.0 / inv_Z0)))
-                    if np.all(inv_Z0 > 0) else np.inf)
+            det0 = (abs(_det(self._jacobian(self._J0, xy, 1.0 / inv_Z0)))
+                    if (inv_Z0 > 0).all() else np.inf)
             b['det_rel'][k] = det / det0
             if det <= cfg.det_rel_min * det0:
                 raise SingularJacobian(f'|det J-hat| = {det:.3g} <= {cfg.det_rel_min:.3g} x '
                                        f'{det0:.3g} (|det J| at the prior) at t = '
                                        f'{self.t[k]:.2f} s (sample {k})', det=float(det),
                                        det_prior=float(det0))
-        try:
-            twist_prime = np.linalg.solve(J, self.u_ff[k] + u_l + u_f)
-        except np.linalg.LinAlgError:
-            raise SingularJacobian(f'J-hat is singular at t = {self.t[k]:.2f} s (sample {k})') \
-                from None
-        twist = theta_inverse(p_origin) @ twist_prime
+        # |det J-hat| > det_min >= 0 here, so LAPACK finds no zero pivot; a non-finite answer
+        # (overflow) is still a singular J-hat.
+        twist_prime = _solve(J, self.u_ff[k] + u_l + u_f)
+        if not np.isfinite(twist_prime).all():
+            raise SingularJacobian(f'J-hat is singular at t = {self.t[k]:.2f} s (sample {k})')
+        twist = self._theta_inverse(np.asarray(p_origin, dtype=float)) @ twist_prime
         b['u_l'][k], b['W'][k] = u_l, W_k
         if not aligned:
             b['P_hat'][k] = P_hat
