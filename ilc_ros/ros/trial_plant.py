@@ -73,8 +73,11 @@ class TrialPlantNode(Node):
         self.create_publishers()
         self.command_topic = self.SYSTEM.command_topic
         command_type = message_class(self.SYSTEM.topic_type(self.command_topic))
-        if command_type is JointState:     # the serialized bytes (ilc_ros.ros.cdr)
-            self._decode_command = cdr.JointStateDecoder()
+        decoder = self.command_decoder()
+        if decoder is None and command_type is JointState:
+            decoder = cdr.JointStateDecoder()
+        if decoder is not None:            # the serialized bytes (ilc_ros.ros.cdr)
+            self._decode_command = decoder
             self.create_subscription(command_type, self.command_topic,
                                      self._on_raw_command, qos.STREAM, raw=True)
         else:
@@ -145,6 +148,15 @@ class TrialPlantNode(Node):
     def publish_state(self, ns):
         """Publish the sample at sim time ``ns``."""
         raise NotImplementedError
+
+    def command_decoder(self):
+        """Return a decoder of the command's CDR bytes, or None (JointState: the shared one).
+
+        A decoder turns the bytes into an object with the message's ``header.stamp`` and what
+        :meth:`parse_command` reads (IlcError: undecodable, the command is ignored); the
+        command topic is then subscribed raw. None: rclpy's messages (JointState's decoder).
+        """
+        return None
 
     def parse_command(self, msg):
         """Return the command of a message stamped for the awaited sample (IlcError if bad)."""

@@ -41,6 +41,9 @@ def test_messages_match_rclpy_both_ways(frame):
         assert deserialize_message(wire.twist_bytes(ns, frame, t), TwistStamped) == m
         got = wire.decode_twist(serialize_message(m), frame)
         assert got[0] == ns and np.array_equal(got[1], t)
+        view = wire.decode_twist_view(serialize_message(m))     # the plant's command path
+        assert conv.stamp_ns(view.header.stamp) == ns and view.header.frame_id == frame
+        assert np.array_equal(wire.check_twist(view, frame), c.parse_twist(m, frame)[1])
     for h, w in [(1, 1), (2, 3), (5, 7), (480, 640)]:
         img = rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
         m = conv.image_msg(ns, frame, img)
@@ -77,6 +80,14 @@ def test_bad_features_and_twists_are_refused_like_the_parsers():
         wire.decode_twist(wire.twist_bytes(1, 'cam', np.zeros(6)), 'world')
     with pytest.raises(IlcError, match='NaN or Inf'):
         wire.decode_twist(wire.twist_bytes(1, 'cam', [0, 0, np.inf, 0, 0, 0]), 'cam')
+    for frame, twist in (('world', np.zeros(6)), ('cam', [0, 0, np.inf, 0, 0, 0])):
+        m = c.twist_msg(1, 'cam', twist)      # the plant's parser: the same errors as before
+        with pytest.raises(IlcError) as want:
+            c.parse_twist(m, frame, 'twist command')
+        with pytest.raises(IlcError) as got:
+            wire.check_twist(wire.decode_twist_view(serialize_message(m)), frame,
+                             'twist command')
+        assert str(got.value) == str(want.value)
     with pytest.raises(IlcError, match='NaN or Inf'):
         wire.decode_pose(wire.pose_bytes(1, 'cam', np.eye(3), [0, np.nan, 1]))
 

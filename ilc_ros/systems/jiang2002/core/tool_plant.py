@@ -7,6 +7,8 @@ and rotates the frame about its origin with angular velocity omega:
 on SE(3) exactly (``R <- exp([omega x] h) R``, ``p <- p + V h``) in ``substeps`` steps.
 """
 
+import math
+
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
@@ -47,13 +49,14 @@ class ToolPlant:
     def limit(self, twist):
         """Return the twist after the speed limits (scaled, direction kept)."""
         twist = np.asarray(twist, dtype=float)
-        if twist.shape != (6,) or not np.all(np.isfinite(twist)):
+        if twist.shape != (6,) or not np.isfinite(twist).all():
             raise IlcValueError(f'twist must be 6 finite values; got {twist.tolist()}')
         out = twist.copy()
         for sl, lim in ((slice(0, 3), self.max_speed[0]), (slice(3, 6), self.max_speed[1])):
-            n = np.linalg.norm(out[sl])
+            part = out[sl]
+            n = math.sqrt(part.dot(part))        # np.linalg.norm's own sum, one call less
             if n > lim:
-                out[sl] *= lim / n
+                part *= lim / n
         return out
 
     def step(self, twist, dt):
@@ -61,7 +64,14 @@ class ToolPlant:
         applied = self.limit(twist)
         h = dt / self.substeps
         dR = rotation_exp(applied[3:] * h)
+        R = self.R
         for _ in range(self.substeps):
-            self.R = dR @ self.R
-            self.p = self.p + applied[:3] * h
+            R = dR @ R
+        self.R = R
+        # The origin: the same sequence of additions, in floats (no array per substep).
+        vx, vy, vz = (float(v) for v in applied[:3] * h)
+        x, y, z = (float(c) for c in self.p)
+        for _ in range(self.substeps):
+            x, y, z = x + vx, y + vy, z + vz
+        self.p = np.array([x, y, z])
         return applied

@@ -87,6 +87,11 @@ class Jiang2002ControllerNode(TrialControllerNode):
                 self.get_logger().error(f'rejected camera/camera_info: {exc} (logged at most '
                                         'once a second)')
             return
+        cam = self.camera
+        # Without distortion PinholeCamera.normalize is (u - c) / f: the same operations on
+        # the (3, 2) pixels at once, with the intrinsics as arrays made here.
+        self._undistorted = not np.any(cam.dist)
+        self._c, self._f = np.array([cam.cx, cam.cy]), np.array([cam.fx, cam.fy])
         self.advance()
 
     def _on_features(self, data):
@@ -154,7 +159,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
     def compute(self, k, sample):
         """Return the twist of eq. (26) for sample k."""
         px, R, p = sample
-        xy = self.camera.normalize(px)
+        xy = (px - self._c) / self._f if self._undistorted else self.camera.normalize(px)
         z_true = None
         if self.params['jacobian'] == 'true':       # baseline: the ideal J of the batch run
             z_true = (np.reshape(self.params['true_points'], (3, 3)) @ R.T + p)[:, 2]

@@ -21,6 +21,7 @@ ROS parameters
     :data:`ilc_ros.systems.jiang2002.params.PLANT_PARAMS` (config/jiang2002.yaml).
 """
 
+import cv2
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -39,7 +40,6 @@ from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 from ilc_ros.systems.jiang2002.nodes import wire
-from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist
 from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
@@ -70,6 +70,9 @@ class Jiang2002PlantNode(TrialPlantNode):
         """Build the camera, the tool, and the taught trajectory (the reference)."""
         self.camera = PinholeCamera.from_lens(p['focal_mm'], p['pixel_um'], p['image_width'],
                                               p['image_height'], tuple(p['distortion']))
+        # PinholeCamera.project's OpenCV call with its arrays made once (per sample: the call)
+        self._K, self._dist, self._zero3 = self.camera.K, self.camera.dist, np.zeros(3)
+        self._max_px = np.array([self.camera.width - 1, self.camera.height - 1], dtype=float)
         points = np.reshape(p['points_t'], (3, 3))
         if p['carrier'] == 'puma560':
             from ilc_ros.systems.jiang2002.core.carrier import RobotToolCarrier
@@ -101,9 +104,13 @@ class Jiang2002PlantNode(TrialPlantNode):
         self._check_visible()
 
     def _check_visible(self):
-        px = self.camera.project(self.tool.feature_points())
-        inside = self.camera.in_image(px)
-        if not np.all(inside):
+        pts = self.tool.feature_points()
+        if (pts[:, 2] <= 1e-9).any():
+            self.camera.project(pts)           # raises, naming the depths
+        px = cv2.projectPoints(pts, self._zero3, self._zero3, self._K, self._dist)[0]
+        px = px.reshape(-1, 2)
+        inside = ((px >= 0.0) & (px <= self._max_px)).all(axis=1)   # camera.in_image
+        if not inside.all():
             gone = [f'P{j + 1}' for j in np.nonzero(~inside)[0]]
             raise IlcValueError(f'feature point {", ".join(gone)} left the image')
         self._pixels = px
@@ -128,9 +135,13 @@ class Jiang2002PlantNode(TrialPlantNode):
                                noise_sigma=self.config['image_noise'], rng=self._rng)
             self.pub_image.publish(wire.image_bytes(ns, self.frame, img))
 
+    def command_decoder(self):
+        """Read the twists from their CDR bytes (no message object per sample)."""
+        return lambda data: wire.decode_twist_view(data, 'twist command')
+
     def parse_command(self, msg):
         """Check a twist (frame, finite); return [V, omega]."""
-        return parse_twist(msg, self.frame, 'twist command')[1]
+        return wire.check_twist(msg, self.frame, 'twist command')
 
     def apply_command(self, twist):
         """Move the tool with the twist over one servo period; abort if a point leaves."""

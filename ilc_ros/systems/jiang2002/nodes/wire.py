@@ -15,13 +15,14 @@ with the NUL, bytes, NUL). The tests check every message both ways against rclpy
 serialization. Bytes beyond a message are ignored.
 """
 
+import math
 import struct
 
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
-from ilc_ros.ros.cdr import _pad, _STAMP, _U32, CdrReader, ENCAPSULATION
-from ilc_ros.ros.conversions import quaternion_xyzw, rotation_from_xyzw
+from ilc_ros.ros.cdr import _Header, _pad, _STAMP, _Stamp, _U32, CdrReader, ENCAPSULATION
+from ilc_ros.ros.conversions import quaternion_xyzw
 
 NS = 1_000_000_000
 
@@ -92,9 +93,27 @@ def decode_pose(data, what='tool pose'):
     stamp = r.stamp_ns()
     r.string('header.frame_id')
     v = r.doubles('pose', 7)
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         raise IlcValueError(f'{what}: NaN or Inf in the pose')
-    return stamp, rotation_from_xyzw(v[3:], what), v[:3].copy()
+    return stamp, _rotation(v[3:], what), v[:3].copy()
+
+
+_PIN = []
+
+
+def _rotation(q, what):
+    """:func:`~ilc_ros.ros.conversions.rotation_from_xyzw` of a finite quaternion (4,).
+
+    The same checks and arithmetic (norm off 1 by more than 1e-3 refused; normalized, then
+    pinocchio's matrix), with fewer calls per sample.
+    """
+    if not _PIN:
+        import pinocchio
+        _PIN.append(pinocchio.Quaternion)
+    n = math.sqrt(q.dot(q))             # np.linalg.norm's own sum
+    if abs(n - 1.0) > 1e-3:
+        raise IlcValueError(f'{what}: quaternion norm {n:.4g} is not 1')
+    return _PIN[0](q / n).toRotationMatrix()
 
 
 def twist_bytes(ns, frame_id, twist):
@@ -104,15 +123,44 @@ def twist_bytes(ns, frame_id, twist):
 
 def decode_twist(data, frame_id, what='twist'):
     """Return ``(stamp_ns, twist (6,))`` of TwistStamped bytes; frame and values checked."""
+    view = decode_twist_view(data, what)
+    stamp = view.header.stamp
+    return stamp.sec * NS + stamp.nanosec, check_twist(view, frame_id, what)
+
+
+class TwistView:
+    """A decoded TwistStamped, not yet checked (frame, finiteness): :func:`check_twist`.
+
+    ``header.stamp.sec/.nanosec``, ``header.frame_id`` and ``values`` (6,) float64,
+    [V, omega]: what the plant's command parser reads (the trial machinery the stamp).
+    """
+
+    __slots__ = ('header', 'values')
+
+    def __init__(self, header, values):
+        self.header, self.values = header, values
+
+
+def decode_twist_view(data, what='twist'):
+    """Return a :class:`TwistView` of TwistStamped bytes (IlcValueError: not readable)."""
     r = _reader(data, what)
-    stamp = r.stamp_ns()
+    sec, nanosec = _STAMP.unpack_from(data, r.pos)
+    r.pos += _STAMP.size
     frame = r.string('header.frame_id')
-    if frame != frame_id:
-        raise IlcValueError(f'{what}: frame_id {frame!r}, expected {frame_id!r}')
-    t = r.doubles('twist', 6).copy()
-    if not np.all(np.isfinite(t)):
+    return TwistView(_Header(_Stamp(sec, nanosec), frame), r.doubles('twist', 6).copy())
+
+
+def check_twist(view, frame_id, what='twist'):
+    """Return the twist (6,) of a :class:`TwistView`: its frame must be ``frame_id``.
+
+    The values must be finite; the checks and errors of :func:`.conversions.parse_twist`.
+    """
+    if view.header.frame_id != frame_id:
+        raise IlcValueError(f'{what}: frame_id {view.header.frame_id!r}, expected {frame_id!r}')
+    t = view.values
+    if not np.isfinite(t).all():
         raise IlcValueError(f'{what}: NaN or Inf: {t.tolist()}')
-    return stamp, t
+    return t
 
 
 # ---------------------------------------------------------------------------- sensor_msgs/Image
