@@ -133,6 +133,10 @@ class TrialPlantNode(Node):
         """
         return self.SYSTEM.sample_topic
 
+    def start_ready(self):
+        """Whether the rest of the graph a system needs is there (with the subscribers)."""
+        return True
+
     def configure(self, p):
         """Build the reference (``self.reference``, with ``n_samples``) and the plant."""
         raise NotImplementedError
@@ -221,7 +225,8 @@ class TrialPlantNode(Node):
         # The command topic's subscribers (this plant, a recorder) must be known as well, and a
         # short grace lets the other nodes match each other before the first sample.
         if have >= want and (want == 0 or (
-                self.count_publishers(self.command_topic) > 0
+                self.start_ready()
+                and self.count_publishers(self.command_topic) > 0
                 and self.count_subscribers(self.command_topic) >= want
                 and self._matched())):
             now = time.monotonic()

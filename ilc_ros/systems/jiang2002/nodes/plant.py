@@ -53,6 +53,20 @@ class Jiang2002PlantNode(TrialPlantNode):
         """Return the topic whose subscribers must be there before the first trial."""
         return 'camera/features' if self.params['publish_features'] else 'camera/image_raw'
 
+    def start_ready(self):
+        """Images route: wait for an extractor's camera/features and its reader in the graph.
+
+        Without it the first trial's first frame can find no way yet from the extractor to
+        the controller, and the trial times out on its first sample.
+        """
+        if self.config['publish_features']:
+            return True
+        topic = self.resolve_topic_name('camera/features')
+        me = (self.get_name(), self.get_namespace())
+        extractors = [i for i in self.get_publishers_info_by_topic(topic)
+                      if (i.node_name, i.node_namespace) != me]
+        return bool(extractors) and self.count_subscribers(topic) >= 1
+
     def create_publishers(self):
         """Create the camera, feature, pose and image publishers."""
         self.frame = self.params['camera_frame']
