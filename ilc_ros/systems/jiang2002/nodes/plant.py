@@ -138,10 +138,14 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
-        # As CDR bytes (nodes/wire.py): no message objects on the per-sample path.
+        # As CDR bytes (nodes/wire.py): no message objects on the per-sample path. Both made
+        # before either is published: back to back, the controller is woken once for the pair
+        # more often than not (a gap between them costs it a second wake-up).
+        pose = wire.pose_bytes(ns, self.frame, self.tool.R, self.tool.p)
         if self.config['publish_features']:
-            self.pub_features.publish(wire.polygon_bytes(ns, self.frame, self._pixels))
-        self.pub_pose.publish(wire.pose_bytes(ns, self.frame, self.tool.R, self.tool.p))
+            features = wire.polygon_bytes(ns, self.frame, self._pixels)
+            self.pub_features.publish(features)
+        self.pub_pose.publish(pose)
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
