@@ -1,6 +1,7 @@
 """Visual-servoing lockstep rate over DDS, exact features and rendered images, vs a ping-pong.
 
     python bench/bench_visual.py [--rounds 5] [--trials 3] [--route exact|images|both]
+                                 [--realtime-trials 3]
 
 jiang2002_plant and jiang2002_controller run as separate processes; for the images route the
 plant renders 640x480 bgr8 frames (``publish_image:=true``, ``publish_features:=false``) and
@@ -11,7 +12,9 @@ of JointStates between two processes. Each round measures the baseline, the comp
 same trials run in one process without ROS, ``run_visual_batch``: the tool, the camera and the
 learning law alone; a loop over DDS cannot beat it) and then each route; printed: every round's
 figures, and min/median/max of the per-round ratios to the baseline (target for the exact
-features: median >= 0.8). A route whose trials abort is reported as
+features: median >= 0.8). Then each route runs once in realtime mode (the plant steps on a wall
+timer at the servo rate, 50 Hz, holding the latest command; ``--realtime-trials``): printed, the
+trials complete and the ticks without a fresh command. A route whose trials abort is reported as
 such (with the plant's reason) and the bench goes on; it never ends in a traceback.
 The node executables apply the camera route's Fast DDS profile themselves
 (``ilc_ros/systems/jiang2002/nodes/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
@@ -42,6 +45,66 @@ def visual_rate(context, executor, trials, env, route):
         nodes.append(('jiang2002_features', []))
     nodes.append(('jiang2002_plant', plant_extra))
     return N_SAMPLES / timed_trials(context, executor, nodes, cfg, trials, env)
+
+
+def realtime_check(context, executor, trials, env, route):
+    """Run a route in realtime mode (the plant steps on a wall timer at dt); return the counts.
+
+    Returns ``(trials complete, trials run, ticks without a fresh command, ticks, late
+    commands)`` over the trials after the first (its start-up is not counted); a tick without
+    a fresh command is one where the command for that sample had not arrived in time.
+    """
+    import time
+    import rclpy
+    from bench_lockstep import module_of
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ilc_ros.ros import conversions as conv
+    from ilc_ros.ros import qos
+    cfg = os.path.join(ROOT, 'config', 'jiang2002.yaml')
+    plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true',
+                   '-p', 'mode:=realtime']
+    nodes = [('jiang2002_controller', [])]
+    if route == 'images':
+        plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
+        nodes.append(('jiang2002_features', []))
+    nodes.append(('jiang2002_plant', plant_extra))
+    node = rclpy.create_node('bench_watch_rt', context=context)
+    got = {}
+    node.create_subscription(
+        DiagnosticArray, '/ilc/trial_status',
+        lambda m: got.update((v['trial'], (s.message, v)) for s in m.status
+                             if s.name.endswith('/trial') for v in [conv.parse_values(s)]),
+        qos.PER_TRIAL_READER)
+    executor.add_node(node)
+    procs = []
+    try:
+        for n, extra in nodes:
+            procs.append(subprocess.Popen(
+                [sys.executable, '-m', module_of(n), '--ros-args', '--params-file', cfg]
+                + extra, env=env, stdout=subprocess.DEVNULL,
+                stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a')))
+        end = time.monotonic() + 60 + 10 * trials
+        while trials + 1 not in got and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        executor.remove_node(node)
+        node.destroy_node()
+    timed = [got[t] for t in sorted(got) if t > 1]
+    if not timed:
+        raise RuntimeError(f'no verdict after the first trial: {sorted(got)}')
+    complete = sum(m == 'complete' for m, _ in timed)
+    missing = sum(v.get('missing_commands', 0) for _, v in timed)
+    ticks = sum(v.get('samples', 0) for _, v in timed)
+    late = sum(v.get('late_commands', 0) for _, v in timed)
+    return complete, len(timed), missing, ticks, late
 
 
 def compute_rate(trials):
@@ -106,10 +169,17 @@ def measure(args, env, report):
                     rates[route].append(rate)
                     line += f'; {route} {rate:6.1f}/s (ratio {rate / base:.3f})'
             report(line)
+        realtime = {}
+        for route in args.routes if args.realtime_trials else ():
+            try:
+                realtime[route] = realtime_check(context, executor, args.realtime_trials, env,
+                                                 route)
+            except RuntimeError as exc:
+                realtime[route] = failure_text(exc)
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-    return bases, floors, rates, failures
+    return bases, floors, rates, failures, realtime
 
 
 def main():
@@ -119,12 +189,16 @@ def main():
                         help='rounds of baseline + routes (min/median/max reported)')
     parser.add_argument('--trials', type=int, default=3, help='timed trials per route and round')
     parser.add_argument('--route', choices=('exact', 'images', 'both'), default='both')
+    parser.add_argument('--realtime-trials', type=int, default=3,
+                        help='then each route in realtime mode at the servo rate for this many '
+                        'trials after the first (0: skip)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
                         'locked against test runs; test/domain_ids.py)')
     args = parser.parse_args()
-    if args.rounds < 1 or args.trials < 1:
-        print('error: --rounds and --trials must be at least 1', file=sys.stderr)
+    if args.rounds < 1 or args.trials < 1 or args.realtime_trials < 0:
+        print('error: --rounds and --trials must be at least 1, --realtime-trials at least 0',
+              file=sys.stderr)
         return 2
     args.routes = list(ROUTES) if args.route == 'both' else [args.route]
     try:
@@ -144,7 +218,8 @@ def main():
         print(f'load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} '
               f'({os.cpu_count()} CPUs); {args.rounds} rounds of {args.trials} timed trials '
               f'({N_SAMPLES} samples each)', flush=True)
-        bases, floors, rates, failures = measure(args, env, lambda line: print(line, flush=True))
+        bases, floors, rates, failures, realtime = measure(
+            args, env, lambda line: print(line, flush=True))
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return 130
@@ -169,6 +244,16 @@ def main():
         if failures[route]:
             print(f'  {len(failures[route])} of {args.rounds} rounds incomplete, the first: '
                   f'{failures[route][0]}')
+    from ilc_ros.systems.jiang2002.params import PLANT_PARAMS
+    dt = next(p.default for p in PLANT_PARAMS if p.name == 'dt')
+    for route, result in realtime.items():
+        name = f'realtime at the servo rate ({1 / dt:.0f} Hz, dt {dt} s), {ROUTES[route]}'
+        if isinstance(result, str):
+            print(f'{name}: {result}')
+            continue
+        complete, n, missing, ticks, late = result
+        print(f'{name}: {complete} of {n} trials complete; {missing} of {ticks} ticks without '
+              f'a fresh command ({100 * missing / max(ticks, 1):.2f} %), {late} late commands')
     return 0
 
 
