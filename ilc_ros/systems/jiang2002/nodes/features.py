@@ -1,6 +1,7 @@
 """jiang2002_features: OpenCV marker extraction, camera/image_raw -> camera/features.
 
-Subscribes camera/image_raw (sensor_msgs/Image, bgr8 or rgb8). For every image it publishes
+Subscribes camera/image_raw (sensor_msgs/Image, bgr8 or rgb8) once camera/features has a reader
+(the controller; a lockstep plant waits for this subscription). For every image it publishes
 camera/features (geometry_msgs/PolygonStamped: sub-pixel centroids of the markers P1, P2, P3,
 identity kept by colour and nearest previous position, same stamp and frame as the image).
 When a marker cannot be found it publishes nothing for that image (never a made-up feature)
@@ -17,7 +18,7 @@ from sensor_msgs.msg import Image
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
-from ilc_ros.ros.node import LogRate, run, use_sim_time
+from ilc_ros.ros.node import LogRate, run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
@@ -44,10 +45,23 @@ class Jiang2002FeaturesNode(Node):
         self.last_error = None
         self.pub = self.create_publisher(PolygonStamped, 'camera/features', qos.STREAM)
         self.diagnostics = Diagnostics(self, self.SYSTEM.name, self._diagnostic_state)
+        # The images are read only once the features have a reader (matched, not just in the
+        # graph): a lockstep plant waits for this subscription before its first trial, and a
+        # frame extracted before the controller matched this publisher would be lost (its
+        # trial then times out on the first sample). Until then, a timer looks.
+        self._image_sub = None
+        self._wait_reader = steady_timer(self, 0.02, self._subscribe_images)
+        self._subscribe_images()
+
+    def _subscribe_images(self):
+        """Subscribe camera/image_raw once camera/features has a matched reader."""
+        if self._image_sub is not None or self.pub.get_subscription_count() == 0:
+            return
+        self._wait_reader.cancel()
         # The serialized bytes (nodes/wire.py): the pixels are read in place, and no 921 KB
         # array is built per frame.
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos.IMAGES,
-                                 raw=True)
+        self._image_sub = self.create_subscription(Image, 'camera/image_raw', self._on_image,
+                                                   qos.IMAGES, raw=True)
 
     def _make_extractor(self, names=()):
         """Build the extractor from the parameters (again after a set: from the next image)."""
