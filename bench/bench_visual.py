@@ -39,11 +39,15 @@ def visual_rate(context, executor, trials, env, route):
     from bench_lockstep import timed_trials
     cfg = os.path.join(ROOT, 'config', 'jiang2002.yaml')
     plant_extra = ['-p', f'n_trials:={trials + 1}', '-p', 'exit_when_done:=true']
-    nodes = [('jiang2002_controller', [])]
     if route == 'images':
         plant_extra += ['-p', 'publish_image:=true', '-p', 'publish_features:=false']
+    # The plant first: the watcher sees its status writer before the controller (which the
+    # plant waits for) starts. A 251-sample trial takes a fraction of a second, so a watcher
+    # that matched the writer after the first trials got only the latched last verdict.
+    nodes = [('jiang2002_plant', plant_extra)]
+    if route == 'images':
         nodes.append(('jiang2002_features', []))
-    nodes.append(('jiang2002_plant', plant_extra))
+    nodes.append(('jiang2002_controller', []))
     return N_SAMPLES / timed_trials(context, executor, nodes, cfg, trials, env)
 
 
