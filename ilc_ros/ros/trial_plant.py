@@ -73,8 +73,11 @@ class TrialPlantNode(Node):
         self.create_publishers()
         self.command_topic = self.SYSTEM.command_topic
         command_type = message_class(self.SYSTEM.topic_type(self.command_topic))
-        if command_type is JointState:     # the serialized bytes (ilc_ros.ros.cdr)
-            self._decode_command = cdr.JointStateDecoder()
+        decoder = self.command_decoder()
+        if decoder is None and command_type is JointState:
+            decoder = cdr.JointStateDecoder()
+        if decoder is not None:            # the serialized bytes (ilc_ros.ros.cdr)
+            self._decode_command = decoder
             self.create_subscription(command_type, self.command_topic,
                                      self._on_raw_command, qos.STREAM, raw=True)
         else:
@@ -130,6 +133,10 @@ class TrialPlantNode(Node):
         """
         return self.SYSTEM.sample_topic
 
+    def start_ready(self):
+        """Whether the rest of the graph a system needs is there (with the subscribers)."""
+        return True
+
     def configure(self, p):
         """Build the reference (``self.reference``, with ``n_samples``) and the plant."""
         raise NotImplementedError
@@ -145,6 +152,15 @@ class TrialPlantNode(Node):
     def publish_state(self, ns):
         """Publish the sample at sim time ``ns``."""
         raise NotImplementedError
+
+    def command_decoder(self):
+        """Return a decoder of the command's CDR bytes, or None (JointState: the shared one).
+
+        A decoder turns the bytes into an object with the message's ``header.stamp`` and what
+        :meth:`parse_command` reads (IlcError: undecodable, the command is ignored); the
+        command topic is then subscribed raw. None: rclpy's messages (JointState's decoder).
+        """
+        return None
 
     def parse_command(self, msg):
         """Return the command of a message stamped for the awaited sample (IlcError if bad)."""
@@ -209,7 +225,8 @@ class TrialPlantNode(Node):
         # The command topic's subscribers (this plant, a recorder) must be known as well, and a
         # short grace lets the other nodes match each other before the first sample.
         if have >= want and (want == 0 or (
-                self.count_publishers(self.command_topic) > 0
+                self.start_ready()
+                and self.count_publishers(self.command_topic) > 0
                 and self.count_subscribers(self.command_topic) >= want
                 and self._matched())):
             now = time.monotonic()

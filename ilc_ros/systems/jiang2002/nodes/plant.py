@@ -21,6 +21,7 @@ ROS parameters
     :data:`ilc_ros.systems.jiang2002.params.PLANT_PARAMS` (config/jiang2002.yaml).
 """
 
+import cv2
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -39,7 +40,6 @@ from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 from ilc_ros.systems.jiang2002.nodes import wire
-from ilc_ros.systems.jiang2002.nodes.conversions import parse_twist
 from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
@@ -52,6 +52,20 @@ class Jiang2002PlantNode(TrialPlantNode):
     def start_topic(self):
         """Return the topic whose subscribers must be there before the first trial."""
         return 'camera/features' if self.params['publish_features'] else 'camera/image_raw'
+
+    def start_ready(self):
+        """Images route: wait for an extractor's camera/features and its reader in the graph.
+
+        Without it the first trial's first frame can find no way yet from the extractor to
+        the controller, and the trial times out on its first sample.
+        """
+        if self.config['publish_features']:
+            return True
+        topic = self.resolve_topic_name('camera/features')
+        me = (self.get_name(), self.get_namespace())
+        extractors = [i for i in self.get_publishers_info_by_topic(topic)
+                      if (i.node_name, i.node_namespace) != me]
+        return bool(extractors) and self.count_subscribers(topic) >= 1
 
     def create_publishers(self):
         """Create the camera, feature, pose and image publishers."""
@@ -70,6 +84,9 @@ class Jiang2002PlantNode(TrialPlantNode):
         """Build the camera, the tool, and the taught trajectory (the reference)."""
         self.camera = PinholeCamera.from_lens(p['focal_mm'], p['pixel_um'], p['image_width'],
                                               p['image_height'], tuple(p['distortion']))
+        # PinholeCamera.project's OpenCV call with its arrays made once (per sample: the call)
+        self._K, self._dist, self._zero3 = self.camera.K, self.camera.dist, np.zeros(3)
+        self._max_px = np.array([self.camera.width - 1, self.camera.height - 1], dtype=float)
         points = np.reshape(p['points_t'], (3, 3))
         if p['carrier'] == 'puma560':
             from ilc_ros.systems.jiang2002.core.carrier import RobotToolCarrier
@@ -101,9 +118,13 @@ class Jiang2002PlantNode(TrialPlantNode):
         self._check_visible()
 
     def _check_visible(self):
-        px = self.camera.project(self.tool.feature_points())
-        inside = self.camera.in_image(px)
-        if not np.all(inside):
+        pts = self.tool.feature_points()
+        if (pts[:, 2] <= 1e-9).any():
+            self.camera.project(pts)           # raises, naming the depths
+        px = cv2.projectPoints(pts, self._zero3, self._zero3, self._K, self._dist)[0]
+        px = px.reshape(-1, 2)
+        inside = ((px >= 0.0) & (px <= self._max_px)).all(axis=1)   # camera.in_image
+        if not inside.all():
             gone = [f'P{j + 1}' for j in np.nonzero(~inside)[0]]
             raise IlcValueError(f'feature point {", ".join(gone)} left the image')
         self._pixels = px
@@ -117,10 +138,14 @@ class Jiang2002PlantNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish the features, the tool pose and (optionally) the image of this sample."""
-        # As CDR bytes (nodes/wire.py): no message objects on the per-sample path.
+        # As CDR bytes (nodes/wire.py): no message objects on the per-sample path. Both made
+        # before either is published: back to back, the controller is woken once for the pair
+        # more often than not (a gap between them costs it a second wake-up).
+        pose = wire.pose_bytes(ns, self.frame, self.tool.R, self.tool.p)
         if self.config['publish_features']:
-            self.pub_features.publish(wire.polygon_bytes(ns, self.frame, self._pixels))
-        self.pub_pose.publish(wire.pose_bytes(ns, self.frame, self.tool.R, self.tool.p))
+            features = wire.polygon_bytes(ns, self.frame, self._pixels)
+            self.pub_features.publish(features)
+        self.pub_pose.publish(pose)
         if self.pub_joints is not None:
             self.pub_joints.publish(self._joint_msg(ns, self.tool.q))
         if self._render is not None:
@@ -128,9 +153,13 @@ class Jiang2002PlantNode(TrialPlantNode):
                                noise_sigma=self.config['image_noise'], rng=self._rng)
             self.pub_image.publish(wire.image_bytes(ns, self.frame, img))
 
+    def command_decoder(self):
+        """Read the twists from their CDR bytes (no message object per sample)."""
+        return lambda data: wire.decode_twist_view(data, 'twist command')
+
     def parse_command(self, msg):
         """Check a twist (frame, finite); return [V, omega]."""
-        return parse_twist(msg, self.frame, 'twist command')[1]
+        return wire.check_twist(msg, self.frame, 'twist command')
 
     def apply_command(self, twist):
         """Move the tool with the twist over one servo period; abort if a point leaves."""
