@@ -1,6 +1,6 @@
 """Lockstep closed-loop rate over DDS vs a bare rclpy ping-pong of the same messages.
 
-    python bench/bench_lockstep.py [--trials 5] [--executor events|single]
+    python bench/bench_lockstep.py [--trials 5] [--executor events|single] [--rt-priority N]
 
 Both are measured in the same run, on the same domain, with the same executor kind and QoS:
 - baseline: one process publishes a JointState (3 joints, position and velocity), a second
@@ -12,8 +12,10 @@ Both are measured in the same run, on the same domain, with the same executor ki
 - a second baseline, the raw-bytes ping-pong: the same exchange with the serialized bytes
   (``raw=True``) echoed back unchanged, the floor of an rclpy hop (the nodes' per-sample topics
   use raw bytes too, :mod:`ilc_ros.ros.cdr`).
-Prints the rates and the ratios, min/median/max over the rounds (target: median >= 0.9 of the
-message ping-pong over >= 5 rounds).
+Prints the rates and the ratios, min/median/max over the rounds (target: median >= 1.0 of the
+message ping-pong, min >= 0.8, over >= 5 rounds). On a loaded machine ``--rt-priority N`` runs
+every process of both (this one, the echo, the plant and the controller) under SCHED_FIFO, so
+that the load of others weighs on neither (needs root or CAP_SYS_NICE).
 """
 
 import argparse
@@ -155,6 +157,8 @@ def main():
                         help='alternating baseline/lockstep measurements '
                         '(min/median/max reported)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--rt-priority', type=int, default=0,
+                        help='SCHED_FIFO priority of every process (0: normal scheduling)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
                         'locked against test runs; test/domain_ids.py)')
@@ -164,6 +168,7 @@ def main():
         from domain_ids import process_domain_id
         args.domain_id = process_domain_id()
     os.environ['ILC_ROS_EXECUTOR'] = args.executor
+    os.environ['ILC_ROS_RT_PRIORITY'] = str(args.rt_priority)
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # loopback only
@@ -171,8 +176,10 @@ def main():
     import numpy as np
     import rclpy
     from ilc_ros.ros.node import make_executor
+    from ilc_ros.ros.node import set_realtime_priority
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
+    set_realtime_priority()
     executor = make_executor(context)
     bases, raws, rates = [], [], []
     for _ in range(args.rounds):
@@ -190,7 +197,8 @@ def main():
     base, rate = float(np.median(bases)), float(np.median(rates))
     ratios = [r / b for r, b in zip(rates, bases)]
     raw_ratios = [r / b for r, b in zip(rates, raws)]
-    print(f'executor: {args.executor}; {args.rounds} rounds, medians (all rounds in brackets)')
+    print(f'executor: {args.executor}; SCHED_FIFO {args.rt_priority or "no"}; {args.rounds} '
+          'rounds, medians (all rounds in brackets)')
     print(f'bare rclpy ping-pong (JointState, 2 processes):     {base:8.0f} round trips/s '
           f'({1e3 / base:.3f} ms each) {[round(b) for b in bases]}')
     raw = float(np.median(raws))
@@ -200,7 +208,7 @@ def main():
           f'({1e3 / rate:.3f} ms each) {[round(r) for r in rates]}')
     print(f'ratio lockstep / ping-pong: min {min(ratios):.2f}, '
           f'median {float(np.median(ratios)):.2f}, max {max(ratios):.2f} '
-          f'{[round(x, 2) for x in ratios]} (target: median >= 0.9)')
+          f'{[round(x, 2) for x in ratios]} (target: median >= 1.0, min >= 0.8)')
     print(f'ratio lockstep / raw-bytes ping-pong: min {min(raw_ratios):.2f}, '
           f'median {float(np.median(raw_ratios)):.2f}, max {max(raw_ratios):.2f} '
           f'{[round(x, 2) for x in raw_ratios]}')

@@ -15,13 +15,14 @@ from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import make_executor
+from ilc_ros.ros.node import make_executor, set_realtime_priority
 
 
 def main():
     """Answer every /bench/ping JointState with a JointState on /bench/pong."""
     raw = sys.argv[1:] == ['raw']
     rclpy.init()
+    set_realtime_priority()        # ILC_ROS_RT_PRIORITY, as the nodes (bench_lockstep.py)
     node = rclpy.create_node('bench_pong')
     pub = node.create_publisher(JointState, '/bench/pong', qos.STREAM)
 

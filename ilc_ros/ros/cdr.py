@@ -120,6 +120,25 @@ def clock_bytes(ns):
     return ENCAPSULATION + _STAMP.pack(*divmod(int(ns), 1_000_000_000))
 
 
+def restamp(data, ns):
+    """Return the CDR bytes of a message that starts with a std_msgs/Header, stamped ``ns``.
+
+    The header's stamp is the first member of such a message (bytes 4 to 12, after the
+    encapsulation): everything else is kept byte for byte.
+    """
+    if data[:2] != ENCAPSULATION[:2] or len(data) < len(ENCAPSULATION) + _STAMP.size:
+        raise IlcValueError('restamp needs little-endian CDR bytes of a message with a header')
+    return b''.join((data[:4], _STAMP.pack(*divmod(int(ns), 1_000_000_000)), data[12:]))
+
+
+def stamp_of(data):
+    """Return the header stamp (integer ns) of CDR bytes of a message that starts with one."""
+    if data[:2] != ENCAPSULATION[:2] or len(data) < len(ENCAPSULATION) + _STAMP.size:
+        raise IlcValueError('stamp_of needs little-endian CDR bytes of a message with a header')
+    sec, nanosec = _STAMP.unpack_from(data, len(ENCAPSULATION))
+    return sec * 1_000_000_000 + nanosec
+
+
 class CdrReader:
     """Read the fields of one message's CDR bytes in order, checking every length.
 
@@ -189,12 +208,15 @@ class JointStateDecoder:
     """Read JointState bytes into :class:`JointStateView`; malformed bytes raise IlcValueError.
 
     The frame_id and names of the last message are remembered: while they repeat (every sample
-    of a stream does) they are compared as bytes instead of decoded again.
+    of a stream does) they are compared as bytes instead of decoded again; so is the layout of
+    the arrays: while the length and the three counts repeat, the values are read where they
+    were (the counts are checked in every message).
     """
 
     def __init__(self):
         self._names_key = None
         self._names = None
+        self._layout = None            # (length, ((count offset, count, values offset), x3))
 
     def __call__(self, data):
         """Decode one message (``bytes``)."""
@@ -212,6 +234,17 @@ class JointStateDecoder:
         start = r.pos
         key = self._names_key
         if key is not None and data.startswith(key[1], start):
+            layout = self._layout
+            if layout is not None and layout[0] == len(data):
+                arrays = []
+                for at, count, offset in layout[1]:
+                    if _U32.unpack_from(data, at)[0] != count:
+                        break
+                    arrays.append(_EMPTY if count == 0 else
+                                  np.frombuffer(data, dtype='<f8', count=count, offset=offset))
+                else:
+                    return JointStateView(_Header(_Stamp(sec, nanosec), key[0]),
+                                          list(self._names), *arrays)
             r.pos = start + len(key[1])
             frame_id, names = key[0], list(self._names)
         else:
@@ -222,9 +255,15 @@ class JointStateDecoder:
             names = [r.string(f'name[{i}]') for i in range(count)]
             self._names_key = (frame_id, data[start:r.pos])
             self._names = tuple(names)
-        position = r.doubles('position')
-        velocity = r.doubles('velocity')
-        effort = r.doubles('effort')
+        self._layout = None
+        slots = []
+        arrays = []
+        for what in ('position', 'velocity', 'effort'):
+            at = r.pos + _pad(r.pos, 4)
+            arrays.append(r.doubles(what))
+            slots.append((at, len(arrays[-1]), r.pos - 8 * len(arrays[-1])))
+        self._layout = (len(data), tuple(slots))
+        position, velocity, effort = arrays
         return JointStateView(_Header(_Stamp(sec, nanosec), frame_id), names, position,
                               velocity, effort)
 

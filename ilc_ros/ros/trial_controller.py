@@ -30,6 +30,7 @@ Parameters (``ParamSpec.applies``): a row set while running takes effect at the 
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -37,10 +38,11 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import interface
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.trials import MemoryStore, StopTrial, TrialRouter
+from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.node import steady_timer, use_sim_time
+from ilc_ros.ros.node import freeze_gc, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
@@ -103,8 +105,9 @@ class TrialControllerNode(LifecycleNode):
                                                 qos.PER_TRIAL)
         self.diagnostics = Diagnostics(self, self.SYSTEM.name, self._diagnostic_state)
         self.create_io()
-        self.create_subscription(JointTrajectory, interface.REFERENCE, self._on_reference,
-                                 qos.REFERENCE_READER)
+        self._ref_cache = None         # (CDR bytes after the stamp, (dt_ns, Reference))
+        self.create_subscription(JointTrajectory, interface.REFERENCE, self._on_raw_reference,
+                                 qos.REFERENCE_READER, raw=True)
         self.create_subscription(DiagnosticArray, interface.TRIAL_STATUS, self._on_status,
                                  qos.PER_TRIAL_READER)
         self.create_service(Trigger, '~/save_memory', self._srv_save)
@@ -188,7 +191,12 @@ class TrialControllerNode(LifecycleNode):
         raise NotImplementedError
 
     def parse_reference(self, msg):
-        """Return ``(start_ns, dt_ns, Reference)`` of a reference message."""
+        """Return ``(start_ns, dt_ns, Reference)`` of a reference message.
+
+        A function of the message (and of settings fixed at start-up): a reference whose bytes
+        differ from the last parsed one only in the header stamp (the next trial of the same
+        trajectory) is not deserialized and parsed again; its ``(dt_ns, Reference)`` is reused.
+        """
         raise NotImplementedError
 
     def load_memory_file(self, path):
@@ -243,6 +251,7 @@ class TrialControllerNode(LifecycleNode):
         ctrl = self.make_controller(reference, self.memory)
         self.router.ctrl = ctrl
         self.after_setup()
+        freeze_gc()
         return ctrl
 
     def halt(self, reason):
@@ -280,6 +289,7 @@ class TrialControllerNode(LifecycleNode):
         except OSError as exc:
             self.get_logger().error(f'could not save the memory: {exc}')
         self._publish_iteration(record, start_ns, figures or {})
+        freeze_gc()                    # no collection of what learning left pauses a sample
 
     # ---------------------------------------------------------------- reporting
     def publish_report(self, stamp_ns, kind, message, values, level=OK):
@@ -360,13 +370,34 @@ class TrialControllerNode(LifecycleNode):
             self.memory = None
 
     # ---------------------------------------------------------------- ROS inputs
+    def _on_raw_reference(self, data):
+        """Take the reference's CDR bytes: parse them, unless only the stamp changed.
+
+        At 1 kHz a 6 s reference costs about 76 ms to deserialize and 30 ms to parse, which a
+        realtime trial spends without commands; the next trial's is the same but its stamp.
+        """
+        data = bytes(data)
+        cached = self._ref_cache
+        if cached is not None and data[12:] == cached[0] and data[:4] == cdr.ENCAPSULATION:
+            self.router.on_reference(cdr.stamp_of(data), *cached[1])
+            return
+        try:
+            msg = deserialize_message(data, JointTrajectory)
+        except Exception as exc:        # noqa: B902 -- rclpy raises several kinds
+            self.router.ignore_reference(f'undecodable ({exc})')
+            return
+        parsed = self._on_reference(msg)
+        if parsed is not None and data[:4] == cdr.ENCAPSULATION:
+            self._ref_cache = (data[12:], parsed)
+
     def _on_reference(self, msg):
         try:
             start_ns, dt_ns, reference = self.parse_reference(msg)
         except IlcError as exc:
             self.router.ignore_reference(str(exc))
-            return
+            return None
         self.router.on_reference(start_ns, dt_ns, reference)
+        return dt_ns, reference
 
     def _on_status(self, msg):
         for status in msg.status:

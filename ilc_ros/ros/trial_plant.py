@@ -26,6 +26,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -36,7 +37,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, WARN
-from ilc_ros.ros.node import LogRate, message_class, steady_timer
+from ilc_ros.ros.node import freeze_gc, LogRate, message_class, steady_timer, SteadyTicker
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -57,6 +58,11 @@ class TrialPlantNode(Node):
 
     SYSTEM = None                  # the SystemSpec of the subclass (topic names and types)
     ROLE = 'plant'
+    # Realtime: step the plant as soon as the command for the current sample arrives, so that
+    # the tick only publishes (the result is the same: the tick would step with that command);
+    # not when the tick is due within PRESTEP_MARGIN_NS (the step would delay the tick).
+    PRESTEP = True
+    PRESTEP_MARGIN_NS = 300_000
 
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
@@ -105,6 +111,8 @@ class TrialPlantNode(Node):
         self._t_sample = None          # when the current sample was first published
         self._resent = None            # start of the trial whose sample 0 was sent again
         self._held = None              # realtime: latest command (stamp_ns, command)
+        self._stepped = None           # realtime: the held command applied ahead (see PRESTEP)
+        self._ref_bytes = None         # (message, its CDR bytes): the reference as published
         self._watch = steady_timer(self, 0.05, self._watchdog)
         self._tick_timer = None
         self._tick_period = None
@@ -139,7 +147,13 @@ class TrialPlantNode(Node):
         raise NotImplementedError
 
     def reference_msg(self, start_ns):
-        """Return the reference message of a trial starting at ``start_ns``."""
+        """Return the reference message of a trial starting at ``start_ns``.
+
+        A plant returning the same message object again (cached, its stamp set) must have
+        changed nothing else in it: the base then publishes the bytes it serialized the first
+        time with the new stamp written into them (a 1 kHz, 6 s reference takes 30-80 ms to
+        serialize).
+        """
         raise NotImplementedError
 
     def publish_state(self, ns):
@@ -255,13 +269,23 @@ class TrialPlantNode(Node):
             self.k = 0
             self._end_trial(f'cannot start: {exc}', start_next=False)   # the watchdog retries
             return
-        self.pub_ref.publish(self.reference_msg(self.start_ns))
+        self.pub_ref.publish(self._reference_bytes(self.reference_msg(self.start_ns)))
         self.k = 0
         self._held = None
+        self._stepped = None
+        freeze_gc()                    # what the set-up allocated: out of the collector's way
         self._publish_sample()
         if cfg['mode'] == 'realtime' and self._tick_timer is None:
             self._tick_period = cfg['dt']
-            self._tick_timer = steady_timer(self, cfg['dt'], self._tick)
+            self._tick_timer = SteadyTicker(self, cfg['dt'], self._tick)
+
+    def _reference_bytes(self, msg):
+        """Return the CDR bytes of the reference message (see :meth:`reference_msg`)."""
+        cached = self._ref_bytes
+        if cached is None or cached[0] is not msg:
+            cached = self._ref_bytes = (msg, serialize_message(msg))
+            return cached[1]
+        return cdr.restamp(cached[1], conv.stamp_ns(msg.header.stamp))
 
     def _sample_ns(self, k):
         return self.start_ns + k * self.dt_ns
@@ -453,6 +477,10 @@ class TrialPlantNode(Node):
                 self.stats['late_commands'] += 1
             if self._held is None or stamp > self._held[0]:
                 self._held = (stamp, command)
+                if stamp == expected and self.PRESTEP and self.k < self.n_samples - 1 and (
+                        self._tick_timer is None or self._tick_timer.next_ns
+                        - time.monotonic_ns() > self.PRESTEP_MARGIN_NS):
+                    self._prestep(command)
             return
         if self.k == self.n_samples - 1:
             self._end_trial()
@@ -470,7 +498,27 @@ class TrialPlantNode(Node):
         if self.k == self.n_samples - 1:
             self._end_trial()
             return
+        stepped, self._stepped = self._stepped, None
+        if stepped is not None:        # the held command, applied when it arrived
+            if stepped:
+                self._end_trial(stepped)
+                return
+            self.k += 1
+            self._publish_sample()
+            return
         self._step(held[1] if held is not None else self.zero_command())
+
+    def _prestep(self, command):
+        """Realtime: apply the current sample's command now; the tick publishes the result.
+
+        An error is kept for the tick, which aborts the trial with it as it would have.
+        """
+        try:
+            self.apply_command(command)
+        except IlcError as exc:
+            self._stepped = str(exc)
+            return
+        self._stepped = ''
 
     def tick_intervals(self):
         """Return the wall intervals between realtime ticks (s)."""

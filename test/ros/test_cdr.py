@@ -64,6 +64,47 @@ def test_rclpy_deserializes_what_the_encoder_writes():
         _same(JointStateDecoder()(data), msg)
 
 
+def test_one_decoder_reads_each_message_whatever_came_before():
+    # The decoder keeps the names and the arrays' layout of the last message: a stream whose
+    # names, sizes and lengths repeat or change must decode as rclpy reads it, message by message.
+    rng = random.Random(4)
+    decode = JointStateDecoder()
+    streams = [_random_message(rng) for _ in range(4)]
+    for _ in range(600):
+        msg = rng.choice(streams)
+        msg.header.stamp.sec = rng.randint(0, 2**31 - 1)
+        for field in ('position', 'velocity', 'effort'):
+            if rng.random() < 0.2:
+                setattr(msg, field, array.array('d', [rng.uniform(-9, 9)] * rng.choice((0, 3))))
+            else:
+                setattr(msg, field, array.array('d', [rng.uniform(-9, 9)
+                                                      for _ in getattr(msg, field)]))
+        data = serialize_message(msg)
+        _same(decode(data), msg)
+        if rng.random() < 0.1:          # junk in between changes nothing of what follows
+            with pytest.raises(IlcValueError):
+                decode(data[:len(data) // 2] if len(data) > 40 else b'\x00\x01')
+
+
+def test_one_encoder_writes_each_message_whole_whatever_came_before():
+    # The encoder keeps the bytes of each shape: nothing of an earlier message may remain.
+    rng = random.Random(3)
+    names = ['joint1', 'joint2', 'joint3']
+    encode = JointStateEncoder(names)
+    for _ in range(300):
+        msg = JointState(name=names)
+        ns = rng.randint(0, 2**40)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        fields = {}
+        for f in ('position', 'velocity', 'effort'):
+            size = rng.choice((0, 3, 3, 3, 1))
+            fields[f] = (None if size == 0 and rng.random() < 0.5 else
+                         np.array([rng.uniform(-1e3, 1e3) for _ in range(size)]))
+            setattr(msg, f, array.array('d', [] if fields[f] is None else fields[f]))
+        data = encode(ns, **fields)
+        _same(deserialize_message(data, JointState), msg)
+
+
 def test_junk_bytes_raise_a_clear_error_and_nothing_else():
     rng = random.Random(3)
     decode = JointStateDecoder()

@@ -1,0 +1,146 @@
+"""The realtime loop's levers keep the results: ahead-stepping, restamped bytes, the ticker."""
+
+import time
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros.ros import cdr
+from ilc_ros.ros import conversions as conv
+from ilc_ros.ros.node import spin_until_done, SteadyTicker
+from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
+from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
+
+NAMES = ['joint1', 'joint2', 'joint3']
+
+
+def test_restamped_reference_bytes_are_the_serialized_message_with_that_stamp():
+    msg = conv.reference_msg(0, NAMES, sample_reference('kuc1991', 0.2, 0.01))
+    data = serialize_message(msg)
+    for ns in (0, 1, 999_999_999, 6_001_000_000, 2**31 * 1_000_000_000 - 1):
+        msg.header.stamp = conv.to_time(ns)
+        # (Compared as messages: the serializer leaves its padding bytes uninitialised.)
+        assert deserialize_message(cdr.restamp(data, ns), JointTrajectory) == msg
+        assert cdr.stamp_of(cdr.restamp(data, ns)) == ns
+        assert cdr.restamp(data, ns)[12:] == data[12:]
+
+
+def _realtime_plant(ros, prestep):
+    plant = Kuc1991PlantNode(context=ros.context, parameter_overrides=[
+        Parameter('mode', value='realtime'), Parameter('dt', value=0.01),
+        Parameter('t_f', value=0.5), Parameter('min_subscribers', value=0),
+        Parameter('payload_first_trial', value=0)])
+    plant.PRESTEP = prestep
+    published = []
+    orig = plant.publish_state
+
+    def publish_state(ns):
+        published.append((ns, plant.plant.q.tobytes(), plant.plant.dq.tobytes(),
+                          np.asarray(plant._applied).tobytes()))
+        orig(ns)
+    plant.publish_state = publish_state
+    plant._start_trial()
+    plant._tick_timer.cancel()     # the test ticks by hand: no tick is ever due
+    plant._tick_timer = None
+    plant.n_prestepped = 0
+    orig_prestep = plant._prestep
+
+    def prestep(command):
+        plant.n_prestepped += 1
+        orig_prestep(command)
+    plant._prestep = prestep
+    return plant, published
+
+
+def test_stepping_when_the_command_arrives_publishes_what_stepping_at_the_tick_does(ros):
+    # Fresh commands, missing ones, late ones and a duplicate, in the same order for both.
+    rng = np.random.default_rng(5)
+    encode = cdr.JointStateEncoder(NAMES)
+    runs = []
+    for prestep in (True, False):
+        plant, published = _realtime_plant(ros, prestep)
+        rng = np.random.default_rng(5)
+        statuses = []
+        orig_end = plant._end_trial
+
+        def end_trial(reason=None, start_next=True, plant=plant, statuses=statuses,
+                      orig_end=orig_end):
+            statuses.append((reason, dict(plant.stats)))
+            orig_end(reason, start_next=False)
+        plant._end_trial = end_trial
+        while plant.k is not None:
+            k = plant.k
+            what = rng.choice(['fresh', 'fresh', 'fresh', 'none', 'late', 'twice'])
+            tau = rng.uniform(-150, 150, 3)      # some beyond the limits: saturated
+            if what in ('fresh', 'twice'):
+                plant._on_raw_command(encode(plant._sample_ns(k), effort=tau))
+            if what == 'twice':
+                plant._on_raw_command(encode(plant._sample_ns(k), effort=-tau))
+            if what == 'late' and k > 0:
+                plant._on_raw_command(encode(plant._sample_ns(k - 1), effort=tau))
+            plant._tick()
+        runs.append((published, statuses))
+        assert (plant.n_prestepped > 20) == prestep
+        plant.destroy_node()
+    (ahead, ahead_status), (at_tick, at_tick_status) = runs
+    assert len(ahead) == len(at_tick) == 51
+    assert ahead == at_tick                              # bit for bit
+    assert ahead_status == at_tick_status
+    stats = ahead_status[0][1]
+    assert ahead_status[0][0] is None and stats['missing_commands'] > 5
+    assert stats['late_commands'] > 0 and stats['saturated_samples'] > 0
+
+
+def test_an_error_stepping_ahead_aborts_the_trial_at_the_tick(ros):
+    from ilc_ros.core.errors import IlcValueError
+    plant, published = _realtime_plant(ros, True)
+    reasons = []
+    plant._end_trial = lambda reason=None, start_next=True: reasons.append((reason, plant.k))
+
+    def broken(command):
+        raise IlcValueError('the arm hit the table')
+    plant.apply_command = broken
+    plant._on_raw_command(cdr.JointStateEncoder(NAMES)(plant._sample_ns(0), effort=[1, 2, 3]))
+    assert reasons == [] and len(published) == 1     # nothing happens before the tick
+    plant._tick()
+    assert reasons == [('the arm hit the table', 0)] and len(published) == 1
+
+
+def test_no_step_ahead_when_the_tick_is_about_due(ros):
+    plant, published = _realtime_plant(ros, True)
+    plant._tick_timer = SteadyTicker(plant, 0.01, lambda: None)
+    plant._tick_timer.next_ns = time.monotonic_ns() + plant.PRESTEP_MARGIN_NS // 2
+    encode = cdr.JointStateEncoder(NAMES)
+    plant._on_raw_command(encode(plant._sample_ns(0), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 0 and plant._held is not None   # held for the tick
+    plant._tick_timer.next_ns = time.monotonic_ns() + 10 * plant.PRESTEP_MARGIN_NS
+    plant._tick()
+    plant._on_raw_command(encode(plant._sample_ns(1), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 1 and len(published) == 2
+    plant._tick_timer.cancel()
+
+
+def test_a_ticker_fires_on_its_grid_as_a_timer_and_when_the_spin_loop_drives_it(ros):
+    import rclpy
+    node = ros.add(rclpy.create_node('ticker_test', context=ros.context))
+    ticks = []
+    ticker = SteadyTicker(node, 0.005, lambda: ticks.append(time.monotonic()))
+    ros.spin_for(0.2)                                # a plain spin: the rclpy timer
+    assert 20 <= len(ticks) <= 41
+    as_timer = len(ticks)
+    end = time.monotonic() + 0.3
+    spin_until_done(node, ros.executor, stop=lambda: time.monotonic() > end)
+    driven = np.asarray(ticks[as_timer + 1:])    # from the first driven tick on
+    assert 30 <= len(driven) <= 61                   # about 60: a loaded machine skips some
+    # On the grid (a late tick shortens the next interval): the period, on the median and
+    # on the mean.
+    assert abs(np.median(np.diff(driven)) - 0.005) < 0.0005
+    assert 0.0045 < (driven[-1] - driven[0]) / (len(driven) - 1) < 0.0075   # some skipped
+    ticker.cancel()
+    n = len(ticks)
+    end = time.monotonic() + 0.05
+    spin_until_done(node, ros.executor, period=0.01, stop=lambda: time.monotonic() > end)
+    ros.spin_for(0.05)
+    assert len(ticks) == n
