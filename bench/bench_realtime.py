@@ -109,7 +109,7 @@ def main():
     plant_cpus, _, ctrl_cpus = args.cpus.partition(':')
     import rclpy
     from rclpy.parameter import Parameter
-    from ilc_ros.ros.node import (freeze_gc, make_executor, set_cpu_affinity,
+    from ilc_ros.ros.node import (freeze_gc, make_executor, own_gc, set_cpu_affinity,
                                   set_realtime_priority, spin_until_done)
     from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
 
@@ -120,6 +120,7 @@ def main():
     rclpy.init(context=context, domain_id=args.domain_id)
     set_cpu_affinity(plant_cpus)   # the baselines too
     set_realtime_priority(args.rt_priority)
+    own_gc()                       # the plant's process, as run() makes a node's executable
     base_seconds = min(args.baseline_seconds, args.seconds)
     base = bare_timer_jitter(context, args.rate, base_seconds)
     floor = sleep_loop_jitter(args.rate, base_seconds)

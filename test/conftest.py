@@ -5,9 +5,12 @@ share one; ``ILC_TEST_DOMAINS=20-39`` confines a run to those ids. The session's
 also its ``ROS_DOMAIN_ID``, for anything that starts ROS without being given an id.
 """
 
+import gc
 import os
+import signal
 import sys
 import time
+import weakref
 
 from domain_ids import DomainAllocator, DomainError
 import pytest
@@ -38,6 +41,120 @@ def pytest_configure(config):
         os.environ['ROS_DOMAIN_ID'] = str(next_domain_id())
     except DomainError as exc:
         raise pytest.UsageError(str(exc)) from None
+    _track_nodes()
+
+
+# ---------------------------------------------------------------- what a test leaves behind
+# Domain ids are reused within a run (domain_ids: at most 16 held): a node a test never
+# destroyed (a DDS participant, serving its latched reference to whoever joins later) or a
+# process it left running meets a later test of the run. So does process-wide state: a frozen
+# collector (gc.freeze() makes whatever is garbage at that moment, such a node too, immortal),
+# or a changed CPU affinity or scheduler, which every process started later inherits.
+_NODES = weakref.WeakSet()      # every rclpy node constructed in this process
+
+
+def _track_nodes():
+    try:
+        from rclpy.node import Node
+    except ImportError:          # pragma: no cover - rclpy is a test requirement
+        return
+    init = Node.__init__
+    if getattr(init, 'ilc_tracked', False):
+        return
+
+    def tracked_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        _NODES.add(self)
+    tracked_init.ilc_tracked = True
+    Node.__init__ = tracked_init
+
+
+def _alive(node):
+    try:
+        with node.handle:
+            return True
+    except Exception:            # noqa: B902 -- InvalidHandle: destroyed
+        return False
+
+
+# multiprocessing's own helpers live as long as the process that started them (the pytest
+# process here): its resource tracker and fork server (the convergence checks' workers).
+_MULTIPROCESSING_HELPERS = tuple(f'{sys.executable} -B -c from multiprocessing.{m} import main'
+                                 for m in ('resource_tracker', 'forkserver'))
+
+
+def _running_children():
+    pids = []
+    for task in os.listdir('/proc/self/task'):
+        try:
+            with open(f'/proc/self/task/{task}/children', encoding='ascii') as f:
+                pids += [int(p) for p in f.read().split()]
+        except OSError:
+            pass
+    running = []
+    for pid in pids:
+        try:
+            with open(f'/proc/{pid}/stat', encoding='ascii', errors='replace') as f:
+                stat = f.read()
+        except OSError:
+            continue
+        if stat.rpartition(')')[2].split()[0] == 'Z':     # a zombie talks to no one
+            continue
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as f:
+                name = f.read().replace(b'\0', b' ').decode(errors='replace').strip()
+        except OSError:
+            name = stat[stat.index('(') + 1:stat.rindex(')')]
+        if not name.startswith(_MULTIPROCESSING_HELPERS):
+            running.append((pid, name[:200]))
+    return running
+
+
+def _sched():
+    return os.sched_getaffinity(0), os.sched_getscheduler(0), os.sched_getparam(0)
+
+
+@pytest.fixture(autouse=True)
+def _leaves_nothing_behind():
+    """Fail a test that leaves a node, a process or process-wide state behind (and undo it).
+
+    What wider-scoped fixtures made before the test (a module's Ray runtime) is not counted.
+    """
+    before = set(map(id, _NODES))
+    children = {pid for pid, _ in _running_children()}   # a wider fixture's (Ray) are not ours
+    sched = _sched()
+    yield
+    problems = []
+    for node in list(_NODES):
+        if id(node) not in before and _alive(node):
+            problems.append(f'node {node.get_fully_qualified_name()} '
+                            f'({type(node).__name__}) not destroyed')
+            try:
+                node.destroy_node()
+            except Exception:    # noqa: B902 -- its context may be gone: best effort
+                pass
+    for pid, name in _running_children():
+        if pid in children:
+            continue
+        problems.append(f'process {pid} ({name}) still running')
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except OSError:
+            pass
+    if gc.get_freeze_count():
+        problems.append(f'gc.freeze() left {gc.get_freeze_count()} objects frozen')
+        gc.unfreeze()
+    now = _sched()
+    if now != sched:
+        problems.append(f'CPU affinity or scheduler changed: {now} (was {sched})')
+        os.sched_setaffinity(0, sched[0])
+        try:
+            os.sched_setscheduler(0, sched[1], sched[2])
+        except OSError:
+            pass
+    if problems:
+        pytest.fail('the test left behind: ' + '; '.join(problems), pytrace=False)
 
 
 def pytest_unconfigure(config):

@@ -1,5 +1,6 @@
 """What every node shares: sim time, steady timers, the executor and the main() shape."""
 
+import functools
 import gc
 import os
 import signal
@@ -64,6 +65,37 @@ def spin_until_done(node, executor, period=0.1, stop=None):
             _spin_to_deadline(executor, tickers, period)
         else:
             executor.spin_once(timeout_sec=period)
+
+
+def _has_rcl_node(node):
+    """Return whether ``node`` holds a live rcl node (Node.__init__ ran; not destroyed)."""
+    try:
+        with node.handle:
+            return True
+    except Exception:               # noqa: B902 -- AttributeError, InvalidHandle
+        return False
+
+
+def destroyed_on_error(init):
+    """Decorate a node class's ``__init__``: a constructor that raises destroys its node first.
+
+    The rcl node (and its DDS participant, publishers of latched topics included) exists once
+    ``Node.__init__`` has returned; a caller that gets the exception has no object to destroy,
+    and in a process that goes on (a test run, a composition) the node would serve its latched
+    messages until the garbage collector happened to find it.
+    """
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            if _has_rcl_node(self):
+                try:
+                    self.destroy_node()
+                except Exception:   # noqa: B902 -- best effort: the original error matters
+                    pass
+            raise
+    return wrapper
 
 
 TICK_SPIN_NS = 100_000      # the last 0.1 ms before a deadline: polled, not slept
@@ -134,16 +166,36 @@ class SteadyTicker:
             self._timer.cancel()
 
 
+_GC_FREEZE = []          # [True] once a process has declared the collector its own
+
+
+def own_gc():
+    """Let :func:`freeze_gc` act in this process: call it only in a process a node owns.
+
+    :func:`run` does (a node's executable); so may a benchmark that runs nodes in its own
+    process. A node inside someone else's process (the test suite, ``ilc_experiment``'s
+    recorder, a user's composition) leaves that process's collector alone: ``gc.freeze()``
+    makes every object alive at that moment immortal, among them whatever the host has
+    dropped but not yet collected (an rclpy node never destroyed keeps its DDS participant
+    and serves its latched messages to whoever joins that domain later).
+    """
+    if not _GC_FREEZE:
+        _GC_FREEZE.append(True)
+
+
 def freeze_gc():
     """Move every object alive now out of the garbage collector's reach (``gc.freeze()``).
 
     Call it when start-up (or a trial's set-up) is over: a full collection then scans only what
     was allocated since, 0.01 ms instead of 13-57 ms (measured on this package's nodes, about
     40 000 tracked objects), so no collection pauses a realtime loop for more than a period.
-    ``ILC_ROS_GC_FREEZE=0`` turns it off.
+    Only in a process that :func:`own_gc` declared a node's own (elsewhere nothing happens);
+    ``ILC_ROS_GC_FREEZE=0`` turns it off. Returns whether it froze.
     """
-    if os.environ.get('ILC_ROS_GC_FREEZE', '1') != '0':
+    if _GC_FREEZE and os.environ.get('ILC_ROS_GC_FREEZE', '1') != '0':
         gc.freeze()
+        return True
+    return False
 
 
 def _threads():
@@ -333,6 +385,7 @@ def run(node_class, args=None):
     try:
         set_cpu_affinity()
         set_realtime_priority()
+        own_gc()
         node = node_class()
         freeze_gc()
         executor = make_executor()

@@ -34,7 +34,7 @@ from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.core.params import RECORDER_PARAMS
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.node import run, steady_timer, use_sim_time
+from ilc_ros.ros.node import destroyed_on_error, run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems import get as get_system
 
@@ -65,6 +65,7 @@ class TrialRecorderNode(Node):
 
     NODE_NAME = 'trial_recorder'
 
+    @destroyed_on_error
     def __init__(self, custom_data=None, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
         use_sim_time(self)

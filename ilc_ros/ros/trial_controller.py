@@ -42,7 +42,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.node import freeze_gc, steady_timer, use_sim_time
+from ilc_ros.ros.node import destroyed_on_error, freeze_gc, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
@@ -58,6 +58,7 @@ class TrialControllerNode(LifecycleNode):
     #: ``{name: (applies, why)}``: rows this node applies otherwise than its table says.
     PARAM_APPLIES = {}
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)

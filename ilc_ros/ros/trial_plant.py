@@ -37,7 +37,8 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, WARN
-from ilc_ros.ros.node import freeze_gc, LogRate, message_class, steady_timer, SteadyTicker
+from ilc_ros.ros.node import (destroyed_on_error, freeze_gc, LogRate, message_class,
+                              steady_timer, SteadyTicker)
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]
@@ -64,6 +65,7 @@ class TrialPlantNode(Node):
     PRESTEP = True
     PRESTEP_MARGIN_NS = 300_000
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)

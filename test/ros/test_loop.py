@@ -28,10 +28,10 @@ def test_restamped_reference_bytes_are_the_serialized_message_with_that_stamp():
 
 
 def _realtime_plant(ros, prestep):
-    plant = Kuc1991PlantNode(context=ros.context, parameter_overrides=[
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('dt', value=0.01),
         Parameter('t_f', value=0.5), Parameter('min_subscribers', value=0),
-        Parameter('payload_first_trial', value=0)])
+        Parameter('payload_first_trial', value=0)]))
     plant.PRESTEP = prestep
     published = []
     orig = plant.publish_state
@@ -83,7 +83,6 @@ def test_stepping_when_the_command_arrives_publishes_what_stepping_at_the_tick_d
             plant._tick()
         runs.append((published, statuses))
         assert (plant.n_prestepped > 20) == prestep
-        plant.destroy_node()
     (ahead, ahead_status), (at_tick, at_tick_status) = runs
     assert len(ahead) == len(at_tick) == 51
     assert ahead == at_tick                              # bit for bit
