@@ -23,7 +23,7 @@ Services
 Gain changes take effect at the next trial; ``law`` selects the learning law (kuc,
 norm_optimal, pd_q); changes of its weights take effect at the next update that follows a
 trial started after them. The norm-optimal law's model (linearisation and Riccati gains) is
-built in a worker thread and the pd_q convergence check in a worker process
+built in a worker thread and the kuc and pd_q convergence checks in a worker process
 (:class:`~ilc_ros.core.joint_space.ConvergenceCheck`), so the first sample is answered at once.
 """
 
@@ -259,7 +259,8 @@ class JointControllerNode(TrialControllerNode):
             return
         if self._check is not None:
             self._check.stop()
-        # pd_q's check runs in a worker process, the others at once; either way the outcome is
+        # kuc's and pd_q's checks run in a worker process (kuc's took 1.1 s at 1 kHz, which
+        # stalled the first trial), norm_optimal's at once; either way the outcome is
         # published by the poll timer, after the sample being handled is answered.
         self._check = ConvergenceCheck(self.law_settings, self.ctrl.reference, self.gains,
                                        self.nominal_model())

@@ -1,5 +1,6 @@
 """The realtime loop's levers keep the results: ahead-stepping, restamped bytes, the ticker."""
 
+import json
 import time
 
 import numpy as np
@@ -143,3 +144,25 @@ def test_a_ticker_fires_on_its_grid_as_a_timer_and_when_the_spin_loop_drives_it(
     spin_until_done(node, ros.executor, period=0.01, stop=lambda: time.monotonic() > end)
     ros.spin_for(0.05)
     assert len(ticks) == n
+
+
+def test_the_kuc_convergence_check_runs_beside_the_loop_and_reports_the_same():
+    """The kuc check (1.1 s at 1 kHz) in a worker process: running at once, the same outcome."""
+    from ilc_ros.core.joint_space import ConvergenceCheck, JointGains, LawSettings
+    from ilc_ros.core.models.puma560 import build_model
+    reference = sample_reference('kuc1991', 0.5, 0.01)
+    gains = JointGains.create([100.0, 200.0, 100.0], [30.0, 70.0, 30.0], [0.6, 0.6, 0.6])
+    model = build_model(0.0)
+    settings = LawSettings()
+    assert settings.law == 'kuc'
+    want = ConvergenceCheck(settings, reference, gains, model, background=False).poll()
+    check = ConvergenceCheck(settings, reference, gains, model)
+    assert check.running                     # the constructor did not wait for the outcome
+    end = time.monotonic() + 60.0
+    while (got := check.poll()) is None and time.monotonic() < end:
+        time.sleep(0.01)
+    assert got is not None and not check.running
+    assert (got.law, got.holds, got.summary) == (want.law, want.holds, want.summary)
+    assert json.dumps(got.values, sort_keys=True) == json.dumps(want.values, sort_keys=True)
+    assert check.poll() is None                # once
+    check.stop()

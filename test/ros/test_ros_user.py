@@ -109,7 +109,10 @@ def test_latest_metrics_for_a_late_subscriber_and_plottable_values(ros):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray
     from ilc_ros.ros import conversions as conv
-    ros.add(Kuc1991ControllerNode(context=ros.context))
+    # No convergence report: it is published when its worker is done, which may be after
+    # these short trials (the publisher keeps only the latest message).
+    ros.add(Kuc1991ControllerNode(context=ros.context,
+                                  parameter_overrides=params(check_convergence=False)))
     plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=params(
         t_f=0.5, n_trials=3, payload_first_trial=0, exit_when_done=True)))
     assert ros.spin_until(lambda: plant.done, timeout=60)

@@ -22,6 +22,11 @@ kuc1991 defaults are, ``noilc_q_e = K^2``, ``noilc_q_de = L^2``, ``noilc_r = 0.0
 
 import dataclasses
 from dataclasses import dataclass
+import multiprocessing
+import multiprocessing.connection
+import multiprocessing.popen_forkserver  # noqa: F401 -- imported at start-up, not at a check
+import os
+import threading
 
 import numpy as np
 import pinocchio as pin
@@ -283,13 +288,37 @@ def pd_q_report(settings, reference, gains, model):
     return check_pd_q(lifted, s.pdq_kp, s.pdq_kd, gains.shift, s.q_filter(reference.dt))
 
 
-def pd_q_worker(sender, settings, reference, gains, model):
-    """Body of a check process: send ``('report', QFilterReport)`` or ``('error', text)``.
+def kuc_report(reference, gains, model):
+    """Evaluate the Theorem of Kuc, Nam and Lee along the reference (about 1 s at 1 kHz, 6 s).
 
-    Module-level (not in the node's ``__main__``), so the ``spawn`` start method can find it.
+    Returns
+    -------
+    ConvergenceReport
+    """
+    from ilc_ros.core.joint_space.convergence import check_conditions
+    return check_conditions(model, reference, gains)
+
+
+def check_worker(sender, settings, reference, gains, model):
+    """Body of a check process: send ``('report', report)`` or ``('error', text)``.
+
+    Module-level (not in the node's ``__main__``), so a fresh process can find it.
+    It leaves the CPU to the loop it was started beside: normal scheduling (not the SCHED_FIFO
+    a realtime owner may have passed on) at a lower priority (nice 10).
     """
     try:
-        outcome = ('report', pd_q_report(settings, reference, gains, model))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(10)
+    except OSError:
+        pass
+    try:
+        if settings.law == 'pd_q':
+            outcome = ('report', pd_q_report(settings, reference, gains, model))
+        else:
+            outcome = ('report', kuc_report(reference, gains, model))
     except (IlcConfigError, ValueError, ArithmeticError) as exc:
         outcome = ('error', repr(exc))
     sender.send(outcome)
@@ -310,12 +339,13 @@ class ConvergenceOutcome:
 class ConvergenceCheck:
     """The convergence conditions of a joint-space law for one reference, gains and model.
 
-    ``kuc``: the Theorem of Kuc, Nam and Lee (:func:`~.convergence.check_conditions`),
-    evaluated at once (tens of milliseconds). ``pd_q``: the lifted monotone-convergence check
-    (several seconds of Python), run in a worker process (``spawn``) so the process that owns
-    it keeps answering samples; :meth:`poll` returns its outcome once it is ready.
+    ``kuc``: the Theorem of Kuc, Nam and Lee (:func:`~.convergence.check_conditions`; about
+    1 s at 1 kHz for a 6 s reference). ``pd_q``: the lifted monotone-convergence check (several
+    seconds of Python). Both run in a worker process (forked from a fork server, at a lower
+    priority), so the process that owns the check keeps answering samples (a thread would hold
+    its interpreter lock); :meth:`poll` returns the outcome once it is ready.
     ``norm_optimal``: no condition to check (its cost decrease holds for the model by
-    construction); the outcome says so.
+    construction); the outcome says so, at once.
 
     Parameters
     ----------
@@ -325,7 +355,7 @@ class ConvergenceCheck:
     model : pinocchio.Model
         The nominal model (the law's model is it scaled by ``settings.model_error``).
     background : bool
-        Run the pd_q check in a worker process (False: in this thread, at construction).
+        Run the check in a worker process (False: in this thread, at construction).
     """
 
     def __init__(self, settings, reference, gains, model, background=True):
@@ -333,13 +363,8 @@ class ConvergenceCheck:
         self._outcome = None
         self._process = None
         self._receiver = None
-        if settings.law == 'pd_q':
-            if background:
-                self._start(settings, reference, gains, model)
-            else:
-                self._outcome = self._pd_q_outcome(
-                    ('report', pd_q_report(settings, reference, gains, model)))
-        elif settings.law == 'norm_optimal':
+        self._starter = None
+        if settings.law == 'norm_optimal':
             text = ('norm-optimal ILC: ||e_(i+1)||_Q^2 + ||dH||_R^2 <= ||e_i||_Q^2 holds for the '
                     f"law's linearised model (model_error {settings.model_error:g}) by "
                     'construction (Amann, Owens, Rogers); the plant departs from it by its '
@@ -349,35 +374,54 @@ class ConvergenceCheck:
             values = settings.resolved(gains).as_dict()
             values.update(K=gains.K.tolist(), L=gains.L.tolist())
             self._outcome = ConvergenceOutcome(settings.law, None, text, values)
+        elif background:
+            self._start(settings, reference, gains, model)
+        elif settings.law == 'pd_q':
+            self._outcome = self._make_outcome(
+                ('report', pd_q_report(settings, reference, gains, model)))
         else:
-            from ilc_ros.core.joint_space.convergence import check_conditions
-            report = check_conditions(model, reference, gains)
-            values = report.as_dict()
-            values.update(K=gains.K.tolist(), L=gains.L.tolist(), beta=gains.beta.tolist())
-            self._outcome = ConvergenceOutcome(settings.law, report.holds, report.summary(),
-                                               values, report)
+            self._outcome = self._make_outcome(('report', kuc_report(reference, gains, model)))
 
     def _start(self, settings, reference, gains, model):
-        import multiprocessing
         # A process, not a thread: the check is Python-heavy and would hold the interpreter
-        # lock of the owner's process for seconds.
-        context = multiprocessing.get_context('spawn')
+        # lock of the owner's process for a second or more. Forked from a fork server (a
+        # clean process, started once per owner, that has imported the check's modules), not
+        # from the owner (its DDS threads), and not spawned afresh (0.5 s of imports a check).
+        context = multiprocessing.get_context('forkserver')
+        context.set_forkserver_preload([__name__, 'ilc_ros.core.joint_space.convergence',
+                                        'ilc_ros.core.ilc.q_filter'])
         self._receiver, sender = context.Pipe(duplex=False)
-        self._process = context.Process(target=pd_q_worker, daemon=True, name='pd_q-check',
-                                        args=(sender, settings, reference, gains, model))
-        self._process.start()
-        sender.close()
+        process = self._process = context.Process(
+            target=check_worker, daemon=True, name=f'{settings.law}-check',
+            args=(sender, settings, reference, gains, model))
 
-    def _pd_q_outcome(self, outcome):
+        def launch():
+            # start() writes the pickled arguments into a pipe the new interpreter reads only
+            # once it has imported what they need (0.5 s): a thread waits for that, not the
+            # owner (its write releases the interpreter lock).
+            try:
+                process.start()
+            finally:
+                sender.close()
+        self._starter = threading.Thread(target=launch, daemon=True, name='check-start')
+        self._starter.start()
+
+    def _make_outcome(self, outcome):
         kind, report = outcome
+        law = self.settings.law
         if kind == 'error':
-            return ConvergenceOutcome('pd_q', None, f'pd_q convergence check failed: {report}',
+            return ConvergenceOutcome(law, None, f'{law} convergence check failed: {report}',
                                       {'error': str(report)})
-        s = self.settings.resolved(self.gains)
-        values = report.as_dict()
-        values.update(kp=list(s.pdq_kp), kd=list(s.pdq_kd), shift=self.gains.shift,
-                      model_error=s.model_error)
-        return ConvergenceOutcome('pd_q', report.holds, report.summary(), values, report)
+        gains = self.gains
+        if law == 'pd_q':
+            s = self.settings.resolved(gains)
+            values = report.as_dict()
+            values.update(kp=list(s.pdq_kp), kd=list(s.pdq_kd), shift=gains.shift,
+                          model_error=s.model_error)
+        else:
+            values = report.as_dict()
+            values.update(K=gains.K.tolist(), L=gains.L.tolist(), beta=gains.beta.tolist())
+        return ConvergenceOutcome(law, report.holds, report.summary(), values, report)
 
     @property
     def running(self):
@@ -396,7 +440,7 @@ class ConvergenceCheck:
             if not ready:
                 return None
             self.stop()
-            self._outcome = self._pd_q_outcome(raw)
+            self._outcome = self._make_outcome(raw)
         outcome, self._outcome = self._outcome, None
         return outcome
 
@@ -404,7 +448,10 @@ class ConvergenceCheck:
         """End the worker process, if any (idempotent)."""
         if self._process is not None:
             process, self._process = self._process, None
+            self._starter.join()
             self._receiver.close()
+            if process.pid is None:        # it could not be started
+                return
             if process.is_alive():
                 process.terminate()
             process.join(timeout=2.0)
