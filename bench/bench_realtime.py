@@ -1,7 +1,8 @@
 """Realtime mode: plant_sim steps on a 1 kHz wall timer for 60 s with ilc_controller.
 
     python bench/bench_realtime.py [--seconds 60] [--rate 1000] [--cpus 0:1]
-                                   [--timer] [--no-prestep] [--no-gc-freeze] [--rt-priority N]
+                                   [--timer] [--no-prestep] [--no-armed-start] [--no-gc-freeze]
+                                   [--rt-priority N]
 
 Runs plant_sim in-process (so its tick times can be read) with mode realtime, dt = 1/rate, and
 ilc_controller as a separate process. Prints the tick-interval jitter (|interval - dt|, p50 and
@@ -16,6 +17,8 @@ allocation per tick), and where in the trials the stale ticks fall.
 The levers, each switchable for a measurement of its effect: ``--timer`` (the plant's tick on an
 rclpy timer instead of the spin loop's deadline, :class:`ilc_ros.ros.node.SteadyTicker`),
 ``--no-prestep`` (step the physics at the tick instead of when the command arrives),
+``--no-armed-start`` (a trial's ticks start with its first sample, not when the controller has
+answered it: ``TrialPlantNode.ARMED_START``),
 ``--no-gc-freeze`` (both processes; ``ILC_ROS_GC_FREEZE=0``), ``--cpus P:C`` (pin the plant
 to CPUs P and the controller to C; ``ILC_ROS_CPUS``), ``--rt-priority N`` (both processes
 under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``.
@@ -81,6 +84,8 @@ def main():
                         help="tick on an rclpy timer (the plant's spin loop not driving it)")
     parser.add_argument('--no-prestep', action='store_true',
                         help='step the physics at the tick, not when the command arrives')
+    parser.add_argument('--no-armed-start', action='store_true',
+                        help="start a trial's ticks with its first sample, not its first command")
     parser.add_argument('--no-gc-freeze', action='store_true',
                         help='no gc.freeze() in either process')
     parser.add_argument('--cpus', default='',
@@ -145,6 +150,8 @@ def main():
     plant._end_trial = end_trial
     if args.no_prestep:
         plant.PRESTEP = False
+    if args.no_armed_start:
+        plant.ARMED_START = False
     stale_at = []                  # (trial, sample index) of each tick without a fresh command
     orig_tick = plant._tick
 
@@ -239,7 +246,8 @@ def main():
             print(f'plant gc generation {g}: no collections')
     lever = ', '.join(f'{k} {v}' for k, v in (
         ('tick', 'rclpy timer' if args.timer else 'spin-loop deadline'),
-        ('prestep', not args.no_prestep), ('gc.freeze', not args.no_gc_freeze),
+        ('prestep', not args.no_prestep), ('armed start', not args.no_armed_start),
+        ('gc.freeze', not args.no_gc_freeze),
         ('cpus', args.cpus or 'any'), ('SCHED_FIFO', args.rt_priority or 'no'),
         ('executor', os.environ.get('ILC_ROS_EXECUTOR', 'events'))))
     print(f'levers: {lever}')

@@ -157,6 +157,12 @@ class SteadyTicker:
             self.next_ns += self.period_ns * ((now - self.next_ns) // self.period_ns + 1)
         self.callback()
 
+    def restart(self):
+        """Put the next deadline a period from now (the grid starts again here)."""
+        self.next_ns = time.monotonic_ns() + self.period_ns
+        if not self._driven:
+            self._timer.reset()
+
     def cancel(self):
         """Stop for good."""
         tickers = self._node.__dict__.get('_steady_tickers', [])

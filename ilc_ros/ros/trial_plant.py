@@ -64,6 +64,11 @@ class TrialPlantNode(Node):
     # not when the tick is due within PRESTEP_MARGIN_NS (the step would delay the tick).
     PRESTEP = True
     PRESTEP_MARGIN_NS = 300_000
+    # Realtime: a trial's clock starts when the command for its first sample arrives (the
+    # robot holds still at the start until the controller is ready: its set-up, the first
+    # reference's parsing, the learning update of the trial before), or after command_timeout
+    # without one; its ticks then run on a grid from that moment.
+    ARMED_START = True
 
     @destroyed_on_error
     def __init__(self, **kwargs):
@@ -114,6 +119,7 @@ class TrialPlantNode(Node):
         self._resent = None            # start of the trial whose sample 0 was sent again
         self._held = None              # realtime: latest command (stamp_ns, command)
         self._stepped = None           # realtime: the held command applied ahead (see PRESTEP)
+        self._armed = True             # realtime: the trial's ticks run (see ARMED_START)
         self._ref_bytes = None         # (message, its CDR bytes): the reference as published
         self._watch = steady_timer(self, 0.05, self._watchdog)
         self._tick_timer = None
@@ -275,6 +281,7 @@ class TrialPlantNode(Node):
         self.k = 0
         self._held = None
         self._stepped = None
+        self._armed = not (self.ARMED_START and cfg['mode'] == 'realtime')
         freeze_gc()                    # what the set-up allocated: out of the collector's way
         self._publish_sample()
         if cfg['mode'] == 'realtime' and self._tick_timer is None:
@@ -479,6 +486,8 @@ class TrialPlantNode(Node):
                 self.stats['late_commands'] += 1
             if self._held is None or stamp > self._held[0]:
                 self._held = (stamp, command)
+                if not self._armed and stamp == expected:
+                    self._arm()
                 if stamp == expected and self.PRESTEP and self.k < self.n_samples - 1 and (
                         self._tick_timer is None or self._tick_timer.next_ns
                         - time.monotonic_ns() > self.PRESTEP_MARGIN_NS):
@@ -489,10 +498,20 @@ class TrialPlantNode(Node):
             return
         self._step(command)
 
+    def _arm(self):
+        """Realtime: start the trial's clock now (see ARMED_START): the first tick a dt away."""
+        self._armed = True
+        if self._tick_timer is not None:
+            self._tick_timer.restart()
+
     def _tick(self):
         """Realtime mode: one sample period has passed (wall clock)."""
         if self.k is None or self._config['mode'] != 'realtime':
             return
+        if not self._armed:
+            if time.monotonic() - self._t_sample <= self._config['command_timeout']:
+                return                 # waiting for the first command
+            self._armed = True         # none came: the trial runs without it
         self._tick_times.append(time.monotonic())
         held = self._held
         if held is None or held[0] != self._sample_ns(self.k):

@@ -111,15 +111,45 @@ def test_an_error_stepping_ahead_aborts_the_trial_at_the_tick(ros):
 def test_no_step_ahead_when_the_tick_is_about_due(ros):
     plant, published = _realtime_plant(ros, True)
     plant._tick_timer = SteadyTicker(plant, 0.01, lambda: None)
-    plant._tick_timer.next_ns = time.monotonic_ns() + plant.PRESTEP_MARGIN_NS // 2
     encode = cdr.JointStateEncoder(NAMES)
     plant._on_raw_command(encode(plant._sample_ns(0), effort=[1.0, 2.0, 3.0]))
-    assert plant.n_prestepped == 0 and plant._held is not None   # held for the tick
+    assert plant.n_prestepped == 1         # it started the trial's clock: a tick a period away
+    plant._tick()
+    plant._tick_timer.next_ns = time.monotonic_ns() + plant.PRESTEP_MARGIN_NS // 2
+    plant._on_raw_command(encode(plant._sample_ns(1), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 1 and plant._held is not None   # held for the tick
     plant._tick_timer.next_ns = time.monotonic_ns() + 10 * plant.PRESTEP_MARGIN_NS
     plant._tick()
-    plant._on_raw_command(encode(plant._sample_ns(1), effort=[1.0, 2.0, 3.0]))
-    assert plant.n_prestepped == 1 and len(published) == 2
+    plant._on_raw_command(encode(plant._sample_ns(2), effort=[1.0, 2.0, 3.0]))
+    assert plant.n_prestepped == 2 and len(published) == 3
+    assert plant.stats['missing_commands'] == 0
     plant._tick_timer.cancel()
+
+
+def test_a_realtime_trial_starts_its_clock_at_its_first_command(ros):
+    """Ticks before the first command wait; after command_timeout the trial runs without it."""
+    encode = cdr.JointStateEncoder(NAMES)
+    plant, published = _realtime_plant(ros, True)
+    plant._tick()
+    plant._tick()
+    assert plant.k == 0 and plant.stats['missing_commands'] == 0 and len(published) == 1
+    plant._tick_timer = SteadyTicker(plant, 0.01, lambda: None)
+    plant._tick_timer.next_ns = time.monotonic_ns()             # due now
+    plant._on_raw_command(encode(plant._sample_ns(0), effort=[1.0, 2.0, 3.0]))
+    assert plant._tick_timer.next_ns - time.monotonic_ns() > 5_000_000     # the grid restarted
+    plant._tick()
+    assert plant.k == 1 and plant.stats['missing_commands'] == 0 and len(published) == 2
+    plant._tick_timer.cancel()
+    plant, published = _realtime_plant(ros, True)
+    plant._t_sample -= plant._config['command_timeout'] + 0.1        # nothing came
+    plant._tick()
+    assert plant.k == 1 and plant.stats['missing_commands'] == 1 and len(published) == 2
+    plant.ARMED_START = False
+    plant._end_trial = lambda reason=None, start_next=True: None
+    plant.k = None
+    plant._start_trial()                   # switched off: the ticks count from the start
+    plant._tick()
+    assert plant.stats['missing_commands'] == 1 and plant.k == 1
 
 
 def test_a_ticker_fires_on_its_grid_as_a_timer_and_when_the_spin_loop_drives_it(ros):
