@@ -79,7 +79,7 @@ def _alive(node):
 
 # multiprocessing's own helpers live as long as the process that started them (the pytest
 # process here): its resource tracker and fork server (the convergence checks' workers).
-_MULTIPROCESSING_HELPERS = tuple(f'{sys.executable} -B -c from multiprocessing.{m} import main'
+_MULTIPROCESSING_HELPERS = tuple(f' -c from multiprocessing.{m} import main'
                                  for m in ('resource_tracker', 'forkserver'))
 
 
@@ -105,7 +105,7 @@ def _running_children():
                 name = f.read().replace(b'\0', b' ').decode(errors='replace').strip()
         except OSError:
             name = stat[stat.index('(') + 1:stat.rindex(')')]
-        if not name.startswith(_MULTIPROCESSING_HELPERS):
+        if not any(helper in name for helper in _MULTIPROCESSING_HELPERS):
             running.append((pid, name[:200]))
     return running
 
