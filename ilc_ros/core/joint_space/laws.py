@@ -288,6 +288,20 @@ def pd_q_report(settings, reference, gains, model):
     return check_pd_q(lifted, s.pdq_kp, s.pdq_kd, gains.shift, s.q_filter(reference.dt))
 
 
+def _lower_priority(nice=10):
+    """Give the calling thread normal scheduling (not SCHED_FIFO) at nice >= ``nice``."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+    try:
+        current = os.getpriority(os.PRIO_PROCESS, 0)    # this thread's, on Linux
+        if current < nice:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except (AttributeError, OSError):
+        pass
+
+
 def kuc_report(reference, gains, model):
     """Evaluate the Theorem of Kuc, Nam and Lee along the reference (about 1 s at 1 kHz, 6 s).
 
@@ -306,14 +320,7 @@ def check_worker(sender, settings, reference, gains, model):
     It leaves the CPU to the loop it was started beside: normal scheduling (not the SCHED_FIFO
     a realtime owner may have passed on) at a lower priority (nice 10).
     """
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(10)
-    except OSError:
-        pass
+    _lower_priority()
     try:
         if settings.law == 'pd_q':
             outcome = ('report', pd_q_report(settings, reference, gains, model))
@@ -398,7 +405,10 @@ class ConvergenceCheck:
         def launch():
             # start() writes the pickled arguments into a pipe the new interpreter reads only
             # once it has imported what they need (0.5 s): a thread waits for that, not the
-            # owner (its write releases the interpreter lock).
+            # owner (its write releases the interpreter lock). The thread takes normal
+            # scheduling at nice 10 first (on Linux both are per thread), so the fork server it
+            # starts, and its imports, do not compete with a SCHED_FIFO owner's loop.
+            _lower_priority()
             try:
                 process.start()
             finally:
