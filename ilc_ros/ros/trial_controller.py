@@ -42,6 +42,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
+from ilc_ros.ros.entities import CreatedEntities
 from ilc_ros.ros.node import destroyed_on_error, freeze_gc, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
@@ -71,7 +72,7 @@ class TrialControllerNode(LifecycleNode):
         self._reset_requested = False
         self.router = None             # made by configure (the lifecycle's or the start-up's)
         self.memory = None
-        self._entities = None          # what configure created (destroyed by cleanup)
+        self._made = None              # what configure created (destroyed by cleanup)
         self._params_report = None     # (iteration, changes) applied at the last trial start
         self._setup_changes = {}
         self._configure_error = None
@@ -431,24 +432,19 @@ class TrialControllerNode(LifecycleNode):
             self.params_changed(names)
 
     # ---------------------------------------------------------------- lifecycle
-    def _entity_sets(self):
-        return [set(self.publishers), set(self.subscriptions), set(self.timers),
-                set(self.services), set(self.clients)]
-
     def on_configure(self, state):
         """Lifecycle configure: load the model and the memory, create topics and services."""
-        before = self._entity_sets()
+        self._made = CreatedEntities(self)
         try:
-            self._configure()
+            with self._made:
+                self._configure()
         except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
             self._configure_error = exc
             if isinstance(exc, IlcError) and self.params['managed']:
                 self.get_logger().error(f'configure failed: {exc}')   # (unmanaged: run prints it)
-            self._entities = [now - was for now, was in zip(self._entity_sets(), before)]
-            self._destroy_entities()
+            self._made.destroy()
             self.router = None
             return TransitionCallbackReturn.FAILURE
-        self._entities = [now - was for now, was in zip(self._entity_sets(), before)]
         self.on_sample = self._inactive_sample          # until activated
         self.log_ready()
         return TransitionCallbackReturn.SUCCESS
@@ -498,27 +494,11 @@ class TrialControllerNode(LifecycleNode):
 
     def _release(self):
         self.close()
-        self._destroy_entities()
+        if self._made is not None:
+            self._made.destroy()
         self.__dict__.pop('on_sample', None)
         self.router = None
         self.memory = None
-
-    def _destroy_entities(self):
-        if not self._entities:
-            return
-        publishers, subscriptions, timers, services, clients = self._entities
-        for timer in timers:
-            timer.cancel()
-            self.destroy_timer(timer)
-        for sub in subscriptions:
-            self.destroy_subscription(sub)
-        for srv in services:
-            self.destroy_service(srv)
-        for cli in clients:
-            self.destroy_client(cli)
-        for pub in publishers:
-            self.destroy_publisher(pub)
-        self._entities = None
 
     def close(self):
         """Nothing to flush: the memory is saved after every learned trial."""

@@ -51,7 +51,7 @@ from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
 from ilc_ros.ros.entities import CreatedEntities
-from ilc_ros.ros.node import steady_timer
+from ilc_ros.ros.node import destroyed_on_error, steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import (gains_for, initial_feedforward, memory_identity,
@@ -66,6 +66,7 @@ class ExternalControllerNode(LifecycleNode):
     SYSTEM = SYSTEM
     ROLE = 'controller'
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)

@@ -35,6 +35,7 @@ from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, OK
+from ilc_ros.ros.node import destroyed_on_error
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
 from ilc_ros.systems.arm.core.setup import robot_from, substeps_for
@@ -46,6 +47,7 @@ class ArmRobotNode(Node):
     SYSTEM = SYSTEM
     ROLE = 'plant'
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         from ilc_ros.core.engines import make_plant
         spec = self.SYSTEM.node(self.ROLE)

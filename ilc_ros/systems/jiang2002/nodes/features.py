@@ -18,7 +18,7 @@ from sensor_msgs.msg import Image
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
-from ilc_ros.ros.node import LogRate, run, steady_timer, use_sim_time
+from ilc_ros.ros.node import destroyed_on_error, LogRate, run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
@@ -32,6 +32,7 @@ class Jiang2002FeaturesNode(Node):
     SYSTEM = SYSTEM
     ROLE = 'features'
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)

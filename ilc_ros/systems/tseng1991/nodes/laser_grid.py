@@ -54,7 +54,7 @@ from ilc_ros.core.errors import IlcError, IlcValueError
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.node import LogRate, run, use_sim_time
+from ilc_ros.ros.node import destroyed_on_error, LogRate, run, use_sim_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 from ilc_ros.systems.tseng1991 import SYSTEM
 from ilc_ros.systems.tseng1991.core.scenario import (calibration_of, estimator_settings,
@@ -76,6 +76,7 @@ class Tseng1991LaserGridNode(Node):
     SYSTEM = SYSTEM
     ROLE = 'controller'
 
+    @destroyed_on_error
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
