@@ -80,6 +80,26 @@ def module_of(executable):
     raise KeyError(executable)
 
 
+def start_node(executable, config, extra, env):
+    """Start one node executable of the registry as a process (output to $BENCH_LOG)."""
+    return subprocess.Popen(
+        [sys.executable, '-m', module_of(executable), '--ros-args', '--params-file', config]
+        + extra, env=env, stdout=subprocess.DEVNULL,
+        stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a'))
+
+
+def stop_nodes(procs):
+    """Terminate the processes still running; kill those that do not end within 10 s."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 def timed_trials(context, executor, nodes, config, trials, env):
     """Run node processes for ``trials + 1`` trials; return the wall time per trial (s).
 
@@ -103,10 +123,7 @@ def timed_trials(context, executor, nodes, config, trials, env):
     procs = []
     try:
         for n, extra in nodes:
-            procs.append(subprocess.Popen(
-                [sys.executable, '-m', module_of(n), '--ros-args', '--params-file', config]
-                + extra, env=env, stdout=subprocess.DEVNULL,
-                stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a')))
+            procs.append(start_node(n, config, extra, env))
             if n.endswith('_plant'):
                 # The plant waits for its controller; the watcher must see its status writer
                 # before the trials run (a latched topic gives a late joiner the latest only).
@@ -121,14 +138,7 @@ def timed_trials(context, executor, nodes, config, trials, env):
         while not (ends and ends[-1][1] == trials + 1) and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_nodes(procs)
         executor.remove_node(node)
         node.destroy_node()
     if not ends or ends[-1][1] != trials + 1 or any(m != 'complete' for *_, m in ends):

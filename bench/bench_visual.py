@@ -60,7 +60,7 @@ def realtime_check(context, executor, trials, env, route):
     """
     import time
     import rclpy
-    from bench_lockstep import module_of
+    from bench_lockstep import start_node, stop_nodes
     from diagnostic_msgs.msg import DiagnosticArray
     from ilc_ros.ros import conversions as conv
     from ilc_ros.ros import qos
@@ -83,22 +83,12 @@ def realtime_check(context, executor, trials, env, route):
     procs = []
     try:
         for n, extra in nodes:
-            procs.append(subprocess.Popen(
-                [sys.executable, '-m', module_of(n), '--ros-args', '--params-file', cfg]
-                + extra, env=env, stdout=subprocess.DEVNULL,
-                stderr=open(os.environ.get('BENCH_LOG', os.devnull), 'a')))
+            procs.append(start_node(n, cfg, extra, env))
         end = time.monotonic() + 60 + 10 * trials
         while trials + 1 not in got and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_nodes(procs)
         executor.remove_node(node)
         node.destroy_node()
     timed = [got[t] for t in sorted(got) if t > 1]

@@ -1,4 +1,50 @@
-"""What a lifecycle node's configure created, so that cleanup destroys exactly that."""
+"""The start and the configure step every managed controller shares.
+
+:func:`start` configures and activates an unmanaged node at construction (``ros2 run``), or
+leaves a managed one unconfigured for ``ros2 lifecycle``; :func:`configure` runs a node's
+configure step recording what it creates (:class:`CreatedEntities`), so that a failed
+configure, and later cleanup, destroy exactly that.
+"""
+
+from rclpy.lifecycle import TransitionCallbackReturn
+
+from ilc_ros.core.errors import IlcError
+
+
+def start(node):
+    """Unmanaged: configure and activate now (raising configure's error); managed: wait.
+
+    Through the lifecycle either way, so that ``ros2 lifecycle get`` shows the truth; a user's
+    mistake ends an unmanaged start-up with one line (the caller's ``run`` prints it).
+    """
+    if node.params['managed']:
+        node.get_logger().info(
+            'managed: unconfigured; configure and activate it with ros2 lifecycle set '
+            f'{node.get_fully_qualified_name()} configure (then activate)')
+        return
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        raise node._configure_error or IlcError('configure failed')
+    node.trigger_activate()
+
+
+def configure(node, step, undo):
+    """Run ``step()`` as the lifecycle's configure; on an error destroy what it made, ``undo()``.
+
+    What ``step`` creates is kept in ``node._made`` (for cleanup); its error in
+    ``node._configure_error`` (raised again by an unmanaged :func:`start`, logged when managed).
+    """
+    node._made = CreatedEntities(node)
+    try:
+        with node._made:
+            step()
+    except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
+        node._configure_error = exc
+        if isinstance(exc, IlcError) and node.params['managed']:
+            node.get_logger().error(f'configure failed: {exc}')
+        node._made.destroy()
+        undo()
+        return TransitionCallbackReturn.FAILURE
+    return TransitionCallbackReturn.SUCCESS
 
 
 class CreatedEntities:

@@ -40,9 +40,9 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.trials import MemoryStore, StopTrial, TrialRouter
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
+from ilc_ros.ros import entities
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.entities import CreatedEntities
 from ilc_ros.ros.node import destroyed_on_error, freeze_gc, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
@@ -76,16 +76,7 @@ class TrialControllerNode(LifecycleNode):
         self._params_report = None     # (iteration, changes) applied at the last trial start
         self._setup_changes = {}
         self._configure_error = None
-        if self.params['managed']:
-            self.get_logger().info(
-                'managed: unconfigured; configure and activate it with ros2 lifecycle set '
-                f'{self.get_fully_qualified_name()} configure (then activate)')
-            return
-        # Unmanaged (ros2 run): configure and activate now, through the lifecycle so that
-        # ros2 lifecycle get shows the truth; a user's mistake ends the start-up with one line.
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            raise self._configure_error or IlcError('configure failed')
-        self.trigger_activate()
+        entities.start(self)
 
     def _configure(self):
         """Load the memory; create the protocol's topics, services and timers (configure)."""
@@ -434,20 +425,15 @@ class TrialControllerNode(LifecycleNode):
     # ---------------------------------------------------------------- lifecycle
     def on_configure(self, state):
         """Lifecycle configure: load the model and the memory, create topics and services."""
-        self._made = CreatedEntities(self)
-        try:
-            with self._made:
-                self._configure()
-        except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
-            self._configure_error = exc
-            if isinstance(exc, IlcError) and self.params['managed']:
-                self.get_logger().error(f'configure failed: {exc}')   # (unmanaged: run prints it)
-            self._made.destroy()
-            self.router = None
+        if entities.configure(self, self._configure, self._forget) != \
+                TransitionCallbackReturn.SUCCESS:
             return TransitionCallbackReturn.FAILURE
         self.on_sample = self._inactive_sample          # until activated
         self.log_ready()
         return TransitionCallbackReturn.SUCCESS
+
+    def _forget(self):
+        self.router = None
 
     def on_activate(self, state):
         """Lifecycle activate: answer samples with the learning controller, run trials."""

@@ -48,9 +48,9 @@ from ilc_ros.core.joint_space import (JointLearningController, LawSettings, Lear
 from ilc_ros.core.trials import LogRate, MemoryStore
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
+from ilc_ros.ros import entities
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.entities import CreatedEntities
 from ilc_ros.ros.node import destroyed_on_error, steady_timer
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.arm import SYSTEM
@@ -79,30 +79,12 @@ class ExternalControllerNode(LifecycleNode):
         self.active = False
         self._made = None
         self._configure_error = None
-        if self.params['managed']:
-            self.get_logger().info(
-                'managed: unconfigured; configure and activate it with ros2 lifecycle set '
-                f'{self.get_fully_qualified_name()} configure (then activate)')
-            return
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            raise self._configure_error or IlcError('configure failed')
-        self.trigger_activate()
+        entities.start(self)
 
     # ---------------------------------------------------------------- lifecycle
     def on_configure(self, state):
         """Lifecycle configure: robot, trajectory, memory, topics; nothing sent to the robot."""
-        self._made = CreatedEntities(self)
-        try:
-            with self._made:
-                self._configure()
-        except Exception as exc:  # noqa: B902 -- undone, then raised again by an unmanaged start
-            self._configure_error = exc
-            if isinstance(exc, IlcError) and self.params['managed']:
-                self.get_logger().error(f'configure failed: {exc}')
-            self._made.destroy()
-            self.session = None
-            return TransitionCallbackReturn.FAILURE
-        return TransitionCallbackReturn.SUCCESS
+        return entities.configure(self, self._configure, self._release)
 
     def on_activate(self, state):
         """Lifecycle activate: start the run, or resume a paused one (homing first)."""
