@@ -46,16 +46,24 @@ def test_rendered_images_through_the_extractor_hold_every_trial(ros):
                PYTHONPATH=ROOT + os.pathsep + env.get('PYTHONPATH', ''))
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     n_trials = 4
-    verdicts = []
+    verdicts, runs = [], []
+
+    def on_status(msg):
+        for s in msg.status:
+            values = conv.parse_values(s)
+            if s.name.endswith('/trial'):
+                verdicts.append((values['trial'], s.message))
+            elif s.name.endswith('/run'):
+                runs.append((s.message, values))
+
     node = ros.add(rclpy.create_node('route_watch', context=ros.context))
-    node.create_subscription(
-        DiagnosticArray, '/ilc/trial_status',
-        lambda m: verdicts.extend((conv.parse_values(s)['trial'], s.message)
-                                  for s in m.status if s.name.endswith('/trial')),
-        qos.PER_TRIAL_READER)
+    node.create_subscription(DiagnosticArray, '/ilc/trial_status', on_status,
+                             qos.PER_TRIAL_READER)
     # 101 samples a trial (about 10 ms each). A lost fragment waits for the writer's next
     # heartbeat (0-3 s): with a 1 s command timeout most such waits abort the trial.
-    plant = ['-p', f'n_trials:={n_trials}', '-p', 'exit_when_done:=true', '-p', 't_f:=2.0',
+    # The plant stays up after its last trial: a lockstep run can end before this watcher has
+    # discovered it, and the run's verdict (with its counts) is latched for late joiners.
+    plant = ['-p', f'n_trials:={n_trials}', '-p', 'exit_when_done:=false', '-p', 't_f:=2.0',
              '-p', 'command_timeout:=1.0',
              '-p', 'publish_image:=true', '-p', 'publish_features:=false']
     procs = []
@@ -65,9 +73,7 @@ def test_rendered_images_through_the_extractor_hold_every_trial(ros):
                 [sys.executable, '-m', f'ilc_ros.systems.jiang2002.nodes.{module}',
                  '--ros-args', '--params-file', CONFIG, *extra],
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
-        assert ros.spin_until(lambda: len(verdicts) >= n_trials or procs[-1].poll() is not None,
-                              timeout=60)
-        ros.spin_for(0.2)
+        ros.spin_until(lambda: runs or any(p.poll() is not None for p in procs), timeout=60)
     finally:
         for p in procs:
             if p.poll() is None:
@@ -79,7 +85,11 @@ def test_rendered_images_through_the_extractor_hold_every_trial(ros):
             except subprocess.TimeoutExpired:
                 p.kill()
                 errors.append(p.communicate()[1].decode(errors='replace'))
-    # The watcher may join after the first verdict (latched: it then gets the latest only).
+    assert runs, (verdicts, errors)
+    message, values = runs[-1]
+    assert message == 'done' and values['trials'] == n_trials, (runs, errors)
+    assert values['complete'] == n_trials and values['aborted'] == 0, (runs, verdicts, errors)
+    # The watcher may join late (latched: it then gets the latest verdict only).
     assert verdicts and verdicts[-1][0] == n_trials, (verdicts, errors)
     assert all(m == 'complete' for _, m in verdicts), (verdicts, errors)
 
