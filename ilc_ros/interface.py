@@ -12,6 +12,11 @@ rclpy's time source listens there):
     The controller's ``<controller node>/iteration`` figures after every learned trial,
     ``<controller node>/stop`` when it stopped commanding a trial (the reason, the sample, the
     time), and system-specific reports (``<controller node>/convergence``).
+``ilc/controller_state`` (lifecycle_msgs/State, latched)
+    The controller's lifecycle state, published at start-up and at every transition. A plant
+    starts a trial only while the controller that publishes it is ``active`` (it waits
+    otherwise) and aborts the running trial when it stops being active; a plant whose
+    controller publishes no state (one that knows nothing of it) runs its trials as before.
 ``ilc/metrics_values`` (std_msgs/Float64MultiArray)
     The same per-iteration figures as plain numbers, for plotting tools (Foxglove, PlotJuggler):
     ``layout.dim[i].label`` names ``data[i]`` (see :func:`flatten`).
@@ -32,6 +37,7 @@ REFERENCE = 'ilc/reference'
 TRIAL_STATUS = 'ilc/trial_status'
 METRICS = 'ilc/metrics'
 METRICS_VALUES = 'ilc/metrics_values'
+CONTROLLER_STATE = 'ilc/controller_state'
 
 TRIAL = 'trial'              # plant: one trial ended
 RUN = 'run'                  # plant: the run ended (all trials, or stopped)

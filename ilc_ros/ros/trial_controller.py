@@ -19,7 +19,9 @@ are declared at construction; *configure* opens the memory and creates the topic
 and timers (``create_io`` included); *activate* routes the samples to the learning controller
 (learning from the next trial); *deactivate* ends the running trial safely (not learned from)
 and answers every sample with :meth:`stop_command` until activated again, the memory kept;
-*cleanup* destroys what configure created; *shutdown* also ends the node (``done``). With
+*cleanup* destroys what configure created; *shutdown* also ends the node (``done``). Every
+state is announced on ``ilc/controller_state`` (latched): the plant starts trials only while
+it is active, and aborts the running one when it is deactivated. With
 ``managed`` false (the default, ``ros2 run``) the node configures and activates itself at
 construction; with ``managed:=true`` it waits unconfigured for a lifecycle manager.
 
@@ -29,6 +31,7 @@ Parameters (``ParamSpec.applies``): a row set while running takes effect at the 
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lifecycle_msgs.msg import State
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
@@ -76,7 +79,14 @@ class TrialControllerNode(LifecycleNode):
         self._params_report = None     # (iteration, changes) applied at the last trial start
         self._setup_changes = {}
         self._configure_error = None
+        # Latched, in every state: a plant runs trials only while this says active.
+        self.pub_state = self.create_publisher(State, interface.CONTROLLER_STATE, qos.LATCHED)
+        self._announce(State.PRIMARY_STATE_UNCONFIGURED, 'unconfigured')
         entities.start(self)
+
+    def _announce(self, state_id, label):
+        """Publish the lifecycle state the node is in (or enters) on ilc/controller_state."""
+        self.pub_state.publish(State(id=state_id, label=label))
 
     def _configure(self):
         """Load the memory; create the protocol's topics, services and timers (configure)."""
@@ -429,6 +439,7 @@ class TrialControllerNode(LifecycleNode):
                 TransitionCallbackReturn.SUCCESS:
             return TransitionCallbackReturn.FAILURE
         self.on_sample = self._inactive_sample          # until activated
+        self._announce(State.PRIMARY_STATE_INACTIVE, 'inactive')
         self.log_ready()
         return TransitionCallbackReturn.SUCCESS
 
@@ -441,6 +452,7 @@ class TrialControllerNode(LifecycleNode):
         if self.ctrl is not None and not self.ctrl.in_trial:
             # The trial that ran while inactive is over: the next reference starts afresh.
             self.router.trial = None
+        self._announce(State.PRIMARY_STATE_ACTIVE, 'active')
         self.get_logger().info('active: learning from the next trial')
         return TransitionCallbackReturn.SUCCESS
 
@@ -452,6 +464,8 @@ class TrialControllerNode(LifecycleNode):
     def _deactivate(self, why):
         if not self.active:
             return
+        # First the state (the plant aborts the running trial), then the stop commands.
+        self._announce(State.PRIMARY_STATE_INACTIVE, 'inactive')
         self.on_sample = self._inactive_sample
         if self.ctrl is not None and self.ctrl.in_trial:
             self.router.discard(why)
@@ -469,12 +483,14 @@ class TrialControllerNode(LifecycleNode):
     def on_cleanup(self, state):
         """Lifecycle cleanup: forget the controller and the memory (saved), destroy the topics."""
         self._release()
+        self._announce(State.PRIMARY_STATE_UNCONFIGURED, 'unconfigured')
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
         """Lifecycle shutdown: stop safely, release everything; the process then exits."""
         self._deactivate('the controller was shut down during it')
         self._release()
+        self._announce(State.PRIMARY_STATE_FINALIZED, 'finalized')
         self.done = True
         return TransitionCallbackReturn.SUCCESS
 

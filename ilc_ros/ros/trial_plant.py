@@ -9,6 +9,11 @@ the reference at every trial start (``ilc/reference``), ``<node>/trial`` OK/ERRO
 ``ilc/trial_status`` at every trial end and ``<node>/run`` when the run ends. Trial i owns the
 time slot [start_i, start_i + t_f]; trial i + 1 starts one sample after it.
 
+A controller that announces its lifecycle state on ``ilc/controller_state`` (every ilc_ros
+controller does) is waited for: no trial starts while it is not ``active``, and the running
+trial is aborted when it stops being active (not counted towards ``max_consecutive_aborts``:
+deactivating is deliberate). A controller that announces nothing is not waited for.
+
 Commands are matched by stamp before anything else: a command stamped for a sample that is not
 the one awaited (another trial, off the grid, a sample that does not exist) is ignored, counted
 (``ignored_commands`` in the trial status) and logged at most once a second; it never moves the
@@ -24,6 +29,7 @@ shapes the reference) are start-only: the set is refused with the reason.
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lifecycle_msgs.msg import State
 import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -96,6 +102,10 @@ class TrialPlantNode(Node):
         else:
             self.create_subscription(command_type, self.command_topic, self._on_command,
                                      qos.STREAM)
+        self.controller_state = None   # the controller's announced lifecycle State, if any
+        self._waiting_for = None       # the controller state a trial start waits on (logged)
+        self.create_subscription(State, interface.CONTROLLER_STATE, self._on_controller_state,
+                                 qos.LATCHED_READER)
         self.done = False
         self.exit_code = 0
         self.trial = 0                 # number of the running (or last) trial, 1-based
@@ -241,7 +251,44 @@ class TrialPlantNode(Node):
         return all(p.get_subscription_count() >= self.count_subscribers(p.topic_name)
                    for p in pubs)
 
+    @property
+    def waiting_for_controller(self):
+        """Return the controller state a trial start waits on (``'inactive'``, ...), or None."""
+        return None if self._waiting_for == 'announced' else self._waiting_for
+
+    def controller_active(self):
+        """Whether a trial may start as far as the controller's announced state goes.
+
+        True when no controller announces its state (one that knows nothing of it), or when
+        the one announcing is active; False while its latched state is still on the way.
+        """
+        if self.count_publishers(interface.CONTROLLER_STATE) == 0:
+            ok, label = True, None
+        elif self.controller_state is None:
+            ok, label = False, 'announced'
+        else:
+            ok = self.controller_state.id == State.PRIMARY_STATE_ACTIVE
+            label = self.controller_state.label
+        if ok:
+            if self._waiting_for is not None:
+                self.get_logger().info('the controller is active: trials go on')
+            self._waiting_for = None
+        elif label != self._waiting_for:
+            self._waiting_for = label
+            if label != 'announced':
+                self.get_logger().info(
+                    f'the controller is {label}: trial {self.trial + 1} waits until it is '
+                    'active (ros2 lifecycle set <controller> activate)')
+        return ok
+
+    def _on_controller_state(self, msg):
+        self.controller_state = msg
+        if self.k is not None and msg.id != State.PRIMARY_STATE_ACTIVE:
+            self._end_trial(f'the controller became {msg.label}', deliberate=True)
+
     def _ready_to_start(self):
+        if not self.controller_active():
+            return False
         want = self._config['min_subscribers']
         have = self.count_subscribers(self.start_topic())
         # The command topic's subscribers (this plant, a recorder) must be known as well, and a
@@ -341,7 +388,7 @@ class TrialPlantNode(Node):
         return (level, interface.status_name(self.get_name(), kind), message, self.hardware_id,
                 values)
 
-    def _end_trial(self, reason=None, start_next=True):
+    def _end_trial(self, reason=None, start_next=True, deliberate=False):
         last_ns = self._sample_ns(self.k)
         # Each trial owns the time slot [start, start + t_f]; the next starts one sample after
         # it, also after an abort, so no stamp of the next trial falls inside this one.
@@ -358,7 +405,7 @@ class TrialPlantNode(Node):
             self.get_logger().info(f'trial {self.trial} complete', throttle_duration_sec=5.0)
         else:
             self.n_aborted += 1
-            self.consecutive_aborts += 1
+            self.consecutive_aborts += 0 if deliberate else 1
             values['reason'] = reason
             self.last_abort_reason = reason
             status = self._status(ERROR, interface.TRIAL, f'aborted: {reason}', values)
@@ -377,8 +424,8 @@ class TrialPlantNode(Node):
             self._finish_run(with_status=(last_ns, status))
             return
         self._publish_status(last_ns, [status])
-        if start_next:
-            self._start_trial()
+        if start_next and self.controller_active():
+            self._start_trial()              # otherwise the watchdog starts it when it can
 
     def _finish_run(self, stopped=None, with_status=None):
         if self._run_finished:
@@ -420,6 +467,8 @@ class TrialPlantNode(Node):
             return ERROR, f'run stopped: {self.run_stopped}', values
         if self._run_finished:
             return OK, f'run done: {self.n_complete} of {self.trial} trials complete', values
+        if self.k is None and self._waiting_for not in (None, 'announced'):
+            return OK, f'waiting: the controller is {self._waiting_for}', values
         if self.k is None and self.trial == 0:
             return OK, 'waiting for subscribers', values
         if self.consecutive_aborts:

@@ -455,4 +455,7 @@ def protocol_topics(system):
                   '(JSON values)'),
         TopicSpec(interface.METRICS_VALUES, 'std_msgs/msg/Float64MultiArray', 'per_trial',
                   'controller', 'the iteration figures as plottable numbers'),
+        TopicSpec(interface.CONTROLLER_STATE, 'lifecycle_msgs/msg/State', 'latched',
+                  'controller', f'{ctrl} lifecycle state (latched): the plant runs trials only '
+                  'while it is active'),
     )

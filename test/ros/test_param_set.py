@@ -182,9 +182,9 @@ def test_spacearm_gain_between_trials_and_t_f_refused(ros):
 def test_controller_lifecycle(ros, tmp_path):
     """A managed controller goes through every state as ros2 lifecycle set drives it.
 
-    unconfigured -> configure -> activate (learns) -> deactivate (the trial is answered with
-    zero torque, nothing learned, memory kept) -> activate (learns on) -> cleanup -> configure
-    (the memory file read back) -> shutdown.
+    unconfigured -> configure (the plant waits) -> activate (learns) -> deactivate (the plant
+    waits, memory kept) -> activate (learns on) -> cleanup -> configure (the memory file read
+    back) -> shutdown.
     """
     from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
     from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
@@ -195,30 +195,58 @@ def test_controller_lifecycle(ros, tmp_path):
     assert tool.state(name) == State.PRIMARY_STATE_UNCONFIGURED and ctrl.router is None
     assert tool.transition(name, Transition.TRANSITION_CONFIGURE)
     assert tool.state(name) == State.PRIMARY_STATE_INACTIVE
-    assert tool.transition(name, Transition.TRANSITION_ACTIVATE)
     plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=params(
         t_f=0.2, n_trials=1, payload_first_trial=0)))
+    # No trial while the controller is inactive: the plant waits for it.
+    assert ros.spin_until(lambda: plant.waiting_for_controller == 'inactive', timeout=10)
+    ros.spin_for(0.3)
+    assert plant.trial == 0
+    assert tool.transition(name, Transition.TRANSITION_ACTIVATE)
     assert ros.spin_until(lambda: ctrl.stats['learned'] == 1, timeout=30)
+    assert plant.waiting_for_controller is None
     assert tool.transition(name, Transition.TRANSITION_DEACTIVATE)
     assert tool.state(name) == State.PRIMARY_STATE_INACTIVE
     H = ctrl.ctrl.H.copy()
     assert tool.set_params('kuc1991_plant', n_trials=2)[0].successful
-    assert ros.spin_until(lambda: plant.trial == 2 and plant.k is None, timeout=30)
-    assert plant.n_complete == 2 and plant.n_aborted == 0       # answered: zero torque
+    assert ros.spin_until(lambda: plant.waiting_for_controller == 'inactive', timeout=10)
+    ros.spin_for(0.3)
+    assert plant.trial == 1 and plant.n_aborted == 0
     assert ctrl.stats['learned'] == 1 and (ctrl.ctrl.H == H).all()
-    assert ctrl.ctrl.iteration == 2
     assert tool.transition(name, Transition.TRANSITION_ACTIVATE)
-    assert tool.set_params('kuc1991_plant', n_trials=3)[0].successful
     assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=30)
-    assert ctrl.memory.n_completed == 2
+    assert plant.n_complete == 2 and ctrl.memory.n_completed == 2
     assert tool.transition(name, Transition.TRANSITION_DEACTIVATE)
     assert tool.transition(name, Transition.TRANSITION_CLEANUP)
     assert tool.state(name) == State.PRIMARY_STATE_UNCONFIGURED and ctrl.router is None
     assert '/kuc1991_controller/save_memory' not in dict(tool.node.get_service_names_and_types())
+    assert ros.spin_until(lambda: plant.controller_state.label == 'unconfigured', timeout=10)
     assert tool.transition(name, Transition.TRANSITION_CONFIGURE)
     assert tool.state(name) == State.PRIMARY_STATE_INACTIVE and ctrl.memory.n_completed == 2
     assert tool.transition(name, Transition.TRANSITION_INACTIVE_SHUTDOWN)
     assert tool.state(name) == State.PRIMARY_STATE_FINALIZED and ctrl.done
+
+
+def test_deactivating_mid_trial_aborts_it_and_the_plant_waits(ros):
+    """Deactivated during trial 2: aborted (not a consecutive abort), none learned; on later."""
+    from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
+    from ilc_ros.systems.kuc1991.nodes.plant import Kuc1991PlantNode
+    ctrl = ros.add(Kuc1991ControllerNode(context=ros.context, parameter_overrides=params(
+        check_convergence=False)))
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=params(
+        t_f=6.0, n_trials=3, payload_first_trial=0, max_consecutive_aborts=1)))
+    assert ros.spin_until(lambda: plant.trial == 2 and plant.k is not None and plant.k > 10,
+                          timeout=60)
+    ctrl.trigger_deactivate()
+    assert ros.spin_until(lambda: plant.n_aborted == 1, timeout=10), plant.last_abort_reason
+    assert plant.last_abort_reason == 'the controller became inactive'
+    assert plant.consecutive_aborts == 0 and plant.run_stopped is None   # limit 1: not hit
+    assert ros.spin_until(lambda: plant.waiting_for_controller == 'inactive', timeout=10)
+    ros.spin_for(0.3)
+    assert plant.trial == 2 and plant.k is None and ctrl.stats['learned'] == 1
+    ctrl.trigger_activate()
+    assert ros.spin_until(lambda: ctrl.stats['learned'] == 2, timeout=60)
+    assert ros.spin_until(lambda: plant.trial == 3 and plant.k is None, timeout=30)
+    assert plant.n_complete == 2 and plant.n_aborted == 1
 
 
 def test_unmanaged_controller_starts_active(ros):
