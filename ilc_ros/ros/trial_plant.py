@@ -276,9 +276,14 @@ class TrialPlantNode(Node):
         elif label != self._waiting_for:
             self._waiting_for = label
             if label != 'announced':
+                infos = self.get_publishers_info_by_topic(
+                    self.resolve_topic_name(interface.CONTROLLER_STATE))
+                who = ' '.join(sorted('/'.join((i.node_namespace.rstrip('/'), i.node_name))
+                                      for i in infos)) or '<controller>'
+                steps = 'configure, then activate' if label == 'unconfigured' else 'activate'
                 self.get_logger().info(
                     f'the controller is {label}: trial {self.trial + 1} waits until it is '
-                    'active (ros2 lifecycle set <controller> activate)')
+                    f'active (ros2 lifecycle set {who} {steps})')
         return ok
 
     def _on_controller_state(self, msg):
