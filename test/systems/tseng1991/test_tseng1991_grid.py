@@ -141,3 +141,44 @@ def test_perturb_adds_the_requested_noise(plane_image):
     assert len(noisy.samples) == 0 and len(noisy.lines) > 0
     with pytest.raises(IlcValueError):
         grid_mod.perturb(face, float('nan'), rng, CAM)
+
+
+def _owner(res, pixels):
+    """Return the renderer face id of most of ``pixels`` (-1: none)."""
+    px = np.clip(np.round(pixels).astype(int), 0, [CAM.width - 1, CAM.height - 1])
+    ids, cnt = np.unique(res.face_id[px[:, 1], px[:, 0]], return_counts=True)
+    return int(ids[np.argmax(cnt)])
+
+
+def _on_object(res, fid):
+    return fid >= 0 and res.faces[fid].object_index >= 0
+
+
+def test_a_known_background_is_set_aside_before_the_lattice(cube_render):
+    """background_depth (opt-in): the plane's grid points set aside, the cube's faces kept."""
+    res, cal = cube_render, PROJ.calibration()
+    full = extract_grid(res.image, CAM)
+    known = extract_grid(res.image, CAM, {'background_depth': 1.5}, cal)
+    assert full.background is None
+    # Without it the background plane is measured as a face (the largest); with it, no face
+    # lies on the background, and the cube's faces are the same faces (within a few points at
+    # the silhouette, where the background's face had taken some).
+    bg_full = [f for f in full.faces if not _on_object(res, _owner(res, f.pixels))]
+    assert bg_full and max(len(f.labels) for f in bg_full) > 500
+    obj_full = {_owner(res, f.pixels): len(f.labels) for f in full.faces
+                if _on_object(res, _owner(res, f.pixels))}
+    obj_known = {_owner(res, f.pixels): len(f.labels) for f in known.faces}
+    assert set(obj_known) == set(obj_full) and len(obj_full) >= 2
+    for fid, n in obj_full.items():
+        assert abs(obj_known[fid] - n) <= 3, (fid, n, obj_known[fid])
+    # Most of the points are set aside, none of them on the cube.
+    aside = known.junctions[known.background]
+    assert known.background.mean() > 0.6
+    px = np.round(aside).astype(int)
+    ids = res.face_id[px[:, 1], px[:, 0]]
+    assert not any(_on_object(res, int(i)) for i in np.unique(ids))
+    # A background plane at another depth has another lattice: nothing set aside.
+    other = extract_grid(res.image, CAM, {'background_depth': 1.1}, cal)
+    assert other.background.mean() < 0.02
+    with pytest.raises(IlcValueError, match='calibration'):
+        extract_grid(res.image, CAM, {'background_depth': 1.5})

@@ -11,7 +11,8 @@ says how:
    8-connected skeleton: :mod:`.stripes`.
 3. **Grid points.** Branching pixels merged into junctions, the junction graph and its
    cleaning: :mod:`.junctions`; each junction refined to the intersection of its two lines
-   fitted to line-centre samples: :mod:`.subpixel`.
+   fitted to line-centre samples: :mod:`.subpixel`. With ``background_depth`` (opt-in) the
+   grid points of that known background plane are set aside first (:mod:`.junctions`).
 4. **Lattice labels and faces.** Faces grown from interior seeds along graph edges, each with
    one lattice homography; pieces of one lattice merged: :mod:`.lattice`.
 5. **Rectification.** Per face (:class:`.faces.FaceGrid`), every line fitted to its grid points
@@ -28,8 +29,8 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 from ilc_ros.systems.tseng1991.core.faces import face_with_samples, FaceGrid, perturb
-from ilc_ros.systems.tseng1991.core.junctions import clean_graph, junction_graph, \
-    neighbour_table
+from ilc_ros.systems.tseng1991.core.junctions import background_nodes, background_steps, \
+    clean_graph, junction_graph, neighbour_table
 from ilc_ros.systems.tseng1991.core.lattice import grow_faces, LatticeModel
 from ilc_ros.systems.tseng1991.core.settings import merge_settings
 from ilc_ros.systems.tseng1991.core.stripes import line_darkness, line_mask, prune, thin
@@ -53,9 +54,10 @@ class GridResult:
     line_pixels: int
     timings: dict
     darkness: np.ndarray = None       # black-hat image (float32), kept for sampling
+    background: np.ndarray = None     # (J,) bool: set aside as a known background's points
 
 
-def extract_grid(image, camera, settings=None):
+def extract_grid(image, camera, settings=None, calibration=None):
     """Run the whole image pipeline (module docstring) on a mono8 image.
 
     Parameters
@@ -66,6 +68,8 @@ def extract_grid(image, camera, settings=None):
         Intrinsics (for undistorted normalized coordinates).
     settings : dict, optional
         Pipeline settings of :mod:`.settings`.
+    calibration : ProjectorCalibration, optional
+        Needed only with ``background_depth`` > 0 (the lattice cast on that plane).
 
     Returns
     -------
@@ -77,7 +81,7 @@ def extract_grid(image, camera, settings=None):
     IlcDimensionError
         Not a 2-D image, or its size differs from the camera's.
     IlcValueError
-        Not uint8.
+        Not uint8, or ``background_depth`` without a calibration.
     GridNotFound
         No line pixels, no grid points or no face.
     """
@@ -110,15 +114,24 @@ def extract_grid(image, camera, settings=None):
     pos_px, adj = clean_graph(pos_px, edges)
     deg = np.array([len(a) for a in adj])
     table = neighbour_table(adj)
+    background = None
+    if s['background_depth'] > 0:
+        # A known background plane: its grid points are set aside (module docstring of
+        # :mod:`.junctions`), before the sub-pixel and lattice work.
+        if calibration is None:
+            raise IlcValueError('background_depth needs the projector calibration')
+        steps = background_steps(calibration.normals, calibration.pitch,
+                                 s['background_depth'], camera.fx)
+        background = background_nodes(camera.normalize(pos_px) * camera.fx, table[1], steps)
     t1 = time.perf_counter()
     times['junctions'] = t1 - t0
-    pos_px = refine_junctions(pos_px, adj, dark, nbr=table[1])
+    pos_px = refine_junctions(pos_px, adj, dark, nbr=table[1], skip=background)
     times['subpixel'] = time.perf_counter() - t1
     times['grid_points'] = time.perf_counter() - t0
     t0 = time.perf_counter()
     pos_n = camera.normalize(pos_px)
     q = pos_n * camera.fx                    # undistorted, pixel-scaled: tolerances in px
-    grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'], table)
+    grown, nbr = grow_faces(q, adj, deg, s['face_tolerance_px'], table, exclude=background)
     times['lattice'] = time.perf_counter() - t0
     rejected, faces = [], []
     for nodes, labels, model in grown:
@@ -145,4 +158,5 @@ def extract_grid(image, camera, settings=None):
             continue
         out.append(f)
     out.sort(key=lambda f: -len(f.labels))
-    return GridResult(out, pos_px, int(sum(deg) // 2), rejected, n_line, times, dark)
+    return GridResult(out, pos_px, int(sum(deg) // 2), rejected, n_line, times, dark,
+                      background)

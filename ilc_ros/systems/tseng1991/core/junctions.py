@@ -6,6 +6,13 @@ leaving a small square) are merged into junctions; skeleton segments between two
 become edges of a graph. Nodes joined by an edge much shorter than the typical one are merged (a
 crossing thinned into two branch points), and nodes with two collinear edges are removed (a
 spur's root). :mod:`.subpixel` then refines the junctions to sub-pixel accuracy.
+
+**A known background (opt-in, ``background_depth``).** The calibrated projector casts on a plane
+``z = D`` facing the camera an affine lattice of known steps (:func:`background_steps`); grid
+points every edge of which is one of those steps (:func:`background_nodes`) are set aside before
+the sub-pixel and lattice work, which the background (most of the grid points when it is in
+view) would otherwise dominate. It is scene knowledge the pipeline does not otherwise assume,
+so it is off by default: the background is then measured as a face like any other.
 """
 
 import math
@@ -181,3 +188,51 @@ def clean_graph(pos, edges):
     remap[keep] = np.arange(len(keep))
     remap = remap.tolist()
     return new_pos[keep], [{remap[w] for w in adj[v]} for v in keep.tolist()]
+
+
+BACKGROUND_TOLERANCE = 0.15      # share of the shortest lattice step (background_nodes)
+
+
+def background_steps(normals, pitch, depth, scale):
+    """Lattice steps (2, 2) of the grid cast on the plane ``z = depth`` (pixel-scaled units).
+
+    On that plane ``X = depth x`` (``x = (x, y, 1)`` normalized), so sheet ``j``'s offset
+    ``n_j . X`` grows by ``depth n_j,12`` per unit of ``(x, y)``: an affine lattice whose step
+    from one grid point to the next (one sheet of family 0, or of family 1, further) is a
+    column of ``pitch (depth N_12)^-1``, times ``scale`` (``fx``). Row ``j``: the step across
+    the sheets of family ``j``.
+    """
+    A = float(depth) * np.asarray(normals, dtype=float).reshape(2, 3)[:, :2]
+    return float(pitch) * float(scale) * np.linalg.inv(A).T
+
+
+def background_nodes(q, nbr, steps, tol=BACKGROUND_TOLERANCE):
+    """Grid points on a known background plane: every edge one of its lattice steps.
+
+    Parameters
+    ----------
+    q : numpy.ndarray, shape (J, 2)
+        Grid points, undistorted and pixel-scaled.
+    nbr : numpy.ndarray, shape (J, D), int
+        Neighbours, padded with -1 (:func:`neighbour_table`).
+    steps : numpy.ndarray, shape (2, 2)
+        :func:`background_steps`.
+    tol : float
+        Largest distance of an edge from a step (+-), as a share of the shorter step.
+
+    Returns
+    -------
+    numpy.ndarray, shape (J,), bool
+        Points with at least two edges, each within ``tol`` of a step.
+    """
+    steps = np.asarray(steps, dtype=float).reshape(2, 2)
+    vecs = np.vstack((steps, -steps))                                  # (4, 2)
+    valid = nbr >= 0
+    dq = q[np.maximum(nbr, 0)] - q[:, None, :]                         # (J, D, 2)
+    dx = dq[:, :, None, 0] - vecs[None, None, :, 0]
+    dy = dq[:, :, None, 1] - vecs[None, None, :, 1]
+    err2 = np.min(dx * dx + dy * dy, axis=2)                           # (J, D)
+    lim = tol * float(np.min(np.hypot(steps[:, 0], steps[:, 1])))
+    match = valid & (err2 < lim * lim)
+    n_match = np.count_nonzero(match, axis=1)
+    return (n_match >= 2) & (n_match == np.count_nonzero(valid, axis=1))

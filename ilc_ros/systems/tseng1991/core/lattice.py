@@ -312,7 +312,7 @@ def _merge_faces(grown, q, nbr, tol):
     return [(n, lab, models.get((len(n), int(n[0])))) for n, lab in grown]
 
 
-def grow_faces(q, adj, deg, tol, table=None):
+def grow_faces(q, adj, deg, tol, table=None, exclude=None):
     """Group the grid points into faces and label them (module docstring).
 
     Parameters
@@ -328,6 +328,8 @@ def grow_faces(q, adj, deg, tol, table=None):
         ``face_tolerance_px``.
     table : (list, numpy.ndarray), optional
         :func:`.junctions.neighbour_table` of ``adj`` (built here if not given).
+    exclude : numpy.ndarray, shape (J,), bool, optional
+        Points no face may take (a known background's, :func:`.junctions.background_nodes`).
 
     Returns
     -------
@@ -337,7 +339,7 @@ def grow_faces(q, adj, deg, tol, table=None):
     nbr : numpy.ndarray, shape (J, D), int
         Each point's neighbours, sorted, padded with -1.
     """
-    free = np.ones(len(q), dtype=bool)
+    free = np.ones(len(q), dtype=bool) if exclude is None else ~np.asarray(exclude, bool)
     nbr_l, nbr = neighbour_table(adj) if table is None else table
     score = deg + np.where(nbr >= 0, deg[np.maximum(nbr, 0)], 0).sum(axis=1)
     order = _seed_order(q, nbr, deg, score)

@@ -407,7 +407,7 @@ def measure_report(image, camera, calibration, settings=None, shape=None, routes
     _check_calibration(calibration)
     routes = (s['route'],) if routes is None else tuple(routes)
     t0 = time.perf_counter()
-    grid = extract_grid(image, camera, s)
+    grid = extract_grid(image, camera, s, calibration)
     t1 = time.perf_counter()
     if not grid.faces:
         raise GridNotFound(f'no face found ({len(grid.junctions)} grid points); '

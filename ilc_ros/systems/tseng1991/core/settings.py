@@ -99,6 +99,13 @@ SETTINGS = ParamTable((
     ParamSpec('face_tolerance_px', 0.8,
               'Largest distance of a grid point from its face homography (segmentation: a '
               'crease bends the lattice) (px).', low=0.05, high=20.0),
+    ParamSpec('background_depth', 0.0,
+              'Depth of a known background plane z = const facing the camera (opt-in scene '
+              'knowledge; 0: none, the background is then measured as a face). Grid points all '
+              'of whose edges follow the lattice the calibrated projector casts on that plane '
+              '(within 15 % of a lattice step) are set aside before the sub-pixel and lattice '
+              'steps; a face parallel to it within about 15 % of its depth goes with it (m).',
+              low=0.0, high=100.0),
     ParamSpec('min_points', 12, 'Fewest grid points of a face.', low=4, high=100000),
     ParamSpec('min_lines', 3, 'Fewest rectified lines per family of a face.', low=2, high=1000),
     ParamSpec('samples_per_edge', 3,

@@ -45,7 +45,7 @@ def _pair(vec):
     return groups
 
 
-def _pair_quads(pos, adj, nbr=None):
+def _pair_quads(pos, adj, nbr=None, skip=None):
     """:func:`_pair` for all nodes of degree 4 at once.
 
     Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
@@ -53,6 +53,8 @@ def _pair_quads(pos, adj, nbr=None):
     crossing lines are left out).
     """
     v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
+    if skip is not None and len(v4):
+        v4 = v4[~skip[v4]]
     if len(v4) == 0:
         return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
     nb = np.array([sorted(adj[v]) for v in v4]) if nbr is None else nbr[v4, :4]
@@ -68,7 +70,7 @@ def _pair_quads(pos, adj, nbr=None):
     return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
 
 
-def _pair_triples(pos, adj, nbr=None):
+def _pair_triples(pos, adj, nbr=None, skip=None):
     """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
 
     Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
@@ -76,6 +78,8 @@ def _pair_triples(pos, adj, nbr=None):
     cross the pair's line (|sin| > 0.5); other degree-3 nodes are left to :func:`_pair`.
     """
     v3 = np.array([v for v, nb in enumerate(adj) if len(nb) == 3], dtype=int)
+    if skip is not None and len(v3):
+        v3 = v3[~skip[v3]]
     empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
     if len(v3) == 0:
         return empty
@@ -93,7 +97,7 @@ def _pair_triples(pos, adj, nbr=None):
     return v3[good], nb[good], p[good], t[good]
 
 
-def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
+def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None, skip=None):
     """Sub-pixel grid points: intersections of two lines fitted to nearby line-centre samples.
 
     For each grid point the incident edges are paired into its two lines (opposite edges); on
@@ -115,6 +119,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
         Where along each edge to sample.
     nbr : numpy.ndarray, shape (J, D), optional
         Sorted neighbours padded with -1 (:func:`.junctions.neighbour_table`).
+    skip : numpy.ndarray, shape (J,), bool, optional
+        Points left where they are (their neighbours' refinement still sees them).
 
     Returns
     -------
@@ -124,7 +130,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    qv, nb, pairs = _pair_quads(pos, adj, nbr)
+    qv, nb, pairs = _pair_quads(pos, adj, nbr, skip)
     if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
@@ -140,7 +146,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
-    tri = _pair_triples(pos, adj, nbr)
+    tri = _pair_triples(pos, adj, nbr, skip)
     if len(tri[0]):                            # degree-3 nodes: a line and a line's end
         tv, tnb, tpair, tsingle = tri
         T = np.arange(len(tv))
@@ -160,6 +166,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None):
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(tv)
     done = set(qv.tolist()) | set(tri[0].tolist())
+    if skip is not None:
+        done |= set(np.flatnonzero(skip).tolist())
     rest = [v for v, nb in enumerate(adj) if len(nb) >= 2 and v not in done]
     if rest:                                   # the other nodes, one by one in plain Python
         pos_l = pos.tolist()
