@@ -21,7 +21,8 @@ per pose and the node's time per image, with every route and with the refine rou
 
 ``timing`` prints only the time per image by stage (median of ``--rounds``; with ``--before``
 a source tree, e.g. ``git archive <commit> ilc_ros | tar -x -C /tmp/before``, the same for it)
-and the line ``ratio grid / baseline, background in view: R`` against one
+and the line ``ratio grid / baseline, background in view: R`` (and the same with the opt-in
+known background plane, ``background_depth`` = 1.5 m, and for the cube alone) against one
 ``cv2.adaptiveThreshold`` plus one ``cv2.connectedComponentsWithStats`` pass on the same image,
 measured in the same rounds. ``detection`` prints the share of eligible faces found per
 condition on varied images (:mod:`ilc_ros.systems.tseng1991.core.variation`; the tests use
@@ -80,11 +81,12 @@ def baseline_once(img):
     return time.perf_counter() - t0
 
 
-def timing_breakdown(rounds, background=1.5):
+def timing_breakdown(rounds, background=1.5, settings=None):
     """Median per-stage times (s) of the whole pipeline (refine route) and of the baseline.
 
     The image is the cube at the teacher's start pose, rendered with the lit background plane
-    at ``background`` m (0: none). The baseline and the pipeline alternate, round by round.
+    at ``background`` m (0: none); ``settings`` are the pipeline's (e.g. the opt-in
+    ``background_depth``). The baseline and the pipeline alternate, round by round.
     """
     from ilc_ros.core.models.camera import PinholeCamera
     from ilc_ros.core.scenes.cube import teacher_pose
@@ -98,14 +100,14 @@ def timing_breakdown(rounds, background=1.5):
     R, p = teacher_pose(0.0)
     img = render([vs_cube().posed(R, p)], cam, proj, {'background_distance': background}).image
     for _ in range(2):                                 # warm-up (imports, caches)
-        measure_report(img, cam, cal, routes=('refine',))
+        measure_report(img, cam, cal, settings, routes=('refine',))
         baseline_once(img)
     rows = []
     for _ in range(rounds):
         c0 = time.process_time()
         b = baseline_once(img)
         c1 = time.process_time()
-        rep = measure_report(img, cam, cal, routes=('refine',))
+        rep = measure_report(img, cam, cal, settings, routes=('refine',))
         c2 = time.process_time()
         row = dict(rep.grid.timings, estimate=rep.timings['estimate'],
                    total=rep.timings['total'], baseline=b, total_cpu=c2 - c1,
@@ -117,6 +119,8 @@ def timing_breakdown(rounds, background=1.5):
     out['ratio'] = out['total'] / out['baseline']
     out['n_faces'] = len(rep.faces['refine'])
     out['points'] = int(len(rep.grid.junctions))
+    bg = getattr(rep.grid, 'background', None)
+    out['set_aside'] = int(bg.sum()) if bg is not None else 0
     return out
 
 
@@ -138,16 +142,29 @@ def _timing_subprocess(tree, rounds, background):
     return out
 
 
+KNOWN_BACKGROUND = {'background_depth': 1.5}     # the opt-in: the scene's background plane
+
+
 def print_timing(rounds, before=None):
-    """Print the per-stage breakdown (and of ``before``, a source tree) and the ratio line."""
+    """Print the per-stage breakdown (and of ``before``, a source tree) and the ratio lines.
+
+    Three cases: the background in view (the default pipeline: the background is measured as a
+    face), the same image with the opt-in known background plane (``background_depth``; not
+    timed for ``before``), and the cube alone.
+    """
     print(f'== time per 640x480 image, refine route (median of {rounds} rounds; wall clock; '
           f'load average {os.getloadavg()[0]:.2f}, 2 cores) ==')
-    for bg, what in ((1.5, 'background in view'), (0.0, 'cube only, no background')):
-        after = timing_breakdown(rounds, bg)
-        prev = _timing_subprocess(before, rounds, bg) if before else None
+    for bg, settings, what in (
+            (1.5, None, 'background in view'),
+            (1.5, KNOWN_BACKGROUND, 'background in view, known background plane (opt-in '
+             'background_depth = 1.5 m)'),
+            (0.0, None, 'cube only, no background')):
+        after = timing_breakdown(rounds, bg, settings)
+        prev = _timing_subprocess(before, rounds, bg) if before and not settings else None
         if prev:
             print(f'before: {os.path.dirname(os.path.dirname(prev["source"]))}')
-        print(f'\n-- {what}: {after["points"]} grid points, {after["n_faces"]} faces --')
+        aside = f', {after["set_aside"]} set aside' if settings else ''
+        print(f'\n-- {what}: {after["points"]} grid points{aside}, {after["n_faces"]} faces --')
         head = f'{"stage":<34} {"after ms":>9}'
         print(head + (f' {"before ms":>10}' if prev else ''))
         for key, label in STAGES + (('grid_points', 'subtotal: grid points'),
@@ -165,7 +182,10 @@ def print_timing(rounds, before=None):
             cpu += (f' (before: {prev["total_cpu"] * 1e3:.1f} ms against '
                     f'{prev["baseline_cpu"] * 1e3:.1f} ms)')
         print(f'process CPU time (all threads), median: {cpu}')
-        if bg:
+        if bg and settings:
+            print(f'ratio grid / baseline, background in view, known background plane (opt-in): '
+                  f'{after["ratio"]:.1f}')
+        elif bg:
             print(f'ratio grid / baseline, background in view: {after["ratio"]:.1f}')
         else:
             print(f'ratio grid / baseline, cube only: {after["ratio"]:.1f}')

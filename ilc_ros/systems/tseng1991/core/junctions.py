@@ -9,12 +9,13 @@ spur's root). :mod:`.subpixel` then refines the junctions to sub-pixel accuracy.
 
 **A known background (opt-in, ``background_depth``).** The calibrated projector casts on a plane
 ``z = D`` facing the camera an affine lattice of known steps (:func:`background_steps`); grid
-points every edge of which is one of those steps (:func:`background_nodes`) are set aside before
+points whose edges are those steps (:func:`background_nodes`) are set aside before
 the sub-pixel and lattice work, which the background (most of the grid points when it is in
 view) would otherwise dominate. It is scene knowledge the pipeline does not otherwise assume,
 so it is off by default: the background is then measured as a face like any other.
 """
 
+from itertools import chain
 import math
 
 import cv2
@@ -116,10 +117,18 @@ def neighbour_table(adj):
     ``D`` is the largest degree (at least 1). Built once per image for :mod:`.subpixel` and
     :mod:`.lattice`.
     """
-    nbr_l = [sorted(nb) for nb in adj]
-    deg_max = max([1] + [len(row) for row in nbr_l])
-    nbr = np.array([row + [-1] * (deg_max - len(row)) for row in nbr_l], dtype=int).reshape(
-        len(adj), deg_max)
+    n = len(adj)
+    deg = np.fromiter(map(len, adj), dtype=np.int64, count=n)
+    flat = np.fromiter(chain.from_iterable(adj), dtype=np.int64, count=int(deg.sum()))
+    row = np.repeat(np.arange(n, dtype=np.int64), deg)
+    # One sort of (row, neighbour) keys: rows stay grouped, each row's neighbours ascending.
+    nb = np.sort(row * max(n, 1) + flat) - row * max(n, 1)
+    start = np.cumsum(deg) - deg
+    deg_max = max(1, int(deg.max(initial=0)))
+    nbr = -np.ones((n, deg_max), dtype=int)
+    nbr[row, np.arange(len(nb)) - start[row]] = nb
+    nb_l = nb.tolist()
+    nbr_l = [nb_l[a:a + d] for a, d in zip(start.tolist(), deg.tolist())]
     return nbr_l, nbr
 
 
@@ -207,7 +216,7 @@ def background_steps(normals, pitch, depth, scale):
 
 
 def background_nodes(q, nbr, steps, tol=BACKGROUND_TOLERANCE):
-    """Grid points on a known background plane: every edge one of its lattice steps.
+    """Grid points on a known background plane: their edges are its lattice steps.
 
     Parameters
     ----------
@@ -223,7 +232,8 @@ def background_nodes(q, nbr, steps, tol=BACKGROUND_TOLERANCE):
     Returns
     -------
     numpy.ndarray, shape (J,), bool
-        Points with at least two edges, each within ``tol`` of a step.
+        Points with at least two edges each within ``tol`` of a step and no other edge, or
+        with at least three such edges and one other (a spur, a broken line).
     """
     steps = np.asarray(steps, dtype=float).reshape(2, 2)
     vecs = np.vstack((steps, -steps))                                  # (4, 2)
@@ -235,4 +245,5 @@ def background_nodes(q, nbr, steps, tol=BACKGROUND_TOLERANCE):
     lim = tol * float(np.min(np.hypot(steps[:, 0], steps[:, 1])))
     match = valid & (err2 < lim * lim)
     n_match = np.count_nonzero(match, axis=1)
-    return (n_match >= 2) & (n_match == np.count_nonzero(valid, axis=1))
+    n_edge = np.count_nonzero(valid, axis=1)
+    return ((n_match >= 2) & (n_match == n_edge)) | ((n_match >= 3) & (n_match >= n_edge - 1))

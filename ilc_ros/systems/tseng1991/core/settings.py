@@ -101,9 +101,9 @@ SETTINGS = ParamTable((
               'crease bends the lattice) (px).', low=0.05, high=20.0),
     ParamSpec('background_depth', 0.0,
               'Depth of a known background plane z = const facing the camera (opt-in scene '
-              'knowledge; 0: none, the background is then measured as a face). Grid points all '
-              'of whose edges follow the lattice the calibrated projector casts on that plane '
-              '(within 15 % of a lattice step) are set aside before the sub-pixel and lattice '
+              'knowledge; 0: none, the background is then measured as a face). Grid points whose '
+              'edges follow the lattice the calibrated projector casts on that plane (within '
+              '15 % of a lattice step) are set aside before the sub-pixel and lattice '
               'steps; a face parallel to it within about 15 % of its depth goes with it (m).',
               low=0.0, high=100.0),
     ParamSpec('min_points', 12, 'Fewest grid points of a face.', low=4, high=100000),
