@@ -44,6 +44,72 @@ _CROSSINGS_U8 = _CROSSINGS.astype(np.uint8)
 _END_U8 = (_COUNT <= 1).astype(np.uint8)          # end pixel (or isolated) by its code
 
 
+# Offsets of the 8 neighbours in a row-major image of row length w, in the order of the
+# code's bits (N = 1, NE = 2, E = 4, ..., NW = 128, as _NEIGHBOUR_KERNEL).
+def _ring_offsets(w):
+    return np.array([-w, -w + 1, 1, w + 1, w, w - 1, -1, -w - 1], dtype=np.int64)
+
+
+SPARSE_PEEL = 4000      # at most this many pixels deleted in the last cycle: peel sparsely
+
+
+def _peel(img, tables, max_steps=None):
+    """Delete pixels in parallel sub-iterations, ``tables[0]``, ``tables[1]``, ... cyclically.
+
+    Each sub-iteration deletes every foreground pixel whose 8-neighbour code its table marks,
+    all at once; it stops after ``len(tables)`` consecutive sub-iterations without a deletion
+    (or after ``max_steps``). Returns the image (uint8 0/1, same shape).
+
+    The first cycle evaluates every pixel (``cv2.filter2D``, ``cv2.LUT``). After it, a pixel
+    can only become deletable under a table if a pixel of its 3 x 3 neighbourhood was deleted
+    since it was last evaluated under the same table (one cycle ago): otherwise its code, hence
+    its verdict, is the same. So once few pixels are deleted per cycle only the neighbourhoods
+    of the last cycle's deletions are evaluated (the same deletions, for far less work: the
+    last passes of a thinning delete a few dozen pixels of a whole image).
+    """
+    H, W = img.shape
+    T = len(tables)
+    P = np.zeros((H + 2, W + 2), np.uint8)                # zero border: BORDER_CONSTANT
+    P[1:-1, 1:-1] = img
+    view, flat, Wp = P[1:-1, 1:-1], P.reshape(-1), W + 2
+    ring = _ring_offsets(Wp)
+    nine = np.concatenate(([0], ring))
+    # Per sub-iteration of the last cycle: its deletions as flat indices, or (dense steps) as
+    # the deletion image, turned into indices only when a sparse step needs them.
+    recent, n_recent = [None] * T, [0] * T
+    quiet, step = 0, 0
+    while quiet < T and (max_steps is None or step < max_steps):
+        t = step % T
+        if step < T or sum(n_recent) > SPARSE_PEEL:
+            code = cv2.filter2D(view, cv2.CV_8U, _NEIGHBOUR_KERNEL,
+                                borderType=cv2.BORDER_CONSTANT)
+            kill = cv2.bitwise_and(cv2.LUT(code, tables[t]), view)
+            n = cv2.countNonZero(kill)
+            if n:
+                cv2.subtract(view, kill, dst=view)
+            recent[t] = kill
+        else:
+            for i, r in enumerate(recent):
+                if r is not None and r.ndim == 2:          # a dense step's deletions
+                    pts = cv2.findNonZero(r)
+                    pts = np.zeros((0, 2), np.int64) if pts is None else \
+                        pts.reshape(-1, 2).astype(np.int64)
+                    recent[i] = (pts[:, 1] + 1) * Wp + (pts[:, 0] + 1)
+            near = np.concatenate([r for r in recent if r is not None])
+            cand = (near[:, None] + nine[None, :]).ravel()
+            cand = cand[flat[cand] == 1]              # (repeats: the same verdict twice)
+            code = np.zeros(len(cand), np.int64)
+            for bit, off in enumerate(ring.tolist()):
+                code |= flat[cand + off].astype(np.int64) << bit
+            gone = np.unique(cand[tables[t][code] == 1])
+            flat[gone] = 0
+            recent[t], n = gone, len(gone)
+        n_recent[t] = n
+        quiet = quiet + 1 if n == 0 else 0
+        step += 1
+    return view.copy()
+
+
 def thin(mask):
     """Zhang-Suen thinning of a binary image to an 8-connected skeleton.
 
@@ -65,21 +131,11 @@ def thin(mask):
     if bw == 0:
         return out
     # Only the bounding box of the foreground (one pixel of margin) is thinned; the 8-bit
-    # neighbour code (weights sum to 255) and look-up tables run in OpenCV.
+    # neighbour code (weights sum to 255) and look-up tables run in OpenCV (:func:`_peel`).
     y0, y1 = max(by - 1, 0), by + bh + 1
     x0, x1 = max(bx - 1, 0), bx + bw + 1
-    img = np.ascontiguousarray(m[y0:y1, x0:x1])
-    while True:
-        changed = False
-        for table in (_STEP1_U8, _STEP2_U8):
-            code = cv2.filter2D(img, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
-            kill = cv2.bitwise_and(cv2.LUT(code, table), img)
-            if cv2.countNonZero(kill):
-                cv2.subtract(img, kill, dst=img)
-                changed = True
-        if not changed:
-            out[y0:y1, x0:x1] = img
-            return out
+    out[y0:y1, x0:x1] = _peel(m[y0:y1, x0:x1], (_STEP1_U8, _STEP2_U8))
+    return out
 
 
 def neighbour_code(skel):
@@ -90,14 +146,10 @@ def neighbour_code(skel):
 
 def prune(skel, length):
     """Remove end pixels ``length`` times (spurs shorter than that disappear)."""
-    sk = np.ascontiguousarray(skel, dtype=np.uint8).copy()
-    for _ in range(int(length)):
-        code = cv2.filter2D(sk, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
-        ends = cv2.bitwise_and(cv2.LUT(code, _END_U8), sk)
-        if not cv2.countNonZero(ends):
-            break
-        cv2.subtract(sk, ends, dst=sk)
-    return sk
+    sk = np.ascontiguousarray(skel, dtype=np.uint8)
+    if int(length) <= 0:
+        return sk.copy()
+    return _peel(sk, (_END_U8,), max_steps=int(length))
 
 
 def line_darkness(image, settings):
