@@ -201,7 +201,7 @@ def run_batch(settings=None, n_poses=20, seed=0, shape='vs_cube', conditions=Non
             t0 = time.perf_counter()
             try:
                 if overrides or clean_grid is None:
-                    grid = extract_grid(res.image, camera, s)
+                    grid = extract_grid(res.image, camera, s, cal)
                     if not overrides:
                         clean_grid = grid
                 else:

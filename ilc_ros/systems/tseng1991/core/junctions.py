@@ -83,13 +83,20 @@ def junction_graph(skel):
 
 def _junction_graph(skel):
     branch = branch_pixels(skel)
-    n_j, jl, _, cen = cv2.connectedComponentsWithStats(branch, connectivity=8,
-                                                       ltype=cv2.CV_32S)
+    # Labels without OpenCV's statistics (which cost several times the labelling here); the
+    # centroids and areas from the pixels, the same numbers: exact integer sums over the area.
+    n_j, jl = cv2.connectedComponents(branch, connectivity=8, ltype=cv2.CV_32S)
     if n_j <= 1:
         return np.zeros((0, 2)), np.zeros((0, 3), int)
-    cx, cy = cen[:, 0], cen[:, 1]
+    bp = cv2.findNonZero(branch).reshape(-1, 2)
+    lab = jl[bp[:, 1], bp[:, 0]]
+    area = np.bincount(lab, minlength=n_j)[1:].astype(float)     # label 0: the rest
+    cx = np.concatenate(([0.0], np.bincount(lab, bp[:, 0].astype(float), n_j)[1:] / area))
+    cy = np.concatenate(([0.0], np.bincount(lab, bp[:, 1].astype(float), n_j)[1:] / area))
     seg = cv2.subtract(skel.astype(np.uint8), branch)        # skeleton minus branch pixels
-    n_s, sl, st_s, _ = cv2.connectedComponentsWithStats(seg, connectivity=8, ltype=cv2.CV_32S)
+    n_s, sl = cv2.connectedComponents(seg, connectivity=8, ltype=cv2.CV_32S)
+    sp = cv2.findNonZero(seg)
+    sp = np.zeros((0, 2), int) if sp is None else sp.reshape(-1, 2)
     jl_d = cv2.dilate(jl.astype(np.uint16), np.ones((3, 3), np.uint8))
     touch = cv2.bitwise_and(seg, (jl_d > 0).view(np.uint8))
     pts = cv2.findNonZero(touch)
@@ -100,7 +107,7 @@ def _junction_graph(skel):
     base = np.int64(n_j + 1)
     key = np.unique(sl[ys, xs].astype(np.int64) * base + jl_d[ys, xs].astype(np.int64))
     pairs = np.column_stack((key // base, key % base))
-    lengths = st_s[:, cv2.CC_STAT_AREA]
+    lengths = np.bincount(sl[sp[:, 1], sp[:, 0]], minlength=n_s)    # pixels per segment
     edges = np.zeros((0, 3), dtype=int)
     if len(pairs):
         segs, starts, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
