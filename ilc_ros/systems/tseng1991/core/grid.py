@@ -25,6 +25,7 @@ says how:
 from dataclasses import dataclass
 import time
 
+import cv2
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
@@ -98,7 +99,7 @@ def extract_grid(image, camera, settings=None, calibration=None):
     t0 = time.perf_counter()
     smooth, dark = line_darkness(img, s)
     mask = line_mask(dark, s)
-    n_line = int(mask.sum())
+    n_line = int(cv2.countNonZero(mask))           # mask is 0/1
     times['threshold'] = time.perf_counter() - t0
     if n_line == 0:
         raise GridNotFound(f'no grid line pixels: no local line contrast above min_contrast '

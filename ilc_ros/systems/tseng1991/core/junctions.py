@@ -21,7 +21,9 @@ import math
 import cv2
 import numpy as np
 
-from ilc_ros.systems.tseng1991.core.stripes import crossing_number
+from ilc_ros.systems.tseng1991.core.stripes import _CROSSINGS, _NEIGHBOUR_KERNEL
+
+_CROSSING3_U8 = (_CROSSINGS >= 3).astype(np.uint8)     # crossing number >= 3, by the code
 
 
 def _square_ring(r):
@@ -63,7 +65,9 @@ def branch_pixels(skel, radius=2):
     runs = np.count_nonzero((vals == 1) & (np.roll(vals, 1, axis=0) == 0), axis=0)
     out = np.zeros_like(skel, dtype=np.uint8)
     out[ys[runs >= 3], xs[runs >= 3]] = 1
-    out |= ((skel == 1) & (crossing_number(skel) >= 3)).astype(np.uint8)
+    # Or a crossing number of at least 3 (skel is 0/1: and-ing with it keeps its pixels).
+    code = cv2.filter2D(skel, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+    cv2.bitwise_or(out, cv2.bitwise_and(cv2.LUT(code, _CROSSING3_U8), skel), dst=out)
     return out
 
 
