@@ -6,14 +6,24 @@ leaving a small square) are merged into junctions; skeleton segments between two
 become edges of a graph. Nodes joined by an edge much shorter than the typical one are merged (a
 crossing thinned into two branch points), and nodes with two collinear edges are removed (a
 spur's root). :mod:`.subpixel` then refines the junctions to sub-pixel accuracy.
+
+**A known background (opt-in, ``background_depth``).** The calibrated projector casts on a plane
+``z = D`` facing the camera an affine lattice of known steps (:func:`background_steps`); grid
+points whose edges are those steps (:func:`background_nodes`) are set aside before
+the sub-pixel and lattice work, which the background (most of the grid points when it is in
+view) would otherwise dominate. It is scene knowledge the pipeline does not otherwise assume,
+so it is off by default: the background is then measured as a face like any other.
 """
 
+from itertools import chain
 import math
 
 import cv2
 import numpy as np
 
-from ilc_ros.systems.tseng1991.core.stripes import crossing_number
+from ilc_ros.systems.tseng1991.core.stripes import _CROSSINGS, _NEIGHBOUR_KERNEL
+
+_CROSSING3_U8 = (_CROSSINGS >= 3).astype(np.uint8)     # crossing number >= 3, by the code
 
 
 def _square_ring(r):
@@ -55,7 +65,9 @@ def branch_pixels(skel, radius=2):
     runs = np.count_nonzero((vals == 1) & (np.roll(vals, 1, axis=0) == 0), axis=0)
     out = np.zeros_like(skel, dtype=np.uint8)
     out[ys[runs >= 3], xs[runs >= 3]] = 1
-    out |= ((skel == 1) & (crossing_number(skel) >= 3)).astype(np.uint8)
+    # Or a crossing number of at least 3 (skel is 0/1: and-ing with it keeps its pixels).
+    code = cv2.filter2D(skel, cv2.CV_8U, _NEIGHBOUR_KERNEL, borderType=cv2.BORDER_CONSTANT)
+    cv2.bitwise_or(out, cv2.bitwise_and(cv2.LUT(code, _CROSSING3_U8), skel), dst=out)
     return out
 
 
@@ -75,13 +87,20 @@ def junction_graph(skel):
 
 def _junction_graph(skel):
     branch = branch_pixels(skel)
-    n_j, jl, _, cen = cv2.connectedComponentsWithStats(branch, connectivity=8,
-                                                       ltype=cv2.CV_32S)
+    # Labels without OpenCV's statistics (which cost several times the labelling here); the
+    # centroids and areas from the pixels, the same numbers: exact integer sums over the area.
+    n_j, jl = cv2.connectedComponents(branch, connectivity=8, ltype=cv2.CV_32S)
     if n_j <= 1:
         return np.zeros((0, 2)), np.zeros((0, 3), int)
-    cx, cy = cen[:, 0], cen[:, 1]
+    bp = cv2.findNonZero(branch).reshape(-1, 2)
+    lab = jl[bp[:, 1], bp[:, 0]]
+    area = np.bincount(lab, minlength=n_j)[1:].astype(float)     # label 0: the rest
+    cx = np.concatenate(([0.0], np.bincount(lab, bp[:, 0].astype(float), n_j)[1:] / area))
+    cy = np.concatenate(([0.0], np.bincount(lab, bp[:, 1].astype(float), n_j)[1:] / area))
     seg = cv2.subtract(skel.astype(np.uint8), branch)        # skeleton minus branch pixels
-    n_s, sl, st_s, _ = cv2.connectedComponentsWithStats(seg, connectivity=8, ltype=cv2.CV_32S)
+    n_s, sl = cv2.connectedComponents(seg, connectivity=8, ltype=cv2.CV_32S)
+    sp = cv2.findNonZero(seg)
+    sp = np.zeros((0, 2), int) if sp is None else sp.reshape(-1, 2)
     jl_d = cv2.dilate(jl.astype(np.uint16), np.ones((3, 3), np.uint8))
     touch = cv2.bitwise_and(seg, (jl_d > 0).view(np.uint8))
     pts = cv2.findNonZero(touch)
@@ -92,7 +111,7 @@ def _junction_graph(skel):
     base = np.int64(n_j + 1)
     key = np.unique(sl[ys, xs].astype(np.int64) * base + jl_d[ys, xs].astype(np.int64))
     pairs = np.column_stack((key // base, key % base))
-    lengths = st_s[:, cv2.CC_STAT_AREA]
+    lengths = np.bincount(sl[sp[:, 1], sp[:, 0]], minlength=n_s)    # pixels per segment
     edges = np.zeros((0, 3), dtype=int)
     if len(pairs):
         segs, starts, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
@@ -109,10 +128,18 @@ def neighbour_table(adj):
     ``D`` is the largest degree (at least 1). Built once per image for :mod:`.subpixel` and
     :mod:`.lattice`.
     """
-    nbr_l = [sorted(nb) for nb in adj]
-    deg_max = max([1] + [len(row) for row in nbr_l])
-    nbr = np.array([row + [-1] * (deg_max - len(row)) for row in nbr_l], dtype=int).reshape(
-        len(adj), deg_max)
+    n = len(adj)
+    deg = np.fromiter(map(len, adj), dtype=np.int64, count=n)
+    flat = np.fromiter(chain.from_iterable(adj), dtype=np.int64, count=int(deg.sum()))
+    row = np.repeat(np.arange(n, dtype=np.int64), deg)
+    # One sort of (row, neighbour) keys: rows stay grouped, each row's neighbours ascending.
+    nb = np.sort(row * max(n, 1) + flat) - row * max(n, 1)
+    start = np.cumsum(deg) - deg
+    deg_max = max(1, int(deg.max(initial=0)))
+    nbr = -np.ones((n, deg_max), dtype=int)
+    nbr[row, np.arange(len(nb)) - start[row]] = nb
+    nb_l = nb.tolist()
+    nbr_l = [nb_l[a:a + d] for a, d in zip(start.tolist(), deg.tolist())]
     return nbr_l, nbr
 
 
@@ -181,3 +208,53 @@ def clean_graph(pos, edges):
     remap[keep] = np.arange(len(keep))
     remap = remap.tolist()
     return new_pos[keep], [{remap[w] for w in adj[v]} for v in keep.tolist()]
+
+
+BACKGROUND_TOLERANCE = 0.15      # share of the shortest lattice step (background_nodes)
+
+
+def background_steps(normals, pitch, depth, scale):
+    """Lattice steps (2, 2) of the grid cast on the plane ``z = depth`` (pixel-scaled units).
+
+    On that plane ``X = depth x`` (``x = (x, y, 1)`` normalized), so sheet ``j``'s offset
+    ``n_j . X`` grows by ``depth n_j,12`` per unit of ``(x, y)``: an affine lattice whose step
+    from one grid point to the next (one sheet of family 0, or of family 1, further) is a
+    column of ``pitch (depth N_12)^-1``, times ``scale`` (``fx``). Row ``j``: the step across
+    the sheets of family ``j``.
+    """
+    A = float(depth) * np.asarray(normals, dtype=float).reshape(2, 3)[:, :2]
+    return float(pitch) * float(scale) * np.linalg.inv(A).T
+
+
+def background_nodes(q, nbr, steps, tol=BACKGROUND_TOLERANCE):
+    """Grid points on a known background plane: their edges are its lattice steps.
+
+    Parameters
+    ----------
+    q : numpy.ndarray, shape (J, 2)
+        Grid points, undistorted and pixel-scaled.
+    nbr : numpy.ndarray, shape (J, D), int
+        Neighbours, padded with -1 (:func:`neighbour_table`).
+    steps : numpy.ndarray, shape (2, 2)
+        :func:`background_steps`.
+    tol : float
+        Largest distance of an edge from a step (+-), as a share of the shorter step.
+
+    Returns
+    -------
+    numpy.ndarray, shape (J,), bool
+        Points with at least two edges each within ``tol`` of a step and no other edge, or
+        with at least three such edges and one other (a spur, a broken line).
+    """
+    steps = np.asarray(steps, dtype=float).reshape(2, 2)
+    vecs = np.vstack((steps, -steps))                                  # (4, 2)
+    valid = nbr >= 0
+    dq = q[np.maximum(nbr, 0)] - q[:, None, :]                         # (J, D, 2)
+    dx = dq[:, :, None, 0] - vecs[None, None, :, 0]
+    dy = dq[:, :, None, 1] - vecs[None, None, :, 1]
+    err2 = np.min(dx * dx + dy * dy, axis=2)                           # (J, D)
+    lim = tol * float(np.min(np.hypot(steps[:, 0], steps[:, 1])))
+    match = valid & (err2 < lim * lim)
+    n_match = np.count_nonzero(match, axis=1)
+    n_edge = np.count_nonzero(valid, axis=1)
+    return ((n_match >= 2) & (n_match == n_edge)) | ((n_match >= 3) & (n_match >= n_edge - 1))
