@@ -17,6 +17,7 @@ there are any). The tests check both directions against rclpy's own (de)serializ
 many shapes of message. Bytes beyond the message are ignored (rclpy's buffers carry some).
 """
 
+import math
 import struct
 
 import numpy as np
@@ -28,6 +29,7 @@ _ORIGIN = 4                              # alignment is relative to the byte aft
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 MAX_NAMES = 10_000                       # more joints than any arm: refused as junk
+_F8 = np.dtype('<f8')
 
 
 class _Stamp:
@@ -91,28 +93,48 @@ class JointStateEncoder:
             block += part
         self._block = block
         self._after_names = offset
+        self._heads = {}               # array sizes (None: absent) -> the bytes before each
 
     def __call__(self, ns, position=None, velocity=None, effort=None):
         """Return the bytes of the message stamped ``ns`` (integer ns); absent arrays are empty."""
         sec, nanosec = divmod(int(ns), 1_000_000_000)
-        parts = [ENCAPSULATION, _STAMP.pack(sec, nanosec), self._block]
-        offset = self._after_names
-        for values in (position, velocity, effort):
-            pad = _pad(offset, 4)
+        arrays = (position, velocity, effort)
+        sizes = []
+        for values in arrays:
             if values is None:
-                parts.append(b'\x00' * pad + b'\x00\x00\x00\x00')
-                offset += pad + 4
-                continue
-            arr = np.ascontiguousarray(values, dtype='<f8').reshape(-1)
-            head = b'\x00' * pad + _U32.pack(arr.size)
+                sizes.append(None)
+            elif type(values) is np.ndarray and values.dtype is _F8:
+                sizes.append(values.size)
+            else:                     # lists, other dtypes: converted
+                arrays = tuple(None if v is None else
+                               np.ascontiguousarray(v, dtype='<f8').reshape(-1)
+                               for v in arrays)
+                sizes = [None if v is None else v.size for v in arrays]
+                break
+        sizes = tuple(sizes)
+        heads = self._heads.get(sizes)
+        if heads is None:
+            heads = self._heads[sizes] = self._layout(sizes)
+        parts = [ENCAPSULATION, _STAMP.pack(sec, nanosec), self._block]
+        for head, values in zip(heads, arrays):
+            parts.append(head)
+            if values is not None:
+                parts.append(values.tobytes())       # C order, whatever the strides
+        return b''.join(parts)
+
+    def _layout(self, sizes):
+        """Return the bytes before each array's values (padding, count) for these sizes."""
+        offset = self._after_names
+        heads = []
+        for size in sizes:
+            head = b'\x00' * _pad(offset, 4) + _U32.pack(size or 0)
             offset += len(head)
-            if arr.size:
+            if size:
                 pad8 = _pad(offset, 8)
                 head += b'\x00' * pad8
-                offset += pad8 + 8 * arr.size
-            parts.append(head)
-            parts.append(arr.tobytes())
-        return b''.join(parts)
+                offset += pad8 + 8 * size
+            heads.append(head)
+        return tuple(heads)
 
 
 def clock_bytes(ns):
@@ -266,6 +288,88 @@ class JointStateDecoder:
         position, velocity, effort = arrays
         return JointStateView(_Header(_Stamp(sec, nanosec), frame_id), names, position,
                               velocity, effort)
+
+
+class JointStateReader:
+    """Read the samples of one JointState stream in one pass: stamp and checked arrays.
+
+    For a message whose joint names are exactly ``names`` (in that order) and whose frame_id,
+    names and array counts repeat the previous message's (every sample of a stream does),
+    ``reader(data)`` returns ``(stamp_ns, arrays)``: one read-only float64 array per name of
+    ``fields`` (``position``, ``velocity``, ``effort``), each of ``len(names)`` finite values,
+    as :func:`ilc_ros.ros.conversions.parse_joint_state` would return them. For any other
+    message (the first of a stream, other or reordered names, other counts, a NaN or Inf, an
+    undecodable one) it returns None: the caller takes the general path then
+    (:class:`JointStateDecoder` and ``parse_joint_state``), which accepts what it accepts and
+    words the errors. The layout of the last accepted message is what is compared against.
+    """
+
+    def __init__(self, names, fields=('position', 'velocity')):
+        self.names = list(names)
+        self.fields = tuple(fields)
+        self._index = tuple(('position', 'velocity', 'effort').index(f) for f in self.fields)
+        self._decode = JointStateDecoder()
+        # Of the last accepted layout: (length, names bytes, tail struct, where the tail
+        # starts, the three counts, [(first, last) value indexes in the tail], value offsets).
+        self._layout = None
+
+    def __call__(self, data):
+        """Return ``(stamp_ns, arrays)`` of a sample of the stream, or None (see the class)."""
+        layout = self._layout
+        if layout is None or type(data) is not bytes or len(data) != layout[0] \
+                or not data.startswith(layout[1], 12):
+            return self._learn(data)
+        length, _, tail, at, counts, spans, offsets = layout
+        values = tail.unpack_from(data, at)       # the three counts and every value
+        if values[counts[0]] != counts[1] or values[counts[2]] != counts[3] \
+                or values[counts[4]] != counts[5]:
+            return self._learn(data)
+        for first, last in spans:
+            # A finite sum means finite values (an overflow of huge finite ones goes to the
+            # general path, which accepts them).
+            if not math.isfinite(sum(values[first:last])):
+                return None
+        n = len(self.names)
+        arrays = []
+        for offset in offsets:
+            arrays.append(np.frombuffer(data, dtype='<f8', count=n, offset=offset))
+        sec, nanosec = _STAMP.unpack_from(data, len(ENCAPSULATION))
+        return sec * 1_000_000_000 + nanosec, tuple(arrays)
+
+    def _learn(self, data):
+        """Decode a message the fast path did not take; remember its layout if it fits."""
+        self._layout = None
+        decode = self._decode
+        try:
+            view = decode(data)
+        except IlcValueError:
+            return None
+        if view.name != self.names or decode._layout is None:
+            return None
+        slots = decode._layout[1]
+        n = len(self.names)
+        if any(slots[i][1] != n for i in self._index):
+            return None
+        data = bytes(data)
+        # One struct over the tail (from the first count on): counts and values in one call.
+        start = pos = slots[0][0]
+        fmt, items, counts, spans = '<', 0, [], []
+        for at, count, offset in slots:
+            fmt += 'x' * (at - pos) + 'I'
+            counts += [items, count]
+            items += 1
+            pos = at + 4
+            if count:
+                fmt += 'x' * (offset - pos) + f'{count}d'
+                spans.append((items, items + count))
+                items += count
+                pos = offset + 8 * count
+            else:
+                spans.append((items, items))
+        self._layout = (len(data), decode._names_key[1], struct.Struct(fmt), start,
+                        tuple(counts), tuple(spans[i] for i in self._index),
+                        tuple(slots[i][2] for i in self._index))
+        return self(data)
 
 
 def float_array_bytes(values):

@@ -129,6 +129,7 @@ class JointControllerNode(TrialControllerNode):
         self.pub_cmd = self.create_publisher(JointState, self.SYSTEM.command_topic, qos.STREAM)
         self._command_msg = cdr.JointStateEncoder(self.names)
         self._decode_state = cdr.JointStateDecoder()
+        self._read_state = cdr.JointStateReader(self.names)
         self.pub_effort = None
         if self.params['publish_effort_controller']:
             self.pub_effort = self.create_publisher(Float64MultiArray,
@@ -137,6 +138,10 @@ class JointControllerNode(TrialControllerNode):
                                  qos.STREAM, raw=True)
 
     def _on_state(self, data):
+        sample = self._read_state(data)        # the stream's samples: one pass over the bytes
+        if sample is not None:
+            self.on_sample(*sample)
+            return
         try:
             stamp, fields = conv.parse_joint_state(self._decode_state(data), self.names)
         except IlcError as exc:

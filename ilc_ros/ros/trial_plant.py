@@ -89,6 +89,7 @@ class TrialPlantNode(Node):
         decoder = self.command_decoder()
         if decoder is None and command_type is JointState:
             decoder = cdr.JointStateDecoder()
+        self._read_command = None      # made by _configure (command_reader)
         if decoder is not None:            # the serialized bytes (ilc_ros.ros.cdr)
             self._decode_command = decoder
             self.create_subscription(command_type, self.command_topic,
@@ -184,6 +185,30 @@ class TrialPlantNode(Node):
         """
         return None
 
+    def command_reader(self):
+        """Return a fast reader of the command's CDR bytes, or None (the default: none).
+
+        ``reader(data)`` returns ``(stamp_ns, command)`` for a command that is valid as it
+        stands (what :meth:`parse_command` would return), or None for any other: that message
+        then takes the general path (the decoder and :meth:`parse_command`). For JointState
+        commands, :meth:`joint_command_reader`. Asked again after each :meth:`configure`.
+        """
+        return None
+
+    @staticmethod
+    def joint_command_reader(names, field='effort'):
+        """Return a :meth:`command_reader` of JointState commands: ``field`` of ``names``.
+
+        The command is what ``parse_joint_state(msg, names, (field,), 'command')[1][field]``
+        returns (:class:`ilc_ros.ros.cdr.JointStateReader`).
+        """
+        read = cdr.JointStateReader(names, (field,))
+
+        def reader(data):
+            got = read(data)
+            return None if got is None else (got[0], got[1][0])
+        return reader
+
     def parse_command(self, msg):
         """Return the command of a message stamped for the awaited sample (IlcError if bad)."""
         raise NotImplementedError
@@ -224,6 +249,7 @@ class TrialPlantNode(Node):
         """Snapshot the parameters; called at start-up and at trial boundaries."""
         p = dict(self.params.values)
         self.configure(p)
+        self._read_command = self.command_reader()     # of this configuration's names
         self._config = p
         self._config_stale = False
         self.dt_ns = conv.seconds_to_ns(p['dt'])
@@ -467,6 +493,14 @@ class TrialPlantNode(Node):
             self.get_logger().warning(self.last_ignored + ' (logged at most once a second)')
 
     def _on_raw_command(self, data):
+        read = self._read_command
+        if read is not None:
+            got = read(data)
+            if got is not None:            # valid as it stands (command_reader)
+                stamp, command = got
+                if self._awaited(stamp):
+                    self._take(stamp, command)
+                return
         try:
             msg = self._decode_command(data)
         except IlcError as exc:
@@ -476,29 +510,41 @@ class TrialPlantNode(Node):
 
     def _on_command(self, msg):
         stamp = conv.stamp_ns(msg.header.stamp)
-        if self.k is None:
-            self._ignore(stamp, 'no trial is running')
-            return
-        expected = self._sample_ns(self.k)
-        realtime = self._config['mode'] == 'realtime'
-        offset = stamp - self.start_ns
-        if not realtime and stamp != expected:
-            self._ignore(stamp, f'waiting for sample {self.k} at {expected} ns')
-            return
-        if realtime and (offset < 0 or offset % self.dt_ns or stamp > expected):
-            self._ignore(stamp, f'not a sample of the running trial up to sample {self.k} '
-                                f'({self.start_ns}..{expected} ns, dt {self.dt_ns} ns)')
+        if not self._awaited(stamp):
             return
         try:
             command = self.parse_command(msg)
         except IlcError as exc:
-            if stamp == expected:
+            if stamp == self._sample_ns(self.k):
                 self._end_trial(f'rejected command for sample {self.k}: {exc}')
             else:
                 self._ignore(stamp, f'late and invalid ({exc})')
             return
+        self._take(stamp, command)
+
+    def _awaited(self, stamp):
+        """Whether a command stamped ``stamp`` is one to take (else it is ignored, counted)."""
+        if self.k is None:
+            self._ignore(stamp, 'no trial is running')
+            return False
+        expected = self._sample_ns(self.k)
+        if self._config['mode'] != 'realtime':
+            if stamp != expected:
+                self._ignore(stamp, f'waiting for sample {self.k} at {expected} ns')
+                return False
+            return True
+        offset = stamp - self.start_ns
+        if offset < 0 or offset % self.dt_ns or stamp > expected:
+            self._ignore(stamp, f'not a sample of the running trial up to sample {self.k} '
+                                f'({self.start_ns}..{expected} ns, dt {self.dt_ns} ns)')
+            return False
+        return True
+
+    def _take(self, stamp, command):
+        """Act on a valid command for an awaited sample (see :meth:`_awaited`)."""
         self.n_commands += 1
-        if realtime:
+        if self._config['mode'] == 'realtime':
+            expected = self._sample_ns(self.k)
             if stamp < expected:
                 self.stats['late_commands'] += 1
             if self._held is None or stamp > self._held[0]:

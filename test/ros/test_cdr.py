@@ -8,8 +8,9 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from ilc_ros.core.errors import IlcValueError
-from ilc_ros.ros.cdr import JointStateDecoder, JointStateEncoder
+from ilc_ros.core.errors import IlcError, IlcValueError
+from ilc_ros.ros.cdr import JointStateDecoder, JointStateEncoder, JointStateReader
+from ilc_ros.ros.conversions import parse_joint_state
 
 NAMES = ('', 'a', 'bb', 'ccc', 'dddd', 'joint1', 'wheel_x', 'ärm_jöint', 'x' * 13)
 
@@ -103,6 +104,75 @@ def test_one_encoder_writes_each_message_whole_whatever_came_before():
             setattr(msg, f, array.array('d', [] if fields[f] is None else fields[f]))
         data = encode(ns, **fields)
         _same(deserialize_message(data, JointState), msg)
+
+
+def test_the_encoder_converts_lists_and_other_dtypes_as_float64_arrays():
+    encode = JointStateEncoder(['a', 'b'])
+    want = encode(7, np.array([1.0, 2.0]), np.array([3.0, 4.0]), np.array([5.5, -6.0]))
+    wide = np.array([[1.0, 9.0], [2.0, 9.0]])[:, 0]                # not contiguous
+    assert encode(7, [1, 2], (3.0, 4.0), np.array([5.5, -6.0], dtype=np.float32)) == want
+    assert encode(7, wide, array.array('d', [3.0, 4.0]), [5.5, -6.0]) == want
+    assert encode(7, np.array([1.0, 2.0], dtype='>f8'), [3, 4], [5.5, -6]) == want
+
+
+def _general(data, names, fields):
+    """Return what the general path makes of the bytes: ``(stamp, arrays)``, or None."""
+    try:
+        with np.errstate(over='ignore'):       # its sum of huge finite values overflows
+            stamp, out = parse_joint_state(JointStateDecoder()(data), names, fields)
+    except IlcError:
+        return None
+    return stamp, tuple(out[f] for f in fields)
+
+
+def test_the_reader_returns_what_the_general_path_accepts_as_it_stands_or_none():
+    # A stream that mostly repeats, with every kind of change in between (other names or
+    # order, other sizes, NaN and huge values, junk): the reader's answer is the general
+    # path's, bit for bit, or None (then the caller takes the general path).
+    rng = random.Random(5)
+    names = ['joint1', 'joint2', 'joint3']
+    read = JointStateReader(names)
+    read_effort = JointStateReader(names, ('effort',))
+    encoders = [JointStateEncoder(names), JointStateEncoder(names, 'base'),
+                JointStateEncoder(names[::-1]), JointStateEncoder(names[:2])]
+    taken = 0
+    for i in range(1500):
+        encode = encoders[0] if rng.random() < 0.7 else rng.choice(encoders)
+        n = len(encode.names)
+        fields = [np.array([rng.uniform(-9, 9) for _ in range(n)]) for _ in range(3)]
+        if rng.random() < 0.1:
+            fields[rng.randrange(3)] = np.array([rng.uniform(-9, 9)] * rng.choice((0, 1, 4)))
+        bad = fields[rng.randrange(3)]
+        if rng.random() < 0.05 and bad.size:
+            bad[rng.randrange(bad.size)] = rng.choice((np.nan, np.inf, 1e308))
+        data = encode(rng.randint(0, 2**40), *fields)
+        if rng.random() < 0.02:
+            data = data[:rng.randrange(len(data))]               # junk
+        for reader, wanted in ((read, ('position', 'velocity')), (read_effort, ('effort',))):
+            got, general = reader(data), _general(data, names, wanted)
+            if got is None:
+                continue
+            taken += 1
+            assert general is not None and got[0] == general[0]
+            assert [a.tobytes() for a in got[1]] == [a.tobytes() for a in general[1]]
+            assert all(a.dtype == np.float64 and a.shape == (3,) for a in got[1])
+    assert taken > 1500          # the repeating stream takes the fast path
+
+
+def test_the_reader_leaves_to_the_general_path_what_it_does_not_take_as_it_stands():
+    names = ['a', 'b']
+    read = JointStateReader(names)
+    encode = JointStateEncoder(names)
+    assert read(encode(1, [1.0, 2.0], [3.0, 4.0]))[0] == 1
+    assert read(encode(2, [1.0, np.nan], [3.0, 4.0])) is None          # refused there
+    assert read(encode(3, [1e308, 1e308], [3.0, 4.0])) is None         # accepted there
+    assert _general(encode(3, [1e308, 1e308], [3.0, 4.0]), names, ('position', 'velocity'))
+    assert read(JointStateEncoder(['b', 'a'])(4, [1.0, 2.0], [3.0, 4.0])) is None  # reordered
+    assert read(encode(5, [1.0, 2.0], [3.0, 4.0, 5.0])) is None         # other sizes
+    assert read(b'\x00\x01\x00\x00junk') is None
+    assert read(bytearray(encode(6, [1.0, 2.0], [3.0, 4.0])))[0] == 6
+    stamp, (q, dq) = read(encode(7, [1.0, 2.0], [3.0, 4.0]))
+    assert stamp == 7 and q.tolist() == [1.0, 2.0] and dq.tolist() == [3.0, 4.0]
 
 
 def test_junk_bytes_raise_a_clear_error_and_nothing_else():

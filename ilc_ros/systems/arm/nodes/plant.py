@@ -78,6 +78,10 @@ class ArmPlantNode(TrialPlantNode):
         """Publish joint_states (effort = the torque applied over the previous sample)."""
         self.pub_state.publish(self._state_msg(ns, self.plant.q, self.plant.dq, self._applied))
 
+    def command_reader(self):
+        """Read the stream's valid commands in one pass (the others: :meth:`parse_command`)."""
+        return self.joint_command_reader(self.names)
+
     def parse_command(self, msg):
         """Check a joint_commands message; return its effort."""
         _, fields = conv.parse_joint_state(msg, self.names, ('effort',), 'command')
@@ -86,7 +90,7 @@ class ArmPlantNode(TrialPlantNode):
     def apply_command(self, effort):
         """Hold the torque (clipped to the limits) over one sample; stop at a limit."""
         self._applied, saturated = self.plant.step(effort)
-        self.stats['saturated_samples'] += int(np.any(saturated))
+        self.stats['saturated_samples'] += int(saturated.any())
         violation = self.plant.limit_violation()
         if violation is not None:
             raise IlcValueError(f'safety stop: {violation}')

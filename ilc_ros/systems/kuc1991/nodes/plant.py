@@ -96,6 +96,10 @@ class Kuc1991PlantNode(TrialPlantNode):
         """Publish /joint_states (effort = the torque applied over the previous sample)."""
         self.pub_state.publish(self._state_msg(ns, self.plant.q, self.plant.dq, self._applied))
 
+    def command_reader(self):
+        """Read the stream's valid commands in one pass (the others: :meth:`parse_command`)."""
+        return self.joint_command_reader(self.names)
+
     def parse_command(self, msg):
         """Check a joint_commands message; return its effort."""
         _, fields = conv.parse_joint_state(msg, self.names, ('effort',), 'command')
@@ -104,7 +108,7 @@ class Kuc1991PlantNode(TrialPlantNode):
     def apply_command(self, effort):
         """Hold the torque (clipped to the limits) over one sample."""
         self._applied, saturated = self.plant.step(effort)
-        self.stats['saturated_samples'] += int(np.any(saturated))
+        self.stats['saturated_samples'] += int(saturated.any())
 
     def zero_command(self):
         """Return zero torque."""

@@ -101,6 +101,10 @@ class SpaceArmPlantNode(TrialPlantNode):
         self.pub_state.publish(self._state_msg(ns, js['position'], js['velocity'],
                                                js['effort']))
 
+    def command_reader(self):
+        """Read the stream's valid commands in one pass (the others: :meth:`parse_command`)."""
+        return self.joint_command_reader(self.names)
+
     def parse_command(self, msg):
         """Check a joint_commands message; return its effort ``[arm, wheels]``."""
         _, fields = conv.parse_joint_state(msg, self.names, ('effort',), 'command')
@@ -109,7 +113,7 @@ class SpaceArmPlantNode(TrialPlantNode):
     def apply_command(self, effort):
         """Hold the torque (limited) over one sample."""
         _, saturated, speed_limited = self.plant.step(effort)
-        self.stats['saturated_samples'] += int(np.any(saturated))
+        self.stats['saturated_samples'] += int(saturated.any())
         self.stats['speed_limited_samples'] += int(np.any(speed_limited))
 
     def zero_command(self):
