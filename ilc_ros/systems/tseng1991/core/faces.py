@@ -94,17 +94,33 @@ class FaceGrid:
             out_p.append(x[:2] / x[2])
         return np.array(out_l, dtype=int).reshape(-1, 2), np.array(out_p).reshape(-1, 2)
 
-    def flip(self, axis):
-        """Return a copy with the labels of ``axis`` negated (lines and samples follow)."""
+    def flip(self, axis, lines=True):
+        """Return a copy with the labels of ``axis`` negated (lines and samples follow).
+
+        With ``lines`` false the copy has no rectified lines (empty dicts): for a caller that
+        carries the line arrays itself (:func:`flip_line_array`).
+        """
         lab = self.labels.copy()
         lab[:, axis] *= -1
         idx = self.sample_index.copy()
         idx[self.sample_axis == axis] *= -1
+        if not lines:
+            return replace(self, labels=lab, sample_index=idx, lines={}, line_sigma={},
+                           line_centre={})
         lines = {(a, -i if a == axis else i): v for (a, i), v in self.lines.items()}
         sig = {(a, -i if a == axis else i): v for (a, i), v in self.line_sigma.items()}
         cen = {(a, -i if a == axis else i): v for (a, i), v in self.line_centre.items()}
         return replace(self, labels=lab, sample_index=idx, lines=lines, line_sigma=sig,
                        line_centre=cen)
+
+
+def flip_line_array(arrays):
+    """:meth:`FaceGrid.line_array` of an axis after :meth:`FaceGrid.flip` of that axis.
+
+    The indices negated, so their sorted order reversed; each line's values unchanged.
+    """
+    keys, L, S, C = arrays
+    return -keys[::-1], L[::-1].copy(), S[::-1].copy(), C[::-1].copy()
 
 
 def fit_line(points, reject=3.0):

@@ -18,6 +18,12 @@ import numpy as np
 from ilc_ros.systems.tseng1991.core.junctions import neighbour_table
 
 
+def _interior(x):
+    """Whether some value of ``x`` (N,) lies strictly between its extremes."""
+    lo, hi = x.min(), x.max()
+    return bool(((x > lo) & (x < hi)).any())
+
+
 class LatticeModel:
     """Lattice-to-image model of a face: affine until a homography is well posed."""
 
@@ -25,10 +31,9 @@ class LatticeModel:
         labels = np.asarray(labels, dtype=float)
         self.H = None
         # At least three distinct labels per axis: some label strictly between its extremes.
-        if len(labels) >= 8 and np.all(np.any((labels > labels.min(axis=0))
-                                              & (labels < labels.max(axis=0)), axis=0)):
+        if len(labels) >= 8 and _interior(labels[:, 0]) and _interior(labels[:, 1]):
             H, _ = cv2.findHomography(labels, q, 0)
-            if H is not None and np.all(np.isfinite(H)):
+            if H is not None and np.isfinite(H).all():
                 self.H = H
         if self.H is None:
             A = np.column_stack((labels, np.ones(len(labels))))
@@ -114,9 +119,11 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
     b = (vec[rest[0]] - vec[rest[1]]) / 2.0
     if abs(a[0] * b[1] - a[1] * b[0]) < 0.2 * np.linalg.norm(a) * np.linalg.norm(b):
         return empty
-    free_l = free.tolist()
+    avail = free.tolist()              # free and not yet a member of this face
     init = [seed, int(nb[0]), int(nb[i1]), int(nb[rest[0]]), int(nb[rest[1]])]
     lab = dict(zip(init, [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)]))
+    for v in init:
+        avail[v] = False
     taken = set(lab.values())
     frontier = init
     wave = 0
@@ -130,7 +137,12 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
             fitted = n_mem
             (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = model.H.tolist()
         wave_tol = tol * (2.0 if wave < 2 else 1.0)
-        cand = []                                  # (r, order, v, label)
+        # Per candidate node only its best (least residual, then first found) proposal can
+        # join (the rest are skipped once it is seen): keep that one, (r, order, label). A
+        # node proposed again with the same label has the same residual (the model is the
+        # wave's), so only a different label is evaluated.
+        best = {}
+        order = 0
         for uu in frontier:
             ku, lu = lab[uu]
             pux, puy = pos_l[uu]
@@ -147,7 +159,7 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
             if det == 0.0 or not math.isfinite(det):
                 continue
             for vv in nbr_l[uu]:
-                if not free_l[vv] or vv in lab:
+                if not avail[vv]:
                     continue
                 pvx, pvy = pos_l[vv]
                 dqx, dqy = pvx - pux, pvy - puy
@@ -162,6 +174,9 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
                 lv = (ku + s0, lu + s1)
                 if lv in taken:
                     continue
+                b = best.get(vv)
+                if b is not None and b[2] == lv:
+                    continue
                 wv = h20 * lv[0] + h21 * lv[1] + h22
                 if wv == 0.0:
                     continue
@@ -169,20 +184,20 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
                 ey = pvy - (h10 * lv[0] + h11 * lv[1] + h12) / wv
                 r = sqrt(ex * ex + ey * ey)
                 if r < wave_tol:
-                    cand.append((r, len(cand), vv, lv))
-        if not cand:
+                    if b is None or r < b[0]:
+                        best[vv] = (r, order, lv)
+                    order += 1
+        if not best:
             break
-        cand.sort()
-        seen_v, seen_k, frontier = set(), set(), []
+        cand = sorted([(r, o, vv, lv) for vv, (r, o, lv) in best.items()])
+        seen_k, frontier = set(), []
         for _, _, vv, lv in cand:
-            if vv in seen_v:
-                continue
-            seen_v.add(vv)
             if lv in seen_k:
                 continue
             seen_k.add(lv)
             frontier.append(vv)
             lab[vv] = lv
+            avail[vv] = False
         taken |= seen_k
         wave += 1
     member = np.zeros(len(pos), dtype=bool)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.systems.tseng1991.core import depth as depth_mod
+from ilc_ros.systems.tseng1991.core.faces import flip_line_array
 from ilc_ros.systems.tseng1991.core.grid import extract_grid, GridNotFound
 from ilc_ros.systems.tseng1991.core.orientation import (_assign, _normal_from_eig,
                                                         normal_from_directions,
@@ -161,22 +162,22 @@ def estimate_face(face, camera, calibration, settings=None, routes=('vp', 'direc
     s = merge_settings(settings)
     cal = _check_calibration(calibration)
     N = cal.normals
-    _, L0, S0, _ = face.line_array(0)
-    _, L1, S1, _ = face.line_array(1)
+    arrays = (face.line_array(0), face.line_array(1))
+    (_, L0, S0, _), (_, L1, S1, _) = arrays
     if min(len(L0), len(L1)) < max(2, s['min_lines']):
         raise IlcValueError(f'face has {len(L0)} and {len(L1)} rectified lines; need '
                             f'{max(2, s["min_lines"])} per family')
     perm, ratio, eig = _assign(L0, L1, N, S0, S1)
     if ratio >= s['family_ratio'] * FAMILY_SURE:
         return _routes(face, tuple(perm), ratio, camera, cal, routes, use_samples,
-                       eig[tuple(perm)])
+                       eig[tuple(perm)], arrays)
     # Not clear-cut from the line directions: fit the full grid model (R1) with both
     # assignments; only the right one can explain the grid points.
     runs = []
     for cand in (tuple(perm), tuple(perm[::-1])):
         try:
             out = _routes(face, cand, ratio, camera, cal, tuple(routes) + ('refine',),
-                          use_samples, eig[cand])
+                          use_samples, eig[cand], arrays)
         except IlcValueError:
             continue
         runs.append(out)
@@ -204,16 +205,19 @@ def estimate_face(face, camera, calibration, settings=None, routes=('vp', 'direc
 FAMILY_SURE = 10.0    # direction ratio above family_ratio * FAMILY_SURE needs no model check
 
 
-def _routes(face, perm, ratio, camera, cal, routes, use_samples, eig=None):
+def _routes(face, perm, ratio, camera, cal, routes, use_samples, eig=None, arrays=None):
     """All requested routes for one face and one family assignment ``perm``.
 
     ``eig``: the direct route's eigen-decomposition for ``perm`` (from :func:`.orientation._assign`
-    on the same lines), else computed here.
+    on the same lines), else computed here; ``arrays``: the face's ``line_array`` of both
+    axes, else computed here.
     """
     N, d = cal.normals, cal.pitch
     ray = np.append(face.points.mean(axis=0), 1.0)
-    k0, L0, S0, C0 = face.line_array(0)
-    k1, L1, S1, C1 = face.line_array(1)
+    if arrays is None:
+        arrays = (face.line_array(0), face.line_array(1))
+    arrays = list(arrays)
+    (k0, L0, S0, C0), (k1, L1, S1, C1) = arrays
     if eig is None:
         n_dir, _ = normal_from_directions(L0, L1, N[perm[0]], N[perm[1]], ray, S0, S1)
     else:
@@ -224,12 +228,13 @@ def _routes(face, perm, ratio, camera, cal, routes, use_samples, eig=None):
         if fit['slope'] < 0:
             # Labels negated: the same straight-line fit of the ratios with the slope's sign
             # turned (distance, sigma, intercept and rms unchanged).
-            face = face.flip(axis)
+            # (The face is local: its lines travel as arrays, flipped alike.)
+            face = face.flip(axis, lines=False)
+            arrays[axis] = flip_line_array(arrays[axis])
             fit = dict(fit, slope=-fit['slope'])
         fits.append(fit)
-    k0, L0, S0, C0 = face.line_array(0)
-    k1, L1, S1, C1 = face.line_array(1)
-    line_rms = _line_rms(face) * camera.fx
+    (k0, L0, S0, C0), (k1, L1, S1, C1) = arrays
+    line_rms = _line_rms(face, arrays) * camera.fx
     out = {}
 
     def pitch_distance(n):
@@ -274,11 +279,14 @@ def _unit(v):
     return v / n
 
 
-def _line_rms(face):
-    """Rms distance (normalized units) of each face's grid points from their rectified lines."""
+def _line_rms(face, arrays=None):
+    """Rms distance (normalized units) of each face's grid points from their rectified lines.
+
+    ``arrays``: the face's ``line_array`` of both axes, else computed here.
+    """
     d2 = []
     for axis in (0, 1):
-        keys, L, _, _ = face.line_array(axis)
+        keys, L, _, _ = face.line_array(axis) if arrays is None else arrays[axis]
         if len(keys) == 0:
             continue
         lab = face.labels[:, axis]

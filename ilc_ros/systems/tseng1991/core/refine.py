@@ -233,14 +233,24 @@ class FaceData:
         # dX = Ai (db - e0 (dn . X)); d pred = (dX_12 - pred dX_3) / X_3. For the columns
         # a_j of Ai: g_j = (a_j,12 - pred a_j,3) / X_3 (Np, 2); d pred / d w = -(X . dn) g_0,
         # d / d h = -g_0, d / d c_a = g_1, d / d c_b = g_2.
-        # All three g_j at once: G[:, :, j] (Np, 2, 3).
-        G = (Ai[None, :2, :] - pred[:, :, None] * Ai[2][None, None, :]) / X[:, 2, None, None]
+        # Column by column: NumPy's broadcasts over a short last axis cost several times more
+        # (every element is the same product as in the (Np, 2, 3) array of all g_j at once).
         Np = len(X)
         J = np.empty((2 * Np + len(u), P + 3))
-        J_p = J[:2 * Np].reshape(Np, 2, P + 3)
         fw = self.f * self.w_p
-        J_p[:, :, :P] = (X @ dn)[:, None, :] * (-fw * G[:, :, 0:1])
-        J_p[:, :, P:] = G * np.array([-fw, fw, fw])
+        X3 = X[:, 2]
+        XD = X @ dn
+        a2 = Ai[2]
+        for i in (0, 1):
+            rows = J[i:2 * Np:2]
+            pi = pred[:, i]
+            g0 = (Ai[i, 0] - pi * a2[0]) / X3
+            m0 = -fw * g0
+            for p in range(P):
+                rows[:, p] = XD[:, p] * m0
+            rows[:, P] = g0 * -fw
+            rows[:, P + 1] = ((Ai[i, 1] - pi * a2[1]) / X3) * fw
+            rows[:, P + 2] = ((Ai[i, 2] - pi * a2[2]) / X3) * fw
         if len(u) == 0:
             return J
         n2 = n[:2]
@@ -248,16 +258,20 @@ class FaceData:
         nl = sk * nn + h * nN                                          # L_12 . n_12
         NL = sk * nN + h * NN                                          # N_12 . L_12
         a = num / den2
-        # d dist = (d num - a d L_12 . L_12) / den.
+        # d dist = (d num - a d L_12 . L_12) / den, scaled by f w_s / den.
         nb_dn = h * (Nb2 @ dn[:2])
-        Ldn = sk[:, None] * (n2 @ dn[:2]) + on0[:, None] * (h * (Na2 @ dn[:2]) - nb_dn) + nb_dn
+        c_n = n2 @ dn[:2]
+        c_a = h * (Na2 @ dn[:2]) - nb_dn
+        UD = u @ dn
+        sc = (self.f * self.w_s) / den
         J_s = J[2 * Np:]
-        J_s[:, :P] = sk[:, None] * ((u @ dn) - a[:, None] * Ldn)
-        J_s[:, P] = self._nu_kept(on0, on1, u) - a * NL
+        for p in range(P):
+            Ldn = sk * c_n[p] + on0 * c_a[p] + nb_dn[p]
+            J_s[:, p] = (sk * (UD[:, p] - a * Ldn)) * sc
+        J_s[:, P] = (self._nu_kept(on0, on1, u) - a * NL) * sc
         t = nu - a * nl
-        J_s[:, P + 1] = on0 * t
-        J_s[:, P + 2] = on1 * t
-        J_s *= ((self.f * self.w_s) / den)[:, None]
+        J_s[:, P + 1] = (on0 * t) * sc
+        J_s[:, P + 2] = (on1 * t) * sc
         return J
 
     def reject(self, n, h, c, floor_px=0.5, k=4.0):
