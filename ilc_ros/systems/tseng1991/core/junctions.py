@@ -174,7 +174,9 @@ def clean_graph(pos, edges):
         / cnt[:, None]
     adj = [set() for _ in range(len(uniq))]
     ea, eb = inv[edges[:, 0]], inv[edges[:, 1]]
-    for a, b in np.column_stack((ea, eb))[ea != eb].tolist():
+    # Two flat lists (not a list of pairs: thousands of small lists cost the collector).
+    on = ea != eb
+    for a, b in zip(ea[on].tolist(), eb[on].tolist()):
         adj[a].add(b)
         adj[b].add(a)
     # Contract degree-2 nodes with collinear edges (spur roots, broken crossings).

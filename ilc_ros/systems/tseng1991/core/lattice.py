@@ -125,15 +125,26 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
     for v in init:
         avail[v] = False
     taken = set(lab.values())
+    # The members' labels also as an array (J, 2), filled a wave at a time from flat lists.
+    lab_a = np.zeros((len(pos), 2), dtype=np.int64)
+    new_v, new_k, new_l = [], [], []
     frontier = init
+    for v in init:
+        new_v.append(v)
+        new_k.append(lab[v][0])
+        new_l.append(lab[v][1])
     wave = 0
     fitted = 0
     sqrt = math.sqrt
     while frontier:
         n_mem = len(lab)
         if wave < 3 or n_mem > 1.5 * fitted:      # refit when the face has grown enough
-            nodes = sorted(lab)
-            model = LatticeModel(np.array([lab[n] for n in nodes]), pos[nodes])
+            if new_v:
+                lab_a[new_v, 0] = new_k
+                lab_a[new_v, 1] = new_l
+                new_v, new_k, new_l = [], [], []
+            nodes = np.array(sorted(lab), dtype=np.int64)
+            model = LatticeModel(lab_a[nodes], pos[nodes])
             fitted = n_mem
             (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = model.H.tolist()
         wave_tol = tol * (2.0 if wave < 2 else 1.0)
@@ -198,13 +209,17 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
             frontier.append(vv)
             lab[vv] = lv
             avail[vv] = False
+            new_v.append(vv)
+            new_k.append(lv[0])
+            new_l.append(lv[1])
         taken |= seen_k
         wave += 1
+    if new_v:
+        lab_a[new_v, 0] = new_k
+        lab_a[new_v, 1] = new_l
     member = np.zeros(len(pos), dtype=bool)
     nodes = np.fromiter(lab, dtype=np.int64, count=len(lab))
     member[nodes] = True
-    lab_a = np.zeros((len(pos), 2), dtype=np.int64)
-    lab_a[nodes] = np.array(list(lab.values()), dtype=np.int64)
     lab = lab_a
     # Release members far from the final homography (refit after releasing).
     final = None

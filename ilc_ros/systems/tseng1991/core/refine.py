@@ -36,6 +36,7 @@ time, worst first), keep their single-face estimate.
 """
 
 from itertools import permutations
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -323,12 +324,16 @@ def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
     cost = 0.5 * float(r @ r)
     A, g = J.T @ J, J.T @ r
     lam = 1e-6                      # nearly Gauss-Newton: the starts are close
+    diag = np.arange(len(x)) * (len(x) + 1)
     for _ in range(int(max_iter)):
-        if not np.all(np.isfinite(g)) or np.max(np.abs(g)) <= 1e-300:
+        gl = g.tolist()                 # (plain floats: a handful of parameters)
+        if not all(map(math.isfinite, gl)) or max(map(abs, gl)) <= 1e-300:
             break
-        D = np.maximum(np.diag(A), 1e-300)
+        D = np.maximum(A.ravel()[diag], 1e-300)
+        Ad = A.copy()
+        Ad.ravel()[diag] += lam * D     # A + lam diag(D)
         try:
-            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            dx = np.linalg.solve(Ad, -g)
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
@@ -340,8 +345,8 @@ def _lm(fun, jac, x0, max_iter=100, tol=1e-10, final_jac=True):
         rn = fun(xn)
         cn = 0.5 * float(rn @ rn)
         if np.isfinite(cn) and cn <= cost:
-            step = np.linalg.norm(dx)
-            small = (cost - cn) <= tol * cost or step <= tol * (np.linalg.norm(x) + tol)
+            step = math.sqrt(dx @ dx)   # np.linalg.norm of a vector, the same number
+            small = (cost - cn) <= tol * cost or step <= tol * (math.sqrt(x @ x) + tol)
             x, r, cost = xn, rn, cn
             if small and not final_jac:
                 break
@@ -404,8 +409,18 @@ def refine_face(data, n0, h0, c0):
     n0 = n0 / np.linalg.norm(n0)
     e1, e2 = _tangent_basis(n0)
 
+    last = [None]                  # (x's bytes, w, exp3(w), n) of the last point unpacked
+
+    def rotate(x):
+        key = x.tobytes()
+        if last[0] is None or last[0][0] != key:
+            w = x[0] * e1 + x[1] * e2
+            R = pin.exp3(w)
+            last[0] = (key, w, R, R @ n0)
+        return last[0][1:]
+
     def unpack(x):
-        return pin.exp3(x[0] * e1 + x[1] * e2) @ n0, x[2], x[3:5]
+        return rotate(x)[2], x[2], x[3:5]
 
     def fun(x):
         n, h, c = unpack(x)
@@ -416,11 +431,10 @@ def refine_face(data, n0, h0, c0):
 
     def jac(x):
         # n = exp3(E w) n0: d n = -exp3(E w) [n0]x Jexp3(E w) E dw (Jexp3: right Jacobian).
-        # (w and n computed as in unpack, so that the residuals' intermediates are shared.)
-        w = x[0] * e1 + x[1] * e2
-        R = pin.exp3(w)
+        # (w, R and n those of unpack at the same point: the residuals' intermediates shared.)
+        w, R, n = rotate(x)
         dn = -R @ S0 @ pin.Jexp3(w) @ E
-        return data.weighted_jacobian(R @ n0, x[2], x[3:5], dn)
+        return data.weighted_jacobian(n, x[2], x[3:5], dn)
     x = np.concatenate(([0.0, 0.0, h0], np.asarray(c0, dtype=float).reshape(2)))
     res = _lm(fun, jac, x, final_jac=False)       # only its solution is used
     n_rej = data.reject(*unpack(res.x))
