@@ -113,8 +113,8 @@ def extract_grid(image, camera, settings=None, calibration=None):
         raise GridNotFound(f'too few grid points: {len(pos_px)} junctions and {len(edges)} '
                            f'edges in {n_line} line pixels')
     pos_px, adj = clean_graph(pos_px, edges)
-    deg = np.array([len(a) for a in adj])
     table = neighbour_table(adj)
+    deg = np.count_nonzero(table[1] >= 0, axis=1)          # len(adj[v]): the table's entries
     background = None
     if s['background_depth'] > 0:
         # A known background plane: its grid points are set aside (module docstring of

@@ -45,14 +45,21 @@ def _pair(vec):
     return groups
 
 
-def _pair_quads(pos, adj, nbr=None, skip=None):
+def _degree(adj, nbr=None):
+    """Each node's degree (J,): from the padded neighbour table if given (the same counts)."""
+    if nbr is not None:
+        return np.count_nonzero(nbr >= 0, axis=1)
+    return np.fromiter(map(len, adj), dtype=np.int64, count=len(adj))
+
+
+def _pair_quads(pos, adj, nbr=None, skip=None, deg=None):
     """:func:`_pair` for all nodes of degree 4 at once.
 
     Returns ``(nodes (Q,), sorted neighbours (Q, 4), pairs (Q, 2, 2))``: per node, ascending,
     its two lines as pairs of indices into its sorted neighbours (nodes whose split is not two
-    crossing lines are left out).
+    crossing lines are left out). ``deg``: :func:`_degree` (computed here if not given).
     """
-    v4 = np.array([v for v, nb in enumerate(adj) if len(nb) == 4], dtype=int)
+    v4 = np.flatnonzero((_degree(adj, nbr) if deg is None else deg) == 4)
     if skip is not None and len(v4):
         v4 = v4[~skip[v4]]
     if len(v4) == 0:
@@ -70,14 +77,15 @@ def _pair_quads(pos, adj, nbr=None, skip=None):
     return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
 
 
-def _pair_triples(pos, adj, nbr=None, skip=None):
+def _pair_triples(pos, adj, nbr=None, skip=None, deg=None):
     """:func:`_pair` for the degree-3 nodes whose split is a line and one more edge.
 
     Returns ``(nodes (T,), sorted neighbours (T, 3), pair (T, 2), single (T,))``: the
     opposite pair (the most negative cosine, below -0.8) and the remaining edge, which must
     cross the pair's line (|sin| > 0.5); other degree-3 nodes are left to :func:`_pair`.
+    ``deg``: :func:`_degree` (computed here if not given).
     """
-    v3 = np.array([v for v, nb in enumerate(adj) if len(nb) == 3], dtype=int)
+    v3 = np.flatnonzero((_degree(adj, nbr) if deg is None else deg) == 3)
     if skip is not None and len(v3):
         v3 = v3[~skip[v3]]
     empty = (np.zeros(0, int), np.zeros((0, 3), int), np.zeros((0, 2), int), np.zeros(0, int))
@@ -130,7 +138,8 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None, skip
     src, dst, grp, acr, half = [], [], [], [], []
     n_groups = 0
     node_groups = -np.ones((len(pos), 2), dtype=int)
-    qv, nb, pairs = _pair_quads(pos, adj, nbr, skip)
+    deg = _degree(adj, nbr)
+    qv, nb, pairs = _pair_quads(pos, adj, nbr, skip, deg)
     if len(qv):                                # degree-4 nodes, vectorized
         vec = pos[nb] - pos[qv][:, None, :]                          # (Q, 4, 2)
         for gi in (0, 1):
@@ -146,7 +155,7 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None, skip
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(qv)
-    tri = _pair_triples(pos, adj, nbr, skip)
+    tri = _pair_triples(pos, adj, nbr, skip, deg)
     if len(tri[0]):                            # degree-3 nodes: a line and a line's end
         tv, tnb, tpair, tsingle = tri
         T = np.arange(len(tv))
@@ -165,10 +174,12 @@ def refine_junctions(pos, adj, darkness, fracs=(0.3, 0.42, 0.54), nbr=None, skip
                 acr.append(ov / np.maximum(olen, 1e-9)[:, None])
                 half.append(np.clip(0.35 * olen, 1.5, 8.0))
             n_groups += len(tv)
-    done = set(qv.tolist()) | set(tri[0].tolist())
+    done = np.zeros(len(adj), dtype=bool)
+    done[qv] = True
+    done[tri[0]] = True
     if skip is not None:
-        done |= set(np.flatnonzero(skip).tolist())
-    rest = [v for v, nb in enumerate(adj) if len(nb) >= 2 and v not in done]
+        done |= np.asarray(skip, dtype=bool)
+    rest = np.flatnonzero((deg >= 2) & ~done).tolist()
     if rest:                                   # the other nodes, one by one in plain Python
         pos_l = pos.tolist()
         r_src, r_dst, r_grp, r_acr, r_half = [], [], [], [], []
