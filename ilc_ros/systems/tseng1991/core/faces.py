@@ -251,43 +251,77 @@ def rectify(face, min_points=2, scale=1600.0):
     return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
 
 
+def _edge_profiles(labels, px, nodes, nbr, n_smp):
+    """Where one face's line-centre samples are taken: its edges between adjacent labels.
+
+    Returns ``(p0, p1, half, across, ax, ix)`` for :func:`.stripes.profile_centres` and the
+    line (axis, index) of each edge, or None without edges.
+    """
+    local = -np.ones(len(nbr), dtype=int)
+    local[nodes] = np.arange(len(nodes))
+    ii = np.repeat(np.arange(len(nodes)), nbr.shape[1])
+    ww = nbr[nodes].ravel()
+    jj = np.where(ww >= 0, local[np.maximum(ww, 0)], -1)
+    keep = jj > ii
+    ii, jj = ii[keep], jj[keep]
+    dl = labels[jj] - labels[ii]
+    keep = np.abs(dl).sum(axis=1) == 1
+    ii, jj, dl = ii[keep], jj[keep], dl[keep]
+    moving = np.where(dl[:, 0] != 0, 0, 1)      # the edge lies on a line of the other axis
+    ax = 1 - moving
+    ix = labels[ii, ax]
+    p0, p1 = px[ii], px[jj]
+    if not len(p0):
+        return None
+    # Mean step vectors of the two label axes (affine fit), for the profile direction.
+    A, *_ = np.linalg.lstsq(np.column_stack((labels, np.ones(len(labels)))), px, rcond=None)
+    step = A[:2]                                   # rows: d px / d k, d px / d l
+    other = step[ax]                               # the other family's direction
+    olen = np.linalg.norm(other, axis=1)
+    across = other / np.maximum(olen, 1e-9)[:, None]
+    half = np.clip(0.35 * olen, 1.5, 8.0)
+    return p0, p1, half, across, ax, ix
+
+
+def faces_with_samples(items, nbr, dark, camera, s):
+    """:func:`face_with_samples` of several faces, their line profiles sampled in one call.
+
+    ``items``: per face ``(labels, px, pn, nodes, rms)``. The profiles are independent (each
+    sample its own column of :func:`.stripes.profile_centres`): the same samples as face by
+    face, with one call's overhead.
+    """
+    n_smp = int(s['samples_per_edge'])
+    edges = [_edge_profiles(lab, px, nodes, nbr, n_smp) if n_smp > 0 else None
+             for lab, px, _, nodes, _ in items]
+    have = [e for e in edges if e is not None]
+    if have:
+        fracs = 0.3 + 0.4 * (np.arange(n_smp) + 0.5) / n_smp
+        smp_px, ok = profile_centres(dark, np.concatenate([e[0] for e in have]),
+                                     np.concatenate([e[1] for e in have]), fracs,
+                                     np.concatenate([e[2] for e in have]),
+                                     np.concatenate([e[3] for e in have]))
+        smp_n = camera.normalize(smp_px)
+    out, at = [], 0
+    for (labels, px, pn, _, rms), e in zip(items, edges):
+        samples = np.zeros((0, 2))
+        s_axis = np.zeros(0, int)
+        s_index = np.zeros(0, int)
+        if e is not None:
+            sl = slice(at, at + n_smp * len(e[0]))
+            at = sl.stop
+            okf = ok[sl]
+            samples = smp_n[sl][okf]
+            s_axis = np.repeat(e[4], n_smp)[okf]
+            s_index = np.repeat(e[5], n_smp)[okf]
+        face = FaceGrid(labels, px.copy(), pn.copy(), samples, s_axis, s_index, {}, {}, {},
+                        rms)
+        out.append(rectify(face, scale=camera.fx))
+    return out
+
+
 def face_with_samples(labels, px, pn, nodes, nbr, dark, camera, s, rms):
     """Build a FaceGrid with line-centre samples along its edges and rectified lines."""
-    n_smp = int(s['samples_per_edge'])
-    samples = np.zeros((0, 2))
-    s_axis = np.zeros(0, int)
-    s_index = np.zeros(0, int)
-    if n_smp > 0:
-        local = -np.ones(len(nbr), dtype=int)
-        local[nodes] = np.arange(len(nodes))
-        ii = np.repeat(np.arange(len(nodes)), nbr.shape[1])
-        ww = nbr[nodes].ravel()
-        jj = np.where(ww >= 0, local[np.maximum(ww, 0)], -1)
-        keep = jj > ii
-        ii, jj = ii[keep], jj[keep]
-        dl = labels[jj] - labels[ii]
-        keep = np.abs(dl).sum(axis=1) == 1
-        ii, jj, dl = ii[keep], jj[keep], dl[keep]
-        moving = np.where(dl[:, 0] != 0, 0, 1)      # the edge lies on a line of the other axis
-        ax = 1 - moving
-        ix = labels[ii, ax]
-        p0, p1 = px[ii], px[jj]
-        if len(p0):
-            # Mean step vectors of the two label axes (affine fit), for the profile direction.
-            A, *_ = np.linalg.lstsq(np.column_stack((labels, np.ones(len(labels)))), px,
-                                    rcond=None)
-            step = A[:2]                                   # rows: d px / d k, d px / d l
-            other = step[ax]                               # the other family's direction
-            olen = np.linalg.norm(other, axis=1)
-            across = other / np.maximum(olen, 1e-9)[:, None]
-            half = np.clip(0.35 * olen, 1.5, 8.0)
-            fracs = 0.3 + 0.4 * (np.arange(n_smp) + 0.5) / n_smp
-            smp_px, ok = profile_centres(dark, p0, p1, fracs, half, across)
-            samples = camera.normalize(smp_px[ok])
-            s_axis = np.repeat(ax, n_smp)[ok]
-            s_index = np.repeat(ix, n_smp)[ok]
-    face = FaceGrid(labels, px.copy(), pn.copy(), samples, s_axis, s_index, {}, {}, {}, rms)
-    return rectify(face, scale=camera.fx)
+    return faces_with_samples([(labels, px, pn, nodes, rms)], nbr, dark, camera, s)[0]
 
 
 def perturb(face, sigma_px, rng, camera):

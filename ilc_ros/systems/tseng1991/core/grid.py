@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
-from ilc_ros.systems.tseng1991.core.faces import face_with_samples, FaceGrid, perturb
+from ilc_ros.systems.tseng1991.core.faces import FaceGrid, faces_with_samples, perturb
 from ilc_ros.systems.tseng1991.core.junctions import background_nodes, background_steps, \
     clean_graph, junction_graph, neighbour_table
 from ilc_ros.systems.tseng1991.core.lattice import grow_faces, LatticeModel
@@ -145,8 +145,8 @@ def extract_grid(image, camera, settings=None, calibration=None):
             model = LatticeModel(labels, q[nodes])
         rms = float(np.sqrt(np.mean(np.sum((q[nodes] - model(labels)) ** 2, axis=1))))
         labels = labels - labels.min(axis=0)
-        faces.append(face_with_samples(labels, pos_px[nodes], pos_n[nodes], nodes, nbr,
-                                       dark, camera, s, rms))
+        faces.append((labels, pos_px[nodes], pos_n[nodes], nodes, rms))
+    faces = faces_with_samples(faces, nbr, dark, camera, s)
     times['faces'] = time.perf_counter() - t0
     times['lines'] = times['faces'] - times['lattice']
     faces = [f for f in faces if f is not None]

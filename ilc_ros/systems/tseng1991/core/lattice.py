@@ -18,6 +18,16 @@ import numpy as np
 from ilc_ros.systems.tseng1991.core.junctions import neighbour_table
 
 
+def _dist(a, b):
+    """Row distances of two (N, 2) arrays: ``np.linalg.norm(a - b, axis=1)``, the same numbers.
+
+    (Two columns, not a reduction over the short last axis, which NumPy runs slowly.)
+    """
+    d = a - b
+    x, y = d[:, 0], d[:, 1]
+    return np.sqrt(x * x + y * y)
+
+
 def _interior(x):
     """Whether some value of ``x`` (N,) lies strictly between its extremes."""
     lo, hi = x.min(), x.max()
@@ -226,7 +236,7 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
     for _ in range(3):
         nodes = np.flatnonzero(member)
         model = LatticeModel(lab[nodes], pos[nodes])
-        bad = np.linalg.norm(pos[nodes] - model(lab[nodes]), axis=1) > tol
+        bad = _dist(pos[nodes], model(lab[nodes])) > tol
         if not np.any(bad):
             final = model
             break
@@ -289,8 +299,10 @@ def _merge_faces(grown, q, nbr, tol):
             # Edges from face a to other faces.
             nb = nbr[na]
             ow = np.where(nb >= 0, owner[np.maximum(nb, 0)], -1)
-            others = {int(b) for b in np.unique(ow) if b >= 0 and b != a}
-            for b in sorted(others):
+            touched = np.bincount(ow[ow >= 0], minlength=len(grown)) > 0
+            touched[a] = False
+            others = np.flatnonzero(touched).tolist()          # ascending, as sorted()
+            for b in others:
                 nbn, lb = grown[b]
                 pair = (len(na), int(na[0]), len(nbn), int(nbn[0]))
                 if len(nbn) < 3 or pair in tried:
@@ -322,16 +334,15 @@ def _merge_faces(grown, q, nbr, tol):
                 # A face three times the other's size fixes the union's homography: if its
                 # own model misses the smaller face by that much, their union cannot fit
                 # within tol (saves the union's fit, the bulk of the merging time).
-                if len(na) >= 3 * len(nbn) and np.median(
-                        np.linalg.norm(q[nbn] - ma(mapped), axis=1)) > 3.0 * tol:
+                if len(na) >= 3 * len(nbn) and np.median(_dist(q[nbn], ma(mapped))) > 3.0 * tol:
                     continue
-                if len(nbn) >= 3 * len(na) and len(lb) >= 5 and np.median(np.linalg.norm(
-                        q[na] - model_of(b)((la - (lv_a - P @ lv_b)) @ P), axis=1)) > 3.0 * tol:
+                if len(nbn) >= 3 * len(na) and len(lb) >= 5 and np.median(_dist(
+                        q[na], model_of(b)((la - (lv_a - P @ lv_b)) @ P))) > 3.0 * tol:
                     continue
                 labels = np.vstack((la, mapped))
                 nodes = np.concatenate((na, nbn))
                 m = LatticeModel(labels, q[nodes])
-                if np.max(np.linalg.norm(q[nodes] - m(labels), axis=1)) < tol:
+                if np.max(_dist(q[nodes], m(labels))) < tol:
                     grown[a] = (nodes, labels)
                     models[(len(nodes), int(nodes[0]))] = m
                     del grown[b]
