@@ -201,10 +201,13 @@ class FaceData:
             # are per-axis constants, so only sk and the sample's own products vary. The
             # sample's line is L = sk n + h N_ax; its distance L . u / |L_12|.
             sk = kd + c[1] + on0 * (c[0] - c[1])
-            on1 = 1.0 - on0
             n2, Na2, Nb2 = n[:2], self.Na[:2], self.Nb[:2]
+            kc = getattr(self, '_kc', None)                # per kept state: on1, |N_12|^2
+            if kc is None or kc[0] is not kept:
+                on1_ = 1.0 - on0
+                kc = self._kc = (kept, on1_, on0 * (Na2 @ Na2) + on1_ * (Nb2 @ Nb2))
+            on1, NN = kc[1], kc[2]
             nN = on0 * (n2 @ Na2) + on1 * (n2 @ Nb2)                   # n_12 . N_12
-            NN = on0 * (Na2 @ Na2) + on1 * (Nb2 @ Nb2)                 # |N_12|^2
             nn = n2 @ n2
             nu = u @ n
             num = sk * nu + h * self._nu_kept(on0, on1, u)             # L . u
