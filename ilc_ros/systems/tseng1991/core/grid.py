@@ -31,7 +31,7 @@ import numpy as np
 from ilc_ros.core.errors import IlcDimensionError, IlcValueError
 from ilc_ros.systems.tseng1991.core.faces import FaceGrid, faces_with_samples, perturb
 from ilc_ros.systems.tseng1991.core.junctions import background_nodes, background_steps, \
-    clean_graph, junction_graph, neighbour_table
+    clean_graph_table, junction_graph
 from ilc_ros.systems.tseng1991.core.lattice import grow_faces, LatticeModel
 from ilc_ros.systems.tseng1991.core.settings import merge_settings
 from ilc_ros.systems.tseng1991.core.stripes import line_darkness, line_mask, prune, thin
@@ -112,8 +112,7 @@ def extract_grid(image, camera, settings=None, calibration=None):
     if len(pos_px) < 5 or len(edges) < 4:
         raise GridNotFound(f'too few grid points: {len(pos_px)} junctions and {len(edges)} '
                            f'edges in {n_line} line pixels')
-    pos_px, adj = clean_graph(pos_px, edges)
-    table = neighbour_table(adj)
+    pos_px, adj, table = clean_graph_table(pos_px, edges)
     deg = np.count_nonzero(table[1] >= 0, axis=1)          # len(adj[v]): the table's entries
     background = None
     if s['background_depth'] > 0:

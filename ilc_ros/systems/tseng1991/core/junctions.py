@@ -134,6 +134,11 @@ def neighbour_table(adj):
     row = np.repeat(np.arange(n, dtype=np.int64), deg)
     # One sort of (row, neighbour) keys: rows stay grouped, each row's neighbours ascending.
     nb = np.sort(row * max(n, 1) + flat) - row * max(n, 1)
+    return _table(n, row, nb, deg)
+
+
+def _table(n, row, nb, deg):
+    """:func:`neighbour_table` from the directed pairs ``(row, nb)`` sorted by (row, nb)."""
     start = np.cumsum(deg) - deg
     deg_max = max(1, int(deg.max(initial=0)))
     nbr = -np.ones((n, deg_max), dtype=int)
@@ -145,9 +150,21 @@ def neighbour_table(adj):
 
 def clean_graph(pos, edges):
     """Merge nodes joined by short edges, drop nodes with two collinear edges: (pos, adj)."""
+    new_pos, adj, _ = clean_graph_table(pos, edges)
+    return new_pos, adj
+
+
+def clean_graph_table(pos, edges):
+    """:func:`clean_graph` and the :func:`neighbour_table` of its graph: (pos, adj, table).
+
+    The adjacency is kept as sorted directed pairs; only the nodes the contraction of
+    collinear degree-2 nodes touches get a set while it runs (the same graph as one set per
+    node throughout).
+    """
     n = len(pos)
     if len(edges) == 0:
-        return pos, [set() for _ in range(n)]
+        adj = [set() for _ in range(n)]
+        return pos, adj, neighbour_table(adj)
     chord = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)
     typical = float(np.median(chord))
     parent = np.arange(n)
@@ -172,44 +189,69 @@ def clean_graph(pos, edges):
     cnt = np.bincount(inv).astype(float)
     new_pos = np.column_stack((np.bincount(inv, pos[:, 0]), np.bincount(inv, pos[:, 1]))) \
         / cnt[:, None]
-    adj = [set() for _ in range(len(uniq))]
+    m = len(uniq)
     ea, eb = inv[edges[:, 0]], inv[edges[:, 1]]
-    # Two flat lists (not a list of pairs: thousands of small lists cost the collector).
     on = ea != eb
-    for a, b in zip(ea[on].tolist(), eb[on].tolist()):
-        adj[a].add(b)
-        adj[b].add(a)
+    # Both directions of every edge, unique, sorted by (node, neighbour).
+    key = np.unique(np.concatenate((ea[on] * m + eb[on], eb[on] * m + ea[on])))
+    src, dst = key // m, key % m
+    deg = np.bincount(src, minlength=m)
+    start = (np.cumsum(deg) - deg).tolist()
+    dst_l = dst.tolist()
+    degl = deg.tolist()
+    sets = {}                                    # the nodes the contraction touched
+
+    def nbs(v):
+        if v not in sets:
+            sets[v] = set(dst_l[start[v]:start[v] + degl[v]])
+        return sets[v]
     # Contract degree-2 nodes with collinear edges (spur roots, broken crossings).
-    alive = np.ones(len(uniq), dtype=bool)
+    alive = np.ones(m, dtype=bool)
     pl = new_pos.tolist()                       # plain floats: a few 2-vectors per node
     changed = True
     while changed:
         changed = False
-        for v in [v for v in range(len(uniq)) if len(adj[v]) == 2]:
-            if not alive[v] or len(adj[v]) != 2:
+        for v in [v for v, d in enumerate(degl) if d == 2]:
+            if not alive[v] or degl[v] != 2:
                 continue
-            a, b = tuple(adj[v])
+            a, b = tuple(nbs(v))
             dax, day = pl[a][0] - pl[v][0], pl[a][1] - pl[v][1]
             dbx, dby = pl[b][0] - pl[v][0], pl[b][1] - pl[v][1]
             cos = (dax * dbx + day * dby) / (math.sqrt(dax * dax + day * day)
                                              * math.sqrt(dbx * dbx + dby * dby) + 1e-12)
             if cos < -0.94:
-                adj[a].discard(v)
-                adj[b].discard(v)
-                adj[a].add(b)
-                adj[b].add(a)
-                adj[v] = set()
+                sa, sb = nbs(a), nbs(b)
+                sa.discard(v)
+                sb.discard(v)
+                sa.add(b)
+                sb.add(a)
+                sets[v] = set()
+                degl[a], degl[b], degl[v] = len(sa), len(sb), 0
                 alive[v] = False
                 changed = True
-    # A contracted node was removed from its neighbours' sets: the living reference only the
-    # living.
-    if alive.all():
-        return new_pos, adj
-    keep = np.flatnonzero(alive)
-    remap = -np.ones(len(uniq), dtype=int)
-    remap[keep] = np.arange(len(keep))
-    remap = remap.tolist()
-    return new_pos[keep], [{remap[w] for w in adj[v]} for v in keep.tolist()]
+    if sets:
+        # The touched nodes' pairs from their sets (an untouched node never neighboured a
+        # contracted one: those were all touched).
+        touched = np.zeros(m, dtype=bool)
+        touched[list(sets)] = True
+        t_src = [v for v, st in sets.items() for _ in st]
+        t_dst = [w for st in sets.values() for w in st]
+        keep = ~touched[src]
+        key = np.sort(np.concatenate((src[keep] * m + dst[keep],
+                                      np.array(t_src, dtype=np.int64) * m
+                                      + np.array(t_dst, dtype=np.int64))))
+        src, dst = key // m, key % m
+    if not alive.all():
+        # A contracted node was removed from its neighbours' sets: the living reference only
+        # the living. Renumbering them keeps the pairs' order.
+        remap = np.cumsum(alive) - 1
+        src, dst = remap[src], remap[dst]
+        new_pos = new_pos[alive]
+    n_new = len(new_pos)
+    deg = np.bincount(src, minlength=n_new)
+    table = _table(n_new, src, dst, deg)
+    adj = [set(x) for x in table[0]]
+    return new_pos, adj, table
 
 
 BACKGROUND_TOLERANCE = 0.15      # share of the shortest lattice step (background_nodes)

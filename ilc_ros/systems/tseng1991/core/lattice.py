@@ -145,7 +145,7 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
         new_l.append(lab[v][1])
     wave = 0
     fitted = 0
-    sqrt = math.sqrt
+    sqrt, rnd, isfinite = math.sqrt, round, math.isfinite
     while frontier:
         n_mem = len(lab)
         if wave < 3 or n_mem > 1.5 * fitted:      # refit when the face has grown enough
@@ -177,7 +177,7 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
             j10 = (h10 - qy * h20) / w
             j11 = (h11 - qy * h21) / w
             det = j00 * j11 - j01 * j10
-            if det == 0.0 or not math.isfinite(det):
+            if det == 0.0 or not isfinite(det):
                 continue
             for vv in nbr_l[uu]:
                 if not avail[vv]:
@@ -189,20 +189,21 @@ def _grow(seed, pos, nbr, free, tol, pos_l=None, nbr_l=None):
                 # |step| <= 2 within 0.3 means |d| <= 2.3 (false for NaN, as is '>' below).
                 if not (-2.3 <= d0 <= 2.3 and -2.3 <= d1 <= 2.3):
                     continue
-                s0, s1 = round(d0), round(d1)
+                s0, s1 = rnd(d0), rnd(d1)
                 if abs(d0 - s0) > 0.3 or abs(d1 - s1) > 0.3 or (s0 != 0) == (s1 != 0):
                     continue
-                lv = (ku + s0, lu + s1)
+                kv, mv = ku + s0, lu + s1
+                lv = (kv, mv)
                 if lv in taken:
                     continue
                 b = best.get(vv)
                 if b is not None and b[2] == lv:
                     continue
-                wv = h20 * lv[0] + h21 * lv[1] + h22
+                wv = h20 * kv + h21 * mv + h22
                 if wv == 0.0:
                     continue
-                ex = pvx - (h00 * lv[0] + h01 * lv[1] + h02) / wv
-                ey = pvy - (h10 * lv[0] + h11 * lv[1] + h12) / wv
+                ex = pvx - (h00 * kv + h01 * mv + h02) / wv
+                ey = pvy - (h10 * kv + h11 * mv + h12) / wv
                 r = sqrt(ex * ex + ey * ey)
                 if r < wave_tol:
                     if b is None or r < b[0]:
