@@ -191,21 +191,35 @@ def rectify(face, min_points=2, scale=1600.0):
     FaceGrid
         A copy with ``lines``, ``line_sigma`` and ``line_centre`` filled.
     """
+    return rectify_many([face], min_points, scale)[0]
+
+
+_FACE_SPAN = 1 << 34         # face * _FACE_SPAN + line key: the faces' lines in one sort
+
+
+def rectify_many(faces, min_points=2, scale=1600.0):
+    """:func:`rectify` of several faces at once (each line its own group: the same fits)."""
+    if not faces:
+        return []
     # Every line at once (grouped moments; the same fit as :func:`fit_line`, line by line).
-    lab = np.asarray(face.labels, dtype=np.int64).reshape(-1, 2)
-    pts, gkey = [], []
-    for axis in (0, 1):
-        pts.append(face.points)
-        gkey.append(axis * _KEY_SPAN + lab[:, axis])
-    smp_key = face.sample_axis.astype(np.int64) * _KEY_SPAN + face.sample_index
-    keys_all = np.concatenate(gkey + [smp_key])
-    P = np.vstack(pts + [face.samples.reshape(-1, 2)])
+    pts, gkey, grid_pt = [], [], []
+    for fi, face in enumerate(faces):
+        lab = np.asarray(face.labels, dtype=np.int64).reshape(-1, 2)
+        smp_key = face.sample_axis.astype(np.int64) * _KEY_SPAN + face.sample_index
+        for axis in (0, 1):
+            pts.append(face.points)
+            gkey.append(fi * _FACE_SPAN + axis * _KEY_SPAN + lab[:, axis])
+            grid_pt.append(np.ones(len(lab), dtype=bool))
+        pts.append(face.samples.reshape(-1, 2))
+        gkey.append(fi * _FACE_SPAN + smp_key)
+        grid_pt.append(np.zeros(len(smp_key), dtype=bool))
+    keys_all = np.concatenate(gkey)
+    P = np.vstack(pts)
     uniq, g = np.unique(keys_all, return_inverse=True)
-    n_grid = np.bincount(g[:2 * len(lab)], minlength=len(uniq))
     G = len(uniq)
-    lines, sig, cen = {}, {}, {}
     if G == 0:
-        return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
+        return [replace(f, lines={}, line_sigma={}, line_centre={}) for f in faces]
+    n_grid = np.bincount(g[np.concatenate(grid_pt)], minlength=G)
     n_all = np.bincount(g, minlength=G)
     ok_g = (n_grid >= min_points) & (n_all >= 3)
     keep = ok_g[g]
@@ -241,14 +255,19 @@ def rectify(face, min_points=2, scale=1600.0):
     sg = sigma / np.sqrt(np.maximum(spread, 1e-30))
     ctr = c - ((c[:, 0] * line[:, 0] + c[:, 1] * line[:, 1]) + line[:, 2])[:, None] \
         * line[:, :2]
-    for j in np.flatnonzero(ok_g):
-        key = (int(uniq[j] // _KEY_SPAN), int(uniq[j] % _KEY_SPAN))
+    out = [({}, {}, {}) for _ in faces]
+    fid = (uniq + _FACE_SPAN // 2) // _FACE_SPAN          # (a line key lies within +-2^33)
+    rel = uniq - fid * _FACE_SPAN
+    for j, f, k in zip(np.flatnonzero(ok_g).tolist(), fid[ok_g].tolist(), rel[ok_g].tolist()):
+        key = (k // _KEY_SPAN, k % _KEY_SPAN)
         if key[1] >= _KEY_SPAN // 2:
             key = (key[0] + 1, key[1] - _KEY_SPAN)
+        lines, sig, cen = out[f]
         lines[key] = line[j].copy()
         sig[key] = float(sg[j])
         cen[key] = ctr[j].copy()
-    return replace(face, lines=lines, line_sigma=sig, line_centre=cen)
+    return [replace(f, lines=lines, line_sigma=sig, line_centre=cen)
+            for f, (lines, sig, cen) in zip(faces, out)]
 
 
 def _edge_profiles(labels, px, nodes, nbr, n_smp):
@@ -313,10 +332,9 @@ def faces_with_samples(items, nbr, dark, camera, s):
             samples = smp_n[sl][okf]
             s_axis = np.repeat(e[4], n_smp)[okf]
             s_index = np.repeat(e[5], n_smp)[okf]
-        face = FaceGrid(labels, px.copy(), pn.copy(), samples, s_axis, s_index, {}, {}, {},
-                        rms)
-        out.append(rectify(face, scale=camera.fx))
-    return out
+        out.append(FaceGrid(labels, px.copy(), pn.copy(), samples, s_axis, s_index, {}, {},
+                            {}, rms))
+    return rectify_many(out, scale=camera.fx)
 
 
 def face_with_samples(labels, px, pn, nodes, nbr, dark, camera, s, rms):
