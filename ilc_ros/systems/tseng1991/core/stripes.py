@@ -194,17 +194,19 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
         nrm = np.column_stack((-t[:, 1], t[:, 0]))
     else:
         nrm = np.asarray(across, float)
-    base = (p0[:, None, :] + fracs[None, :, None] * d[:, None, :]).reshape(-1, 2)
-    nrm = np.repeat(nrm, len(fracs), axis=0)
+    # Coordinates as separate columns (x, y): the same sums as over (E, F, 2) arrays, whose
+    # short last axis NumPy broadcasts slowly.
+    bx = (p0[:, 0, None] + fracs[None, :] * d[:, 0, None]).ravel()
+    by = (p0[:, 1, None] + fracs[None, :] * d[:, 1, None]).ravel()
+    nx = np.repeat(nrm[:, 0], len(fracs))
+    ny = np.repeat(nrm[:, 1], len(fracs))
     half = np.repeat(half, len(fracs))
     offs = np.linspace(-1.0, 1.0, 13)
-    centre = np.zeros(len(base))
-    valid = np.ones(len(base), dtype=bool)
+    centre = np.zeros(len(bx))
+    valid = np.ones(len(bx), dtype=bool)
     # Profiles as columns (13, P): the reductions over a profile then run along contiguous
     # rows (NumPy reduces a short last axis several times slower).
     steps = offs[:, None] * half[None, :]                                     # (13, P)
-    cols = (base[:, 0], base[:, 1], nrm[:, 0], nrm[:, 1])
-    bx, by, nx, ny = (np.ascontiguousarray(v) for v in cols)
     for _ in range(2):
         s = steps + centre
         t = s * nx
@@ -219,4 +221,4 @@ def profile_centres(darkness, p0, p1, fracs, half, across=None):
         valid &= tot > 1e-6
         centre = np.where(valid, np.add.reduce(w * s, axis=0) / np.maximum(tot, 1e-9), centre)
     valid &= np.abs(centre) < 0.6 * half
-    return base + centre[:, None] * nrm, valid
+    return np.column_stack((bx + centre * nx, by + centre * ny)), valid

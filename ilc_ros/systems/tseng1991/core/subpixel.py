@@ -65,13 +65,17 @@ def _pair_quads(pos, adj, nbr=None, skip=None, deg=None):
     if len(v4) == 0:
         return np.zeros(0, int), np.zeros((0, 4), int), np.zeros((0, 2, 2), int)
     nb = np.array([sorted(adj[v]) for v in v4]) if nbr is None else nbr[v4, :4]
-    vec = pos[nb] - pos[v4][:, None, :]
-    u = vec / np.linalg.norm(vec, axis=2, keepdims=True)
-    order = np.argsort(np.arctan2(u[..., 1], u[..., 0]), axis=1)
-    uo = np.take_along_axis(u, order[..., None], axis=1)
-    c02 = np.sum(uo[:, 0] * uo[:, 2], axis=1)
-    c13 = np.sum(uo[:, 1] * uo[:, 3], axis=1)
-    cross = np.abs(uo[:, 0, 0] * uo[:, 1, 1] - uo[:, 0, 1] * uo[:, 1, 0])
+    # x and y as separate (Q, 4) arrays: the same numbers as over (Q, 4, 2) (whose short last
+    # axis NumPy reduces and broadcasts slowly).
+    vx = pos[nb, 0] - pos[v4, 0][:, None]
+    vy = pos[nb, 1] - pos[v4, 1][:, None]
+    r = np.sqrt(vx * vx + vy * vy)
+    ux, uy = vx / r, vy / r
+    order = np.argsort(np.arctan2(uy, ux), axis=1)
+    ux, uy = np.take_along_axis(ux, order, axis=1), np.take_along_axis(uy, order, axis=1)
+    c02 = ux[:, 0] * ux[:, 2] + uy[:, 0] * uy[:, 2]
+    c13 = ux[:, 1] * ux[:, 3] + uy[:, 1] * uy[:, 3]
+    cross = np.abs(ux[:, 0] * uy[:, 1] - uy[:, 0] * ux[:, 1])
     good = (c02 < -0.8) & (c13 < -0.8) & (cross > 0.5)
     o = order[good]
     return v4[good], nb[good], np.stack((o[:, [0, 2]], o[:, [1, 3]]), axis=1)
