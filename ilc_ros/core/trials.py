@@ -139,6 +139,7 @@ class TrialRouter:
         self.stopped = False          # compute() stopped the running trial
         self.last_stop = None
         self.last_rejection = None
+        self.last_answered = None     # stamp (ns) of the last sample answered by compute()
         self._last_answer = clock()
         self._log_due = LogRate(1.0)   # rejections: logged at most once a second per kind
         self._first = None            # (stamp_ns, command) of the running trial's sample 0
@@ -443,6 +444,7 @@ class TrialRouter:
             self.reject(str(exc))
             return
         self.owner.publish_command(stamp, command)
+        self.last_answered = stamp
         if k == 0:
             self._first = (stamp, command)
         self._last_answer = self.clock()

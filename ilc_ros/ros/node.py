@@ -34,6 +34,27 @@ def use_sim_time(node):
         node.set_parameters([Parameter('use_sim_time', value=True)])
 
 
+def use_sample_time(node):
+    """Run the node on sim time that the node sets itself, without /clock; True if it does.
+
+    For a node whose input samples carry the sim time in their stamps (a trial controller): the
+    node's clock is ROS time (``use_sim_time`` true, as with :func:`use_sim_time`), but rclpy's
+    time source does not subscribe ``/clock`` (in lockstep the plant publishes it with every
+    sample: a second message per sample to receive, decode and dispatch); the node sets the
+    time (:meth:`rclpy.clock.ROSClock.set_ros_time_override`) from the stamps of the samples it
+    handles. A ``use_sim_time`` of the node's parameters is rclpy's as usual (true: /clock;
+    false: wall time), and so is one set later: False is returned then.
+    """
+    if 'use_sim_time' in node._parameter_overrides:
+        return False
+    node.set_parameters([Parameter('use_sim_time', value=True)])
+    source = node._time_source
+    if source._clock_sub is not None:       # rclpy's time source just subscribed /clock
+        node.destroy_subscription(source._clock_sub)
+        source._clock_sub = None
+    return True
+
+
 def steady_timer(node, period, callback):
     """Create a timer on the steady (wall) clock: it fires even while sim time stands still."""
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

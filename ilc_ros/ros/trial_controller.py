@@ -32,8 +32,10 @@ Parameters (``ParamSpec.applies``): a row set while running takes effect at the 
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import State
+from rclpy.clock import ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
+from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -46,7 +48,7 @@ from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import entities
 from ilc_ros.ros import qos
 from ilc_ros.ros.diagnostics import Diagnostics
-from ilc_ros.ros.node import destroyed_on_error, freeze_gc, steady_timer, use_sim_time
+from ilc_ros.ros.node import destroyed_on_error, freeze_gc, steady_timer, use_sample_time
 from ilc_ros.ros.parameters import applied_values, ParameterTable
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
@@ -66,7 +68,8 @@ class TrialControllerNode(LifecycleNode):
     def __init__(self, **kwargs):
         spec = self.SYSTEM.node(self.ROLE)
         super().__init__(spec.executable, **kwargs)
-        use_sim_time(self)
+        self._clock_ns = None            # the sample time the node's clock was set to last
+        self._sample_time = use_sample_time(self)   # sim time from the samples answered
         self.params = ParameterTable(self, spec.table, self.cross_check,
                                      on_change=self._params_changed,
                                      applies=self.PARAM_APPLIES)
@@ -83,6 +86,25 @@ class TrialControllerNode(LifecycleNode):
         self.pub_state = self.create_publisher(State, interface.CONTROLLER_STATE, qos.LATCHED)
         self._announce(State.PRIMARY_STATE_UNCONFIGURED, 'unconfigured')
         entities.start(self)
+
+    def get_clock(self):
+        """Return the node's clock; on sample time (the default), set to the last sample answered.
+
+        The controller's sim time is the stamp of the last sample it answered (the plant
+        publishes ``/clock`` with the same time at every sample, but the controller does not
+        subscribe it: one message less to take per sample); it is set here, when the clock is
+        read (diagnostics, reports), not at every sample. ``use_sim_time`` given: rclpy's
+        /clock or wall time.
+        """
+        clock = super().get_clock()
+        router = self.__dict__.get('router')
+        if self.__dict__.get('_sample_time') and router is not None:
+            stamp = router.last_answered
+            if stamp is not None and stamp != self._clock_ns:
+                self._clock_ns = stamp
+                clock.set_ros_time_override(Time(nanoseconds=stamp,
+                                                 clock_type=ClockType.ROS_TIME))
+        return clock
 
     def _announce(self, state_id, label):
         """Publish the lifecycle state the node is in (or enters) on ilc/controller_state."""
