@@ -41,14 +41,16 @@ def pingpong_rate(context, executor, n=3000, raw=False):
     node.create_subscription(JointState, '/bench/pong', got.append, qos.STREAM, raw=raw)
     executor.add_node(node)
     end = time.monotonic() + 20
-    while (node.count_subscribers('/bench/ping') == 0 or
+    # Matched by DDS, not only known to the graph: a ping sent before the echo's reader matched
+    # is lost (the bench then waited for its answer for ever).
+    while (pub.get_subscription_count() == 0 or
            node.count_publishers('/bench/pong') == 0) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     msg = JointState(name=['joint1', 'joint2', 'joint3'])
     from ilc_ros.ros.cdr import JointStateEncoder
     encode = JointStateEncoder(msg.name)
 
-    def one(i):
+    def send(i):
         if raw:
             pub.publish(encode(i, (0.1 * i, 0.2, 0.3), (0.4, 0.5, 0.6)))
         else:
@@ -56,9 +58,16 @@ def pingpong_rate(context, executor, n=3000, raw=False):
             msg.position = array.array('d', (0.1 * i, 0.2, 0.3))
             msg.velocity = array.array('d', (0.4, 0.5, 0.6))
             pub.publish(msg)
+
+    def one(i):
+        send(i)
         want = len(got) + 1
+        sent = time.monotonic()
         while len(got) < want:
-            executor.spin_once(timeout_sec=1.0)
+            executor.spin_once(timeout_sec=0.1)
+            if len(got) < want and time.monotonic() - sent > 1.0:
+                send(i)                 # lost (in the warm-up, in practice): once more
+                sent = time.monotonic()
     for i in range(200):          # warm-up
         one(i)
     t0 = time.perf_counter()
