@@ -25,6 +25,11 @@ it is active, and aborts the running one when it is deactivated. With
 ``managed`` false (the default, ``ros2 run``) the node configures and activates itself at
 construction; with ``managed:=true`` it waits unconfigured for a lifecycle manager.
 
+Sim time: the node's clock is ROS time set from the stamp of the last sample answered
+(:func:`ilc_ros.ros.node.use_sample_time`, :meth:`TrialControllerNode.get_clock`), not from
+``/clock``, which the plant publishes with the same time at every sample: one message per
+sample less to take. ``use_sim_time`` given as a parameter: rclpy's /clock or wall time.
+
 Parameters (``ParamSpec.applies``): a row set while running takes effect at the next trial
 (:meth:`before_trial` hands the changes to :meth:`apply_parameters`) and is reported as
 ``<node>/parameters`` on ilc/metrics with that trial's ``start_ns`` and iteration.

@@ -196,3 +196,24 @@ def test_the_kuc_convergence_check_runs_beside_the_loop_and_reports_the_same():
     assert json.dumps(got.values, sort_keys=True) == json.dumps(want.values, sort_keys=True)
     assert check.poll() is None                # once
     check.stop()
+
+
+def test_a_controller_takes_its_sim_time_from_the_samples_it_answers(ros):
+    """No /clock subscription: the clock says the last answered sample's stamp; given, rclpy's."""
+    from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
+    ctrl = ros.add(Kuc1991ControllerNode(context=ros.context))
+    assert '/clock' not in [s.topic_name for s in ctrl.subscriptions]
+    assert ctrl.get_parameter('use_sim_time').value is True
+    assert ctrl.get_clock().ros_time_is_active and ctrl.get_clock().now().nanoseconds == 0
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=[
+        Parameter('t_f', value=0.2), Parameter('dt', value=0.01), Parameter('n_trials', value=2),
+        Parameter('payload_first_trial', value=0), Parameter('exit_when_done', value=True)]))
+    assert ros.spin_until(lambda: plant.done, timeout=60)
+    assert plant.n_complete == 2, plant.last_abort_reason
+    last = plant.next_start_ns - plant.dt_ns        # the last sample of the last trial
+    assert ctrl.router.last_answered == last
+    assert ctrl.get_clock().now().nanoseconds == last
+    given = ros.add(Kuc1991ControllerNode(context=ros.context, namespace='other',
+                                          parameter_overrides=[
+                                              Parameter('use_sim_time', value=True)]))
+    assert '/clock' in [s.topic_name for s in given.subscriptions]     # rclpy's time source
