@@ -399,7 +399,11 @@ class TrialPlantNode(Node):
         self.publish_state(ns)
         # /clock after the sample: the controller answers the sample first and updates its
         # clock while the plant waits for the answer (the two overlap instead of adding up).
-        self.pub_clock.publish(self._clock_bytes(ns))
+        # Only to matched readers: the topic is volatile, so a publish that no reader matched
+        # delivers nothing (and costs more than the count; the trial controllers take their
+        # time from the samples, so in a bare lockstep run no one reads /clock).
+        if self.pub_clock.get_subscription_count():
+            self.pub_clock.publish(self._clock_bytes(ns))
         self.n_states += 1
         self._t_published = time.monotonic()
         if not again:
