@@ -94,10 +94,26 @@ class JointStateEncoder:
         self._block = block
         self._after_names = offset
         self._heads = {}               # array sizes (None: absent) -> the bytes before each
+        self._packs = {}               # which arrays are given -> one struct for the message
 
     def __call__(self, ns, position=None, velocity=None, effort=None):
         """Return the bytes of the message stamped ``ns`` (integer ns); absent arrays are empty."""
         sec, nanosec = divmod(int(ns), 1_000_000_000)
+        # Fast path: each given array a tuple of len(names) floats (the controllers' commands),
+        # packed with the constant parts in one struct call (the same bytes); anything else
+        # (ndarrays: tobytes is faster; other sizes, types) takes the general path below.
+        if (position is None or type(position) is tuple) and (
+                velocity is None or type(velocity) is tuple) and (
+                effort is None or type(effort) is tuple):
+            key = (position is not None, velocity is not None, effort is not None)
+            pack = self._packs.get(key)
+            if pack is None:
+                pack = self._packs[key] = self._packer(key)
+            if pack is not False:
+                try:
+                    return pack(sec, nanosec, position, velocity, effort)
+                except struct.error:       # other sizes, values that are not numbers
+                    pass
         arrays = (position, velocity, effort)
         sizes = []
         for values in arrays:
@@ -121,6 +137,36 @@ class JointStateEncoder:
             if values is not None:
                 parts.append(values.tobytes())       # C order, whatever the strides
         return b''.join(parts)
+
+    def _packer(self, key):
+        """Return ``pack(sec, nanosec, position, velocity, effort)`` for the arrays ``key``.
+
+        The message with every given array of ``len(names)`` values as one struct (constant
+        parts as byte strings); False for the combinations without one (the general path).
+        """
+        n = len(self.names)
+        heads = self._layout(tuple(n if given else None for given in key))
+        fmt, consts, const = '<4siI', [], self._block
+        for head, given in zip(heads, key):
+            const += head
+            if given:
+                fmt += f'{len(const)}s{n}d'
+                consts.append(const)
+                const = b''
+        fmt += f'{len(const)}s'
+        consts.append(const)
+        pack = struct.Struct(fmt).pack
+        if key == (False, False, True):
+            c0, c1 = consts
+            return lambda sec, nsec, p, v, e: pack(ENCAPSULATION, sec, nsec, c0, *e, c1)
+        if key == (True, True, True):
+            c0, c1, c2, c3 = consts
+            return lambda sec, nsec, p, v, e: pack(ENCAPSULATION, sec, nsec, c0, *p, c1, *v,
+                                                   c2, *e, c3)
+        if key == (True, True, False):
+            c0, c1, c2 = consts
+            return lambda sec, nsec, p, v, e: pack(ENCAPSULATION, sec, nsec, c0, *p, c1, *v, c2)
+        return False
 
     def _layout(self, sizes):
         """Return the bytes before each array's values (padding, count) for these sizes."""
@@ -302,11 +348,14 @@ class JointStateReader:
     undecodable one) it returns None: the caller takes the general path then
     (:class:`JointStateDecoder` and ``parse_joint_state``), which accepts what it accepts and
     words the errors. The layout of the last accepted message is what is compared against.
+    With ``floats``, the fast path's arrays are tuples of Python floats (the same values) instead
+    of ndarrays (the general path's stay ndarrays).
     """
 
-    def __init__(self, names, fields=('position', 'velocity')):
+    def __init__(self, names, fields=('position', 'velocity'), floats=False):
         self.names = list(names)
         self.fields = tuple(fields)
+        self.floats = bool(floats)
         self._index = tuple(('position', 'velocity', 'effort').index(f) for f in self.fields)
         self._decode = JointStateDecoder()
         # Of the last accepted layout: (length, names bytes, tail struct, where the tail
@@ -329,6 +378,10 @@ class JointStateReader:
             # general path, which accepts them).
             if not math.isfinite(sum(values[first:last])):
                 return None
+        if self.floats:
+            arrays = tuple([values[first:last] for first, last in spans])
+            sec, nanosec = _STAMP.unpack_from(data, len(ENCAPSULATION))
+            return sec * 1_000_000_000 + nanosec, arrays
         n = len(self.names)
         arrays = []
         for offset in offsets:

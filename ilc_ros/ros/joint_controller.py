@@ -129,7 +129,9 @@ class JointControllerNode(TrialControllerNode):
         self.pub_cmd = self.create_publisher(JointState, self.SYSTEM.command_topic, qos.STREAM)
         self._command_msg = cdr.JointStateEncoder(self.names)
         self._decode_state = cdr.JointStateDecoder()
-        self._read_state = cdr.JointStateReader(self.names)
+        # The stream's samples as tuples of floats: the law's per-sample arithmetic on three
+        # values is cheaper in Python floats than in numpy (command_values, the same values).
+        self._read_state = cdr.JointStateReader(self.names, floats=True)
         self.pub_effort = None
         if self.params['publish_effort_controller']:
             self.pub_effort = self.create_publisher(Float64MultiArray,
@@ -182,7 +184,7 @@ class JointControllerNode(TrialControllerNode):
     def compute(self, k, sample):
         """Return the torque T_e + H for sample k."""
         q, dq = sample
-        return self.ctrl.command(k, q, dq, allow_gap=True)
+        return self.ctrl.command_values(k, q, dq, allow_gap=True)
 
     def stop_command(self):
         """Zero torque (the plant holds no command otherwise)."""

@@ -115,6 +115,27 @@ def test_the_encoder_converts_lists_and_other_dtypes_as_float64_arrays():
     assert encode(7, np.array([1.0, 2.0], dtype='>f8'), [3, 4], [5.5, -6]) == want
 
 
+def test_the_encoders_tuple_path_writes_the_bytes_of_its_general_path():
+    # Tuples of floats go through one struct per combination of arrays: the same bytes as the
+    # arrays' path, whatever the values (NaN, -0.0, ints), and other sizes or types fall back.
+    rng = random.Random(6)
+    encode = JointStateEncoder(['joint1', 'joint2', 'joint3'])
+    general = JointStateEncoder(['joint1', 'joint2', 'joint3'])
+    general._packer = lambda key: False
+    for _ in range(1500):
+        fields = []
+        for _ in range(3):
+            size = rng.choice((None, 3, 3, 3, 0, 1, 4))
+            fields.append(None if size is None else tuple(
+                rng.choice((rng.uniform(-1e3, 1e3), float('nan'), -0.0, 7, float('inf')))
+                for _ in range(size)))
+        ns = rng.randint(0, 2**40)
+        want = general(ns, *[None if f is None else np.array(f, dtype=float) for f in fields])
+        assert encode(ns, *fields) == want == general(ns, *fields)
+    with pytest.raises(ValueError):
+        encode(1, effort=('a', 1.0, 2.0))              # what the general path raises
+
+
 def _general(data, names, fields):
     """Return what the general path makes of the bytes: ``(stamp, arrays)``, or None."""
     try:
@@ -133,6 +154,7 @@ def test_the_reader_returns_what_the_general_path_accepts_as_it_stands_or_none()
     names = ['joint1', 'joint2', 'joint3']
     read = JointStateReader(names)
     read_effort = JointStateReader(names, ('effort',))
+    read_floats = JointStateReader(names, floats=True)
     encoders = [JointStateEncoder(names), JointStateEncoder(names, 'base'),
                 JointStateEncoder(names[::-1]), JointStateEncoder(names[:2])]
     taken = 0
@@ -148,14 +170,21 @@ def test_the_reader_returns_what_the_general_path_accepts_as_it_stands_or_none()
         data = encode(rng.randint(0, 2**40), *fields)
         if rng.random() < 0.02:
             data = data[:rng.randrange(len(data))]               # junk
+        floats = read_floats(data)
         for reader, wanted in ((read, ('position', 'velocity')), (read_effort, ('effort',))):
             got, general = reader(data), _general(data, names, wanted)
+            if reader is read:
+                assert (floats is None) == (got is None)
             if got is None:
                 continue
             taken += 1
             assert general is not None and got[0] == general[0]
             assert [a.tobytes() for a in got[1]] == [a.tobytes() for a in general[1]]
             assert all(a.dtype == np.float64 and a.shape == (3,) for a in got[1])
+            if reader is read:
+                assert floats[0] == got[0] and all(type(a) is tuple for a in floats[1])
+                assert [np.array(a).tobytes() for a in floats[1]] == \
+                    [a.tobytes() for a in got[1]]
     assert taken > 1500          # the repeating stream takes the fast path
 
 

@@ -119,6 +119,7 @@ class JointLearningController(TrialBookkeeping):
         # so each sample costs two products and two differences.
         self._offset = g.K * ref.q + g.L * ref.dq + self.H
         self._K, self._L = g.K, g.L
+        self._rows = None              # c as Python floats, made at the first command_values
         self._next_k = 0
         self.missing_samples = 0
 
@@ -142,6 +143,31 @@ class JointLearningController(TrialBookkeeping):
         T = self._offset[k] - self._K * q - self._L * dq
         if not math.isfinite(T.dot(T)) and not np.all(np.isfinite(T)):
             raise IlcValueError(f'torque at sample {k} is not finite: {T.tolist()}')
+        self._q[k] = q
+        self._dq[k] = dq
+        self._advance(k)
+        return T
+
+    def command_values(self, k, q, dq, allow_gap=False):
+        """:meth:`command` on tuples of n Python floats (a sample read off the wire).
+
+        Returns the torque as a tuple of floats: the same operations on the same float64 values
+        as :meth:`command`, so the same values bit for bit, stored alike; the same checks and
+        errors. Anything that is not two tuples of n values (ndarrays, other lengths) takes
+        :meth:`command` (and gets an ndarray back).
+        """
+        n = self._shape1[0]
+        if type(q) is not tuple or type(dq) is not tuple or len(q) != n or len(dq) != n:
+            return self.command(k, q, dq, allow_gap)
+        self._check_order(k, allow_gap)
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = (self._offset.tolist(), self._K.tolist(), self._L.tolist())
+        c, K, L = rows
+        T = tuple([ci - Ki * qi - Li * dqi
+                   for ci, Ki, qi, Li, dqi in zip(c[k], K, q, L, dq)])
+        if not math.isfinite(sum([t * t for t in T])) and not all(map(math.isfinite, T)):
+            raise IlcValueError(f'torque at sample {k} is not finite: {list(T)}')
         self._q[k] = q
         self._dq[k] = dq
         self._advance(k)

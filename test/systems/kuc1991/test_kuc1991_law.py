@@ -466,3 +466,31 @@ def test_record_metrics_matches_trial_metrics():
     for name in METRIC_NAMES:
         np.testing.assert_array_equal(a[name], b[name])
         assert a[name].shape == (3,)
+
+
+def test_command_values_on_floats_is_command_bit_for_bit():
+    # The nodes' path (tuples of floats off the wire): the same torques, records and errors.
+    ref = small_reference(n_samples=40)
+    H = np.random.default_rng(3).normal(size=(40, 3))
+    a = JointLearningController(ref, paper_gains(), H=H)
+    b = JointLearningController(ref, paper_gains(), H=H)
+    states = random_states(ref, 4)
+    want = run_trial(a, states)
+    b.begin_trial()
+    got = [b.command_values(k, tuple(q.tolist()), tuple(dq.tolist()))
+           for k, (q, dq) in enumerate(states)]
+    assert all(type(t) is tuple for t in got)
+    assert np.array(got).tobytes() == want.tobytes()
+    ra, rb = a.close_trial(), b.close_trial()
+    for field in ('e', 'de', 'H', 'Te', 'T'):
+        assert getattr(ra, field).tobytes() == getattr(rb, field).tobytes()
+    b.begin_trial()
+    with pytest.raises(IlcValueError, match='not finite'):
+        b.command_values(0, (np.nan, 0.0, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(IlcValueError, match='shape'):
+        b.command_values(0, (0.0, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(IlcValueError, match='out of order'):
+        b.command_values(1, (0.0,) * 3, (0.0,) * 3)
+    assert b.next_sample == 0                         # nothing stored
+    t = b.command_values(0, np.zeros(3), np.zeros(3))  # ndarrays: command()'s path
+    assert isinstance(t, np.ndarray) and b.next_sample == 1
