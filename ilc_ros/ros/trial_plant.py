@@ -206,13 +206,14 @@ class TrialPlantNode(Node):
         return None
 
     @staticmethod
-    def joint_command_reader(names, field='effort'):
+    def joint_command_reader(names, field='effort', floats=False):
         """Return a :meth:`command_reader` of JointState commands: ``field`` of ``names``.
 
         The command is what ``parse_joint_state(msg, names, (field,), 'command')[1][field]``
-        returns (:class:`ilc_ros.ros.cdr.JointStateReader`).
+        returns (:class:`ilc_ros.ros.cdr.JointStateReader`); with ``floats``, as a tuple of
+        Python floats (the same values).
         """
-        read = cdr.JointStateReader(names, (field,))
+        read = cdr.JointStateReader(names, (field,), floats=floats)
 
         def reader(data):
             got = read(data)

@@ -309,3 +309,26 @@ def test_set_model_swaps_the_payload():
     expected = one_period(make_plant(5.0), q0, np.zeros(3), np.zeros(3))
     np.testing.assert_array_equal(heavy, expected)
     assert not np.allclose(light, heavy, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('substeps', [1, 3])
+def test_step_values_on_floats_is_step_bit_for_bit(substeps):
+    # The plant node's path (a tuple of floats off the wire): the same states, applied torques
+    # and saturation, with commands inside and beyond the limits; the same errors.
+    limits = [97.6, 186.4, 89.4]
+    a = ManipulatorPlant(build_model(2.0), limits, 0.005, substeps)
+    b = ManipulatorPlant(build_model(2.0), limits, 0.005, substeps)
+    for p in (a, b):
+        p.reset([0.1, -0.4, 0.3], [0.2, 0.0, -0.1])
+    rng = np.random.default_rng(substeps)
+    for _ in range(300):
+        tau = rng.normal(size=3) * 120.0
+        applied, saturated = a.step(tau)
+        got, any_saturated = b.step_values(tuple(tau.tolist()))
+        assert got.tobytes() == applied.tobytes() and any_saturated == bool(saturated.any())
+        assert (a.q.tobytes(), a.dq.tobytes(), a.t) == (b.q.tobytes(), b.dq.tobytes(), b.t)
+    with pytest.raises(IlcValueError, match='NaN or Inf'):
+        b.step_values((float('nan'), 0.0, 0.0))
+    with pytest.raises(IlcDimensionError):
+        b.step_values((0.0, 0.0))
+    assert b.step_values(np.zeros(3))[1] is False            # an ndarray: step()'s path

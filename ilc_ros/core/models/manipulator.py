@@ -118,6 +118,7 @@ class ManipulatorPlant(_HeldTorque):
         self.substeps = int(substeps)
         self._h = self.dt / self.substeps
         self._neg_limits = -self.torque_limits
+        self._limit_values = tuple(self.torque_limits.tolist())
         if disturbance is not None and getattr(disturbance, 'is_zero', False):
             disturbance = None
         self.disturbance = disturbance
@@ -163,6 +164,51 @@ class ManipulatorPlant(_HeldTorque):
         saturated = applied != tau_cmd
         self._hold(applied)
         return applied, saturated
+
+    def step_values(self, tau_cmd):
+        """:meth:`step` for a tuple of n Python floats (a command read off the wire).
+
+        Returns ``(applied, saturated)``: the applied torque (ndarray) and whether any joint's
+        command exceeded its limit. Without a disturbance, the clipping and the RK4 arithmetic
+        run on Python floats, the very operations of :meth:`step` in its order on the same
+        float64 values, so the state is the same bit for bit (only the ABA calls take arrays);
+        anything else (another type or length, a disturbance) takes :meth:`step`. The same
+        checks and errors.
+        """
+        limits = self._limit_values
+        if type(tau_cmd) is not tuple or len(tau_cmd) != len(limits) \
+                or self.disturbance is not None:
+            applied, saturated = self.step(tau_cmd)
+            return applied, bool(saturated.any())
+        if not math.isfinite(sum([t * t for t in tau_cmd])) \
+                and not all(map(math.isfinite, tau_cmd)):
+            raise IlcValueError(f'torque command contains NaN or Inf: {list(tau_cmd)}')
+        clipped = [min(max(t, -lim), lim) for t, lim in zip(tau_cmd, limits)]
+        applied = np.array(clipped, dtype=float)
+        model, data, array = self.model, self.data, np.array
+        q, v = self.q.tolist(), self.dq.tolist()
+        qa, va = self.q, self.dq
+        h = self._h
+        half, h6 = 0.5 * h, h / 6.0
+        for _ in range(self.substeps):      # rk4_stages, element by element
+            a1 = _aba(model, data, qa, va, applied).tolist()
+            v2 = [vi + half * ai for vi, ai in zip(v, a1)]
+            a2 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v)]), array(v2),
+                      applied).tolist()
+            v3 = [vi + half * ai for vi, ai in zip(v, a2)]
+            a3 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v2)]), array(v3),
+                      applied).tolist()
+            v4 = [vi + h * ai for vi, ai in zip(v, a3)]
+            a4 = _aba(model, data, array([qi + h * vi for qi, vi in zip(q, v3)]), array(v4),
+                      applied).tolist()
+            q = [qi + h6 * (vi + 2.0 * (v2i + v3i) + v4i)
+                 for qi, vi, v2i, v3i, v4i in zip(q, v, v2, v3, v4)]
+            v = [vi + h6 * (a1i + 2.0 * (a2i + a3i) + a4i)
+                 for vi, a1i, a2i, a3i, a4i in zip(v, a1, a2, a3, a4)]
+            qa, va = array(q), array(v)
+        self.q, self.dq = qa, va
+        self.t += self.dt
+        return applied, clipped != list(tau_cmd)
 
     def _accel(self, q, v, tau):
         return _aba(self.model, self.data, q, v, tau)

@@ -98,7 +98,7 @@ class Kuc1991PlantNode(TrialPlantNode):
 
     def command_reader(self):
         """Read the stream's valid commands in one pass (the others: :meth:`parse_command`)."""
-        return self.joint_command_reader(self.names)
+        return self.joint_command_reader(self.names, floats=True)   # for plant.step_values
 
     def parse_command(self, msg):
         """Check a joint_commands message; return its effort."""
@@ -107,8 +107,9 @@ class Kuc1991PlantNode(TrialPlantNode):
 
     def apply_command(self, effort):
         """Hold the torque (clipped to the limits) over one sample."""
-        self._applied, saturated = self.plant.step(effort)
-        self.stats['saturated_samples'] += int(saturated.any())
+        self._applied, saturated = self.plant.step_values(effort)   # floats or an ndarray
+        if saturated:
+            self.stats['saturated_samples'] += 1
 
     def zero_command(self):
         """Return zero torque."""
