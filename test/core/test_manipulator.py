@@ -312,12 +312,15 @@ def test_set_model_swaps_the_payload():
 
 
 @pytest.mark.parametrize('substeps', [1, 3])
-def test_step_values_on_floats_is_step_bit_for_bit(substeps):
+@pytest.mark.parametrize('unrolled', [True, False])
+def test_step_values_on_floats_is_step_bit_for_bit(substeps, unrolled):
     # The plant node's path (a tuple of floats off the wire): the same states, applied torques
-    # and saturation, with commands inside and beyond the limits; the same errors.
+    # and saturation, with commands inside and beyond the limits; the same errors. Both float
+    # forms: the 3 joints written out, and the one for any number of joints.
     limits = [97.6, 186.4, 89.4]
     a = ManipulatorPlant(build_model(2.0), limits, 0.005, substeps)
     b = ManipulatorPlant(build_model(2.0), limits, 0.005, substeps)
+    b.FLOATS_UNROLLED = unrolled
     for p in (a, b):
         p.reset([0.1, -0.4, 0.3], [0.2, 0.0, -0.1])
     rng = np.random.default_rng(substeps)
@@ -325,8 +328,10 @@ def test_step_values_on_floats_is_step_bit_for_bit(substeps):
         tau = rng.normal(size=3) * 120.0
         applied, saturated = a.step(tau)
         got, any_saturated = b.step_values(tuple(tau.tolist()))
-        assert got.tobytes() == applied.tobytes() and any_saturated == bool(saturated.any())
+        assert np.array(got).tobytes() == applied.tobytes()
+        assert any_saturated == bool(saturated.any())
         assert (a.q.tobytes(), a.dq.tobytes(), a.t) == (b.q.tobytes(), b.dq.tobytes(), b.t)
+        assert np.array(b.state_values()).tobytes() == np.array([a.q, a.dq]).tobytes()
     with pytest.raises(IlcValueError, match='NaN or Inf'):
         b.step_values((float('nan'), 0.0, 0.0))
     with pytest.raises(IlcDimensionError):

@@ -85,6 +85,57 @@ class PayloadSchedule:
         return 0.0
 
 
+def _rk4_values(model, data, q, v, qa, va, tau, h):
+    """:func:`rk4_stages` without a disturbance, element by element on Python floats.
+
+    ``q``, ``v``: the state as lists of floats, ``qa``, ``va`` the same as arrays (for the first
+    ABA call), ``tau`` an array. The same operations in the same order on the same float64
+    values as rk4_stages on arrays: the same results bit for bit. Returns ``(q, v, qa, va)``.
+    """
+    array = np.array
+    half = 0.5 * h
+    a1 = _aba(model, data, qa, va, tau).tolist()
+    v2 = [vi + half * ai for vi, ai in zip(v, a1)]
+    a2 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v)]), array(v2),
+              tau).tolist()
+    v3 = [vi + half * ai for vi, ai in zip(v, a2)]
+    a3 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v2)]), array(v3),
+              tau).tolist()
+    v4 = [vi + h * ai for vi, ai in zip(v, a3)]
+    a4 = _aba(model, data, array([qi + h * vi for qi, vi in zip(q, v3)]), array(v4),
+              tau).tolist()
+    h6 = h / 6.0
+    q = [qi + h6 * (vi + 2.0 * (v2i + v3i) + v4i)
+         for qi, vi, v2i, v3i, v4i in zip(q, v, v2, v3, v4)]
+    v = [vi + h6 * (a1i + 2.0 * (a2i + a3i) + a4i)
+         for vi, a1i, a2i, a3i, a4i in zip(v, a1, a2, a3, a4)]
+    return q, v, array(q), array(v)
+
+
+def _rk4_values3(model, data, q, v, qa, va, tau, h):
+    """:func:`_rk4_values` written out for 3 joints (no list building per operation)."""
+    array = np.array
+    half = 0.5 * h
+    q0, q1, q2 = q
+    v0, v1, v2 = v
+    a10, a11, a12 = _aba(model, data, qa, va, tau).tolist()
+    u0, u1, u2 = v0 + half * a10, v1 + half * a11, v2 + half * a12               # v2 of RK4
+    a20, a21, a22 = _aba(model, data, array((q0 + half * v0, q1 + half * v1, q2 + half * v2)),
+                         array((u0, u1, u2)), tau).tolist()
+    w0, w1, w2 = v0 + half * a20, v1 + half * a21, v2 + half * a22               # v3
+    a30, a31, a32 = _aba(model, data, array((q0 + half * u0, q1 + half * u1, q2 + half * u2)),
+                         array((w0, w1, w2)), tau).tolist()
+    x0, x1, x2 = v0 + h * a30, v1 + h * a31, v2 + h * a32                        # v4
+    a40, a41, a42 = _aba(model, data, array((q0 + h * w0, q1 + h * w1, q2 + h * w2)),
+                         array((x0, x1, x2)), tau).tolist()
+    h6 = h / 6.0
+    q = [q0 + h6 * (v0 + 2.0 * (u0 + w0) + x0), q1 + h6 * (v1 + 2.0 * (u1 + w1) + x1),
+         q2 + h6 * (v2 + 2.0 * (u2 + w2) + x2)]
+    v = [v0 + h6 * (a10 + 2.0 * (a20 + a30) + a40), v1 + h6 * (a11 + 2.0 * (a21 + a31) + a41),
+         v2 + h6 * (a12 + 2.0 * (a22 + a32) + a42)]
+    return q, v, array(q), array(v)
+
+
 class ManipulatorPlant(_HeldTorque):
     """A Pinocchio manipulator integrated with RK4 under a held, saturated torque.
 
@@ -101,6 +152,8 @@ class ManipulatorPlant(_HeldTorque):
     disturbance : callable or None
         ``T_a(t)`` in N m, with ``t`` the time since the trial start (s).
     """
+
+    FLOATS_UNROLLED = True          # step_values: 3 joints written out (_rk4_values3)
 
     def __init__(self, model, torque_limits, dt, substeps=1, disturbance=None):
         self.model = model
@@ -124,6 +177,7 @@ class ManipulatorPlant(_HeldTorque):
         self.disturbance = disturbance
         self.q = np.zeros(n)
         self.dq = np.zeros(n)
+        self._values = None            # (q, dq, their values) after step_values
         self.t = 0.0
 
     def set_model(self, model):
@@ -168,47 +222,40 @@ class ManipulatorPlant(_HeldTorque):
     def step_values(self, tau_cmd):
         """:meth:`step` for a tuple of n Python floats (a command read off the wire).
 
-        Returns ``(applied, saturated)``: the applied torque (ndarray) and whether any joint's
-        command exceeded its limit. Without a disturbance, the clipping and the RK4 arithmetic
-        run on Python floats, the very operations of :meth:`step` in its order on the same
-        float64 values, so the state is the same bit for bit (only the ABA calls take arrays);
-        anything else (another type or length, a disturbance) takes :meth:`step`. The same
-        checks and errors.
+        Returns ``(applied, saturated)``: the applied torque (a tuple of floats) and whether
+        any joint's command exceeded its limit. Without a disturbance, the clipping and the RK4
+        arithmetic run on Python floats (:func:`_rk4_values`), the very operations of
+        :meth:`step` in its order on the same float64 values, so the state is the same bit for
+        bit (only the ABA calls take arrays); anything else (another type or length, a
+        disturbance) takes :meth:`step`. The same checks and errors.
         """
         limits = self._limit_values
         if type(tau_cmd) is not tuple or len(tau_cmd) != len(limits) \
                 or self.disturbance is not None:
             applied, saturated = self.step(tau_cmd)
-            return applied, bool(saturated.any())
+            return tuple(applied.tolist()), bool(saturated.any())
         if not math.isfinite(sum([t * t for t in tau_cmd])) \
                 and not all(map(math.isfinite, tau_cmd)):
             raise IlcValueError(f'torque command contains NaN or Inf: {list(tau_cmd)}')
         clipped = [min(max(t, -lim), lim) for t, lim in zip(tau_cmd, limits)]
         applied = np.array(clipped, dtype=float)
-        model, data, array = self.model, self.data, np.array
+        rk4 = _rk4_values3 if len(limits) == 3 and self.FLOATS_UNROLLED else _rk4_values
         q, v = self.q.tolist(), self.dq.tolist()
         qa, va = self.q, self.dq
-        h = self._h
-        half, h6 = 0.5 * h, h / 6.0
-        for _ in range(self.substeps):      # rk4_stages, element by element
-            a1 = _aba(model, data, qa, va, applied).tolist()
-            v2 = [vi + half * ai for vi, ai in zip(v, a1)]
-            a2 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v)]), array(v2),
-                      applied).tolist()
-            v3 = [vi + half * ai for vi, ai in zip(v, a2)]
-            a3 = _aba(model, data, array([qi + half * vi for qi, vi in zip(q, v2)]), array(v3),
-                      applied).tolist()
-            v4 = [vi + h * ai for vi, ai in zip(v, a3)]
-            a4 = _aba(model, data, array([qi + h * vi for qi, vi in zip(q, v3)]), array(v4),
-                      applied).tolist()
-            q = [qi + h6 * (vi + 2.0 * (v2i + v3i) + v4i)
-                 for qi, vi, v2i, v3i, v4i in zip(q, v, v2, v3, v4)]
-            v = [vi + h6 * (a1i + 2.0 * (a2i + a3i) + a4i)
-                 for vi, a1i, a2i, a3i, a4i in zip(v, a1, a2, a3, a4)]
-            qa, va = array(q), array(v)
+        model, data, h = self.model, self.data, self._h
+        for _ in range(self.substeps):
+            q, v, qa, va = rk4(model, data, q, v, qa, va, applied, h)
         self.q, self.dq = qa, va
+        self._values = (qa, va, tuple(q), tuple(v))
         self.t += self.dt
-        return applied, clipped != list(tau_cmd)
+        return tuple(clipped), clipped != list(tau_cmd)
+
+    def state_values(self):
+        """Return ``(q, dq)`` as tuples of Python floats (kept by :meth:`step_values`)."""
+        kept = self._values
+        if kept is not None and kept[0] is self.q and kept[1] is self.dq:
+            return kept[2], kept[3]
+        return tuple(self.q.tolist()), tuple(self.dq.tolist())
 
     def _accel(self, q, v, tau):
         return _aba(self.model, self.data, q, v, tau)

@@ -83,7 +83,7 @@ class Kuc1991PlantNode(TrialPlantNode):
         """Set the payload of this trial and put the arm at q_d(0), dq_d(0)."""
         self.plant.set_model(build_model(self.payload.mass_at(trial)))
         self.plant.reset(self.reference.q[0], self.reference.dq[0])
-        self._applied = np.zeros(len(self.names))
+        self._applied = (0.0,) * len(self.names)
 
     def reference_msg(self, start_ns):
         """Return the (cached) reference message stamped ``start_ns``."""
@@ -94,7 +94,9 @@ class Kuc1991PlantNode(TrialPlantNode):
 
     def publish_state(self, ns):
         """Publish /joint_states (effort = the torque applied over the previous sample)."""
-        self.pub_state.publish(self._state_msg(ns, self.plant.q, self.plant.dq, self._applied))
+        # As tuples of floats: the encoder packs them in one struct (the same bytes).
+        q, dq = self.plant.state_values()
+        self.pub_state.publish(self._state_msg(ns, q, dq, self._applied))
 
     def command_reader(self):
         """Read the stream's valid commands in one pass (the others: :meth:`parse_command`)."""
