@@ -409,7 +409,8 @@ class TrialRouter:
                 self.ahead[int(k)] = (wall, stamp, sample)
             return
         self._process(int(k), stamp, sample)
-        self._drop_passed()
+        if self.ahead:
+            self._drop_passed()
 
     def _drop_passed(self):
         """Forget held samples the trial has passed (the real one was answered instead)."""
