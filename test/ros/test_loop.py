@@ -217,3 +217,34 @@ def test_a_controller_takes_its_sim_time_from_the_samples_it_answers(ros):
                                           parameter_overrides=[
                                               Parameter('use_sim_time', value=True)]))
     assert '/clock' in [s.topic_name for s in given.subscriptions]     # rclpy's time source
+
+
+def test_the_plant_publishes_clock_to_its_readers_only(ros):
+    """/clock (volatile) is written when a reader matched: every sample's, none without one."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from ilc_ros.ros import qos
+    from ilc_ros.systems.kuc1991.nodes.controller import Kuc1991ControllerNode
+    ros.add(Kuc1991ControllerNode(context=ros.context))
+    plant = ros.add(Kuc1991PlantNode(context=ros.context, parameter_overrides=[
+        Parameter('t_f', value=0.2), Parameter('dt', value=0.01), Parameter('n_trials', value=0),
+        Parameter('payload_first_trial', value=0)]))
+    written, states = [], []
+    publish, publish_state = plant.pub_clock.publish, plant.publish_state
+    plant.pub_clock.publish = lambda data: (written.append(cdr.stamp_of(data)), publish(data))
+    plant.publish_state = lambda ns: (states.append(ns), publish_state(ns))
+    assert ros.spin_until(lambda: len(states) > 50, timeout=60)
+    assert written == []                       # no reader: nothing written
+    reader = ros.add(rclpy.create_node('clock_reader', context=ros.context))
+    got = []
+    reader.create_subscription(Clock, '/clock', lambda data: got.append(cdr.stamp_of(data)),
+                               qos.STREAM, raw=True)
+    assert ros.spin_until(lambda: plant.pub_clock.get_subscription_count() > 0, timeout=10)
+    n0 = len(states)
+    assert ros.spin_until(lambda: len(states) > n0 + 60, timeout=60)
+    tail = states[n0 + 1:n0 + 60]              # samples published once the reader matched
+    i = written.index(tail[0])
+    assert written[i:i + len(tail)] == tail    # each one's /clock, in order
+    assert ros.spin_until(lambda: tail[-1] in got, timeout=10)
+    i = got.index(tail[0])
+    assert got[i:i + len(tail)] == tail        # and they arrived
