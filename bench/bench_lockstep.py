@@ -20,6 +20,7 @@ that the load of others weighs on neither (needs root or CAP_SYS_NICE).
 
 import argparse
 import array
+import itertools
 import os
 import subprocess
 import sys
@@ -30,12 +31,16 @@ CONTROLLER_EXTRA = os.environ.get('BENCH_CONTROLLER_ARGS', '').split()
 sys.path.insert(0, os.path.dirname(HERE))
 
 
+_PINGS = itertools.count()
+
+
 def pingpong_rate(context, executor, n=3000, raw=False):
     """Round trips per second against bench/pingpong.py (``raw``: bytes both ways)."""
     import rclpy
     from sensor_msgs.msg import JointState
     from ilc_ros.ros import qos
-    node = rclpy.create_node('bench_ping', context=context)
+    # A name per round: rcl's rosout keeps a destroyed node's name registered (a warning each).
+    node = rclpy.create_node(f'bench_ping_{next(_PINGS)}', context=context)
     pub = node.create_publisher(JointState, '/bench/ping', qos.STREAM)
     got = []
     node.create_subscription(JointState, '/bench/pong', got.append, qos.STREAM, raw=raw)
