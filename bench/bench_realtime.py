@@ -2,7 +2,7 @@
 
     python bench/bench_realtime.py [--seconds 60] [--rate 1000] [--cpus 0:1]
                                    [--timer] [--no-prestep] [--no-armed-start] [--no-gc-freeze]
-                                   [--rt-priority N]
+                                   [--rt-priority N] [--no-dds-profile]
 
 Runs plant_sim in-process (so its tick times can be read) with mode realtime, dt = 1/rate, and
 ilc_controller as a separate process. Prints the tick-interval jitter (|interval - dt|, p50 and
@@ -21,7 +21,11 @@ rclpy timer instead of the spin loop's deadline, :class:`ilc_ros.ros.node.Steady
 answered it: ``TrialPlantNode.ARMED_START``),
 ``--no-gc-freeze`` (both processes; ``ILC_ROS_GC_FREEZE=0``), ``--cpus P:C`` (pin the plant
 to CPUs P and the controller to C; ``ILC_ROS_CPUS``), ``--rt-priority N`` (both processes
-under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``.
+under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``, ``--no-dds-profile`` (the plant's
+process without the large-message Fast DDS profile that the kuc1991_plant executable applies,
+:mod:`ilc_ros.ros.dds`: at 1 kHz the 672 KB reference then makes the shared-memory transport
+drop the trial verdict sent just before it, repaired at the next heartbeat 3 s later; the
+controller process inherits the environment).
 """
 
 import argparse
@@ -95,6 +99,8 @@ def main():
                         'needs root or CAP_SYS_NICE; ILC_ROS_RT_PRIORITY)')
     parser.add_argument('--executor', choices=('events', 'single'), default=None,
                         help='executor kind of both processes (default: $ILC_ROS_EXECUTOR)')
+    parser.add_argument('--no-dds-profile', action='store_true',
+                        help="the Fast DDS default profile (not the kuc1991_plant executable's)")
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
                         'locked against test runs; test/domain_ids.py)')
@@ -112,6 +118,8 @@ def main():
     if args.executor:
         os.environ['ILC_ROS_EXECUTOR'] = args.executor
     plant_cpus, _, ctrl_cpus = args.cpus.partition(':')
+    from ilc_ros.ros.dds import use_large_message_profile
+    profile = None if args.no_dds_profile else use_large_message_profile()
     import rclpy
     from rclpy.parameter import Parameter
     from ilc_ros.ros.node import (freeze_gc, make_executor, own_gc, set_cpu_affinity,
@@ -249,7 +257,9 @@ def main():
         ('prestep', not args.no_prestep), ('armed start', not args.no_armed_start),
         ('gc.freeze', not args.no_gc_freeze),
         ('cpus', args.cpus or 'any'), ('SCHED_FIFO', args.rt_priority or 'no'),
-        ('executor', os.environ.get('ILC_ROS_EXECUTOR', 'events'))))
+        ('executor', os.environ.get('ILC_ROS_EXECUTOR', 'events')),
+        ('dds profile', os.path.basename(profile) if profile else
+         'none' if args.no_dds_profile else 'chosen by the user')))
     print(f'levers: {lever}')
     print(f'ratio p99 jitter / empty timer p99: '
           f'{np.percentile(jitter, 99) / max(np.percentile(base, 99), 1e-9):.2f} (target <= 1.5)')
