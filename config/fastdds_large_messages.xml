@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- Fast DDS profile of the camera route (jiang2002_plant publishing 640x480 bgr8 images,
-     921 KB each, to jiang2002_features on the same machine). The jiang2002 node executables
-     apply it themselves unless FASTRTPS_DEFAULT_PROFILES_FILE (or FASTDDS_DEFAULT_PROFILES_FILE)
-     is set (ilc_ros/systems/jiang2002/nodes/dds.py); elsewhere use
+     921 KB each, to jiang2002_features on the same machine) and of kuc1991_plant (at 1 kHz a
+     trial's reference on ilc/reference is 672 KB). The jiang2002 node executables and
+     kuc1991_plant apply it themselves unless FASTRTPS_DEFAULT_PROFILES_FILE (or
+     FASTDDS_DEFAULT_PROFILES_FILE) is set (ilc_ros/ros/dds.py); elsewhere use
      FASTRTPS_DEFAULT_PROFILES_FILE=<this file>.
 
      Why: a writer's shared-memory transport copies every fragment it sends (at most 64 KB,
