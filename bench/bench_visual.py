@@ -17,7 +17,7 @@ timer at the servo rate, 50 Hz, holding the latest command; ``--realtime-trials`
 trials complete and the ticks without a fresh command. A route whose trials abort is reported as
 such (with the plant's reason) and the bench goes on; it never ends in a traceback.
 The node executables apply the camera route's Fast DDS profile themselves
-(``ilc_ros/systems/jiang2002/nodes/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
+(``ilc_ros/ros/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
 """
 
 import argparse

@@ -1,7 +1,7 @@
 """The camera route over DDS: rendered images -> jiang2002_features -> the controller, processes.
 
 A 921 KB image does not fit Fast DDS's default shared-memory segment; the jiang2002 executables
-apply the shipped profile themselves (nodes/dds.py), so the run below sets no profile.
+apply the shipped profile themselves (ilc_ros/ros/dds.py), so the run below sets no profile.
 """
 
 import os
@@ -14,8 +14,8 @@ import pytest
 import rclpy
 
 from ilc_ros.ros import conversions as conv
+from ilc_ros.ros import dds
 from ilc_ros.ros import qos
-from ilc_ros.systems.jiang2002.nodes import dds
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..', '..'))
 CONFIG = os.path.join(ROOT, 'config', 'jiang2002.yaml')

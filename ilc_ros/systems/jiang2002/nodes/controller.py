@@ -28,6 +28,7 @@ from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.trials import StampPairing, StopTrial
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import LogRate, run
 from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.jiang2002 import SYSTEM
@@ -37,7 +38,6 @@ from ilc_ros.systems.jiang2002.core.law import (SingularJacobian, VisualIlcConfi
 from ilc_ros.systems.jiang2002.core.memory import (load_visual_memory, save_visual_memory,
                                                    VisualMemory)
 from ilc_ros.systems.jiang2002.nodes import wire
-from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 

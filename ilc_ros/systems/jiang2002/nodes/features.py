@@ -17,13 +17,13 @@ from sensor_msgs.msg import Image
 
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import qos
+from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
 from ilc_ros.ros.node import destroyed_on_error, LogRate, run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
 from ilc_ros.systems.jiang2002 import SYSTEM
 from ilc_ros.systems.jiang2002.core.features import MarkerExtractor, require_all
 from ilc_ros.systems.jiang2002.nodes import wire
-from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 
 
 class Jiang2002FeaturesNode(Node):

@@ -33,6 +33,7 @@ from ilc_ros.core.trajectory import Reference
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
+from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.jiang2002 import SYSTEM
@@ -40,7 +41,6 @@ from ilc_ros.systems.jiang2002.core.batch import (demonstration_from_bag, record
                                                   trial_offset)
 from ilc_ros.systems.jiang2002.core.tool_plant import ToolPlant
 from ilc_ros.systems.jiang2002.nodes import wire
-from ilc_ros.systems.jiang2002.nodes.dds import use_large_message_profile
 from ilc_ros.systems.jiang2002.params import FEATURE_NAMES
 
 
