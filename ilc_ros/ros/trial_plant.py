@@ -398,11 +398,10 @@ class TrialPlantNode(Node):
     def _publish_sample(self, again=False):
         ns = self._sample_ns(self.k)
         self.publish_state(ns)
-        # /clock after the sample: the controller answers the sample first and updates its
-        # clock while the plant waits for the answer (the two overlap instead of adding up).
-        # Only to matched readers: the topic is volatile, so a publish that no reader matched
-        # delivers nothing (and costs more than the count; the trial controllers take their
-        # time from the samples, so in a bare lockstep run no one reads /clock).
+        # /clock after the sample (the controller's answer goes first), and only to matched
+        # readers: the topic is volatile, so a publish that no reader matched delivers nothing
+        # (and costs more than the count; the trial controllers take their time from the
+        # samples; the recorder and jiang2002_features read it).
         if self.pub_clock.get_subscription_count():
             self.pub_clock.publish(self._clock_bytes(ns))
         self.n_states += 1
