@@ -21,11 +21,11 @@ rclpy timer instead of the spin loop's deadline, :class:`ilc_ros.ros.node.Steady
 answered it: ``TrialPlantNode.ARMED_START``),
 ``--no-gc-freeze`` (both processes; ``ILC_ROS_GC_FREEZE=0``), ``--cpus P:C`` (pin the plant
 to CPUs P and the controller to C; ``ILC_ROS_CPUS``), ``--rt-priority N`` (both processes
-under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``, ``--no-dds-profile`` (the plant's
-process without the large-message Fast DDS profile that the kuc1991_plant executable applies,
-:mod:`ilc_ros.ros.dds`: at 1 kHz the 672 KB reference then makes the shared-memory transport
-drop the trial verdict sent just before it, repaired at the next heartbeat 3 s later; the
-controller process inherits the environment).
+under SCHED_FIFO; ``ILC_ROS_RT_PRIORITY``), ``--executor``, ``--no-dds-profile`` (both
+processes without the shipped Fast DDS profiles that the node executables apply,
+:mod:`ilc_ros.ros.dds`, ``ILC_ROS_DDS_PROFILE=none``: at 1 kHz the 672 KB reference then makes
+the shared-memory transport drop the trial verdict sent just before it, repaired at the next
+heartbeat 3 s later).
 """
 
 import argparse
@@ -118,8 +118,10 @@ def main():
     if args.executor:
         os.environ['ILC_ROS_EXECUTOR'] = args.executor
     plant_cpus, _, ctrl_cpus = args.cpus.partition(':')
-    from ilc_ros.ros.dds import use_large_message_profile
-    profile = None if args.no_dds_profile else use_large_message_profile()
+    from ilc_ros.ros.dds import ENV_OFF, use_large_message_profile
+    if args.no_dds_profile:
+        os.environ[ENV_OFF] = 'none'     # the controller's process applies none either
+    profile = use_large_message_profile()
     import rclpy
     from rclpy.parameter import Parameter
     from ilc_ros.ros.node import (freeze_gc, make_executor, own_gc, set_cpu_affinity,

@@ -1,23 +1,40 @@
-"""The shipped Fast DDS profile for large messages, applied by node executables themselves.
+"""The shipped Fast DDS profiles, applied by the package's node executables themselves.
 
-A message larger than Fast DDS's default shared-memory segment (512 KB) is not only lost in
-part itself: its fragments (at most 64 KB each), copied into the writer participant's segment,
-recover the oldest buffers the readers have not started on, so the small messages its node
-sent just before it are lost too, and a reliable writer repairs them only at its next
-heartbeat (3 s). ``config/fastdds_large_messages.xml`` says why in full. Who needs it:
+Two things in Fast DDS's defaults cost a trial on this package's graphs:
 
-* the camera route (jiang2002): a 640x480 bgr8 image is 921 KB, a lockstep plant timed out;
-* kuc1991 at 1 kHz: the trial's reference (``ilc/reference``, 6001 points) is 672 KB; the
-  plant publishes it right after the previous trial's verdict (``ilc/trial_status``), which
-  the controller needs before it answers the new trial's first sample. Losing the verdict
-  cost a realtime trial 3 s without commands (issue 17: about 1.07 s of stale ticks once the
-  plant's ``command_timeout`` started the trial without them).
+* **A lost message is repaired only at its writer's next heartbeat, 3 s by default.** A reliable
+  reader asks for a gap only when a heartbeat tells it what it missed; in lockstep nothing else
+  follows a lost sample, command, reference or verdict (the other side waits for it), so a
+  message dropped once (a receiving port's queue full while its process was not scheduled,
+  a UDP buffer overrun) stalled the loop for 3 s and the plant's 2 s ``command_timeout``
+  aborted the trial (the flood test in CI: a trial's first sample unanswered for 2 s). Every
+  profile shipped here sets the writers' heartbeat period to 100 ms: the repair comes within
+  about a tenth of a second (``test/ros/test_dds_repair.py`` measures it). A heartbeat is sent
+  only while a reader has not acknowledged a message, so an idle or acknowledged writer sends
+  none (``config/fastdds.xml``).
+* **A message larger than the default shared-memory segment (512 KB)** is not only lost in part
+  itself: its fragments (at most 64 KB each), copied into the writer participant's segment,
+  recover the oldest buffers the readers have not started on, so the small messages its node
+  sent just before it are lost too. Who sends such messages (``LARGE_MESSAGES`` on the node
+  class):
 
-Each of these executables calls :func:`use_large_message_profile` before rclpy creates its
+  * the camera route (jiang2002): a 640x480 bgr8 image is 921 KB, a lockstep plant timed out;
+  * kuc1991 at 1 kHz: the trial's reference (``ilc/reference``, 6001 points) is 672 KB; the
+    plant publishes it right after the previous trial's verdict (``ilc/trial_status``), which
+    the controller needs before it answers the new trial's first sample. Losing the verdict
+    cost a realtime trial 3 s without commands (issue 17: about 1.07 s of stale ticks once the
+    plant's ``command_timeout`` started the trial without them).
+
+  Their profile (``config/fastdds_large_messages.xml``) adds an 8 MB segment; each process
+  touches its segment whole, so only the nodes that need it get it (a container's /dev/shm is
+  often 64 MB).
+
+:func:`ilc_ros.ros.node.run` calls :func:`use_shipped_profile` before rclpy creates the
 participant: unless the user chose a profile (``FASTRTPS_DEFAULT_PROFILES_FILE`` or
 ``FASTDDS_DEFAULT_PROFILES_FILE`` set, even empty) or another RMW, it points
-``FASTRTPS_DEFAULT_PROFILES_FILE`` at the shipped profile (an 8 MB segment). It changes this
-process's environment only; a camera driver of one's own that publishes the images needs the
+``FASTRTPS_DEFAULT_PROFILES_FILE`` at the shipped profile (``ILC_ROS_DDS_PROFILE=none``: no
+profile, Fast DDS's defaults). It changes this process's
+environment only; a camera driver of one's own that publishes the images needs the large
 profile (or one like it) as well.
 """
 
@@ -26,39 +43,58 @@ import sys
 
 ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 ENV_FASTDDS = 'FASTDDS_DEFAULT_PROFILES_FILE'     # the name Fast DDS 3 reads
-PROFILE = 'fastdds_large_messages.xml'
+ENV_OFF = 'ILC_ROS_DDS_PROFILE'                   # "none" (or 0, off, false): apply none
+PROFILE = 'fastdds_large_messages.xml'            # the segment and the writers' heartbeat
+BASE_PROFILE = 'fastdds.xml'                      # the writers' heartbeat only
 
 
-def profile_path():
-    """Return the shipped profile's path (source tree, then installed share), or None."""
+def profile_path(large_messages=True):
+    """Return a shipped profile's path (source tree, then installed share), or None.
+
+    Parameters
+    ----------
+    large_messages : bool
+        The large-message profile (8 MB segment and heartbeat; the default) or the base one
+        (heartbeat only).
+    """
+    name = PROFILE if large_messages else BASE_PROFILE
     here = os.path.dirname(os.path.abspath(__file__))
     root = os.path.abspath(os.path.join(here, '..', '..'))
-    candidates = [os.path.join(root, 'config', PROFILE),
-                  os.path.join(sys.prefix, 'share', 'ilc_ros', 'config', PROFILE)]
+    candidates = [os.path.join(root, 'config', name),
+                  os.path.join(sys.prefix, 'share', 'ilc_ros', 'config', name)]
     try:
         from ament_index_python.packages import get_package_share_directory
         candidates.append(os.path.join(get_package_share_directory('ilc_ros'), 'config',
-                                       PROFILE))
+                                       name))
     except (ImportError, LookupError, ValueError):
         pass
     return next((p for p in candidates if os.path.isfile(p)), None)
 
 
-def use_large_message_profile(environ=None):
-    """Point Fast DDS at the shipped profile unless the user chose one; return the path or None.
+def use_shipped_profile(environ=None, large_messages=False):
+    """Point Fast DDS at a shipped profile unless the user chose one; return the path or None.
 
     Parameters
     ----------
     environ : dict, optional
         The environment to change (default ``os.environ``; set it before ``rclpy.init``).
+    large_messages : bool
+        Whether the process sends messages larger than 512 KB (the 8 MB segment's profile).
     """
     environ = os.environ if environ is None else environ
     if ENV in environ or ENV_FASTDDS in environ:
         return None
+    if environ.get(ENV_OFF, '').strip().lower() in ('none', '0', 'off', 'false'):
+        return None                  # Fast DDS's own defaults (benchmarks compare with them)
     rmw = environ.get('RMW_IMPLEMENTATION', '')
     if rmw and not rmw.startswith('rmw_fastrtps'):
         return None
-    path = profile_path()
+    path = profile_path(large_messages)
     if path is not None:
         environ[ENV] = path
     return path
+
+
+def use_large_message_profile(environ=None):
+    """Apply the large-message profile (:func:`use_shipped_profile` with ``large_messages``)."""
+    return use_shipped_profile(environ, large_messages=True)

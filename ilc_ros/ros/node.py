@@ -303,6 +303,8 @@ def by_parameter(name, parameter, classes, default):
     first = next(iter(classes.values()))
     factory.SYSTEM = getattr(first, 'SYSTEM', None)
     factory.ROLE = getattr(first, 'ROLE', None)
+    # The DDS profile is chosen before the parameter is read: the large one if any class needs it.
+    factory.LARGE_MESSAGES = any(getattr(c, 'LARGE_MESSAGES', False) for c in classes.values())
     return factory
 
 
@@ -375,9 +377,21 @@ def usage(name):
     return '\n'.join(lines)
 
 
+def apply_dds_profile(node_class, environ=None):
+    """Point Fast DDS at the shipped profile for ``node_class``'s process (see ilc_ros.ros.dds).
+
+    The large-message profile for a class with ``LARGE_MESSAGES`` true (it publishes messages
+    over 512 KB), the base one (the writers' 100 ms heartbeat) for every other; a profile or
+    RMW the user chose is kept. Returns the path applied, or None.
+    """
+    from ilc_ros.ros.dds import use_shipped_profile
+    return use_shipped_profile(environ, bool(getattr(node_class, 'LARGE_MESSAGES', False)))
+
+
 def run(node_class, args=None):
     """Run the main() of a node: init, construct, spin, clean up; exit code 1 on a config error.
 
+    The process's Fast DDS profile is applied first (:func:`apply_dds_profile`).
     ``-h`` / ``--help`` (before any ``--ros-args``) prints the usage and the node's parameters
     and returns 0 without starting ROS. A user's mistake (a parameter no node declares, checked
     before the node is built, a bad parameter value or type, an unreadable parameter file, bad
@@ -391,6 +405,8 @@ def run(node_class, args=None):
     if _wants_help(args):
         print(usage(name))
         return 0
+    if not rclpy.ok():
+        apply_dds_profile(node_class)   # before rclpy creates the participant
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _impl.RCLError as exc:

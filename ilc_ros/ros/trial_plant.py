@@ -65,6 +65,10 @@ class TrialPlantNode(Node):
 
     SYSTEM = None                  # the SystemSpec of the subclass (topic names and types)
     ROLE = 'plant'
+    # A per-trial reference can pass 512 KB (kuc1991 at 1 kHz: 672 KB; a long or fine
+    # trajectory of many joints), so a plant's process gets the large-message Fast DDS profile
+    # (ilc_ros.ros.dds; applied by ilc_ros.ros.node.run).
+    LARGE_MESSAGES = True
     # Realtime: step the plant as soon as the command for the current sample arrives, so that
     # the tick only publishes (the result is the same: the tick would step with that command);
     # not when the tick is due within PRESTEP_MARGIN_NS (the step would delay the tick).

@@ -1,14 +1,15 @@
-"""The kuc1991 plant executable applies the large-message Fast DDS profile (issue 17).
+"""The large-message Fast DDS profile holds kuc1991's 1 kHz reference (issue 17).
 
 At 1 kHz a trial's reference (``ilc/reference``, 6001 points) is larger than Fast DDS's
 default shared-memory segment (512 KB). The plant publishes it right after the previous trial's
 verdict (``ilc/trial_status``); its fragments recovered the verdict's buffer before the
 controller had taken it, the verdict came again only at the writer's next heartbeat (3 s), and
 the controller, which needs it before it answers the next trial's first sample, left about
-1.07 s of a realtime trial without commands (``bench/bench_realtime.py``).
+1.07 s of a realtime trial without commands (``bench/bench_realtime.py``). Every trial plant's
+executable applies the profile (``test/ros/test_dds_repair.py`` checks which profile each node
+executable applies, before rclpy starts).
 """
 
-import os
 import xml.etree.ElementTree as ET
 
 from rclpy.serialization import serialize_message
@@ -16,7 +17,6 @@ from rclpy.serialization import serialize_message
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import dds
 from ilc_ros.systems.kuc1991.core.trajectory import sample_reference
-from ilc_ros.systems.kuc1991.nodes import plant
 
 DEFAULT_SEGMENT = 512 * 1024       # Fast DDS's default shared-memory segment (bytes)
 
@@ -35,25 +35,6 @@ def segment_size(path):
            if t.findtext('p:type', namespaces=ns) == 'SHM']
     assert len(shm) == 1
     return int(shm[0].findtext('p:segment_size', namespaces=ns))
-
-
-def test_plant_main_applies_the_profile_before_rclpy(monkeypatch):
-    for name in (dds.ENV, dds.ENV_FASTDDS, 'RMW_IMPLEMENTATION'):
-        monkeypatch.delenv(name, raising=False)
-    seen = []
-    monkeypatch.setattr(plant, 'run', lambda cls, args: seen.append(
-        (cls, os.environ.get(dds.ENV))) or 0)
-    assert plant.main([]) == 0
-    assert seen == [(plant.Kuc1991PlantNode, dds.profile_path())]
-    assert seen[0][1] is not None and os.path.isfile(seen[0][1])
-
-
-def test_plant_main_keeps_a_profile_the_user_chose(monkeypatch):
-    monkeypatch.setenv(dds.ENV, '/my/profile.xml')
-    seen = []
-    monkeypatch.setattr(plant, 'run', lambda cls, args: seen.append(os.environ[dds.ENV]) or 0)
-    plant.main([])
-    assert seen == ['/my/profile.xml']
 
 
 def test_the_profile_holds_a_1khz_reference_and_the_default_segment_does_not():

@@ -27,7 +27,6 @@ from ilc_ros.core.errors import IlcValueError
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import by_parameter, run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.arm import SYSTEM
@@ -109,9 +108,6 @@ class ArmPlantNode(TrialPlantNode):
 def main(args=None):
     """Console script ``arm_plant`` (its ``interface`` parameter picks the node)."""
     from ilc_ros.systems.arm.nodes.robot import ArmRobotNode
-    # A per-trial reference over 512 KB (1 kHz, many joints) does not fit the default
-    # shared-memory segment: the verdict sent before it can be lost (ilc_ros.ros.dds).
-    use_large_message_profile()     # before rclpy creates the participant
     return run(by_parameter('arm_plant', 'interface', {
         'trial': ArmPlantNode, 'ros2_control': ArmRobotNode, 'jtc': ArmRobotNode}, 'trial'),
         args)

@@ -28,7 +28,6 @@ from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.trials import StampPairing, StopTrial
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import LogRate, run
 from ilc_ros.ros.trial_controller import TrialControllerNode
 from ilc_ros.systems.jiang2002 import SYSTEM
@@ -53,6 +52,7 @@ class Jiang2002ControllerNode(TrialControllerNode):
     """The visual learning controller; see the module docstring."""
 
     SYSTEM = SYSTEM
+    LARGE_MESSAGES = True          # the camera route's profile, as the plant (ilc_ros.ros.dds)
 
     def cross_check(self, values):
         """Check the learning settings (e.g. the kernel's positive realness)."""
@@ -191,7 +191,6 @@ class Jiang2002ControllerNode(TrialControllerNode):
 
 def main(args=None):
     """Console script ``jiang2002_controller``."""
-    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002ControllerNode, args)
 
 

@@ -17,7 +17,6 @@ from sensor_msgs.msg import Image
 
 from ilc_ros.core.errors import IlcError
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.diagnostics import Diagnostics, ERROR, OK, WARN
 from ilc_ros.ros.node import destroyed_on_error, LogRate, run, steady_timer, use_sim_time
 from ilc_ros.ros.parameters import ParameterTable
@@ -31,6 +30,7 @@ class Jiang2002FeaturesNode(Node):
 
     SYSTEM = SYSTEM
     ROLE = 'features'
+    LARGE_MESSAGES = True          # the camera route's profile, as the plant (ilc_ros.ros.dds)
 
     @destroyed_on_error
     def __init__(self, **kwargs):
@@ -109,7 +109,6 @@ class Jiang2002FeaturesNode(Node):
 
 def main(args=None):
     """Console script ``jiang2002_features``."""
-    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002FeaturesNode, args)
 
 

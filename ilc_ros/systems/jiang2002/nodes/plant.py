@@ -33,7 +33,6 @@ from ilc_ros.core.trajectory import Reference
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.jiang2002 import SYSTEM
@@ -180,7 +179,6 @@ class Jiang2002PlantNode(TrialPlantNode):
 
 def main(args=None):
     """Console script ``jiang2002_plant``."""
-    use_large_message_profile()     # before rclpy creates the participant
     return run(Jiang2002PlantNode, args)
 
 

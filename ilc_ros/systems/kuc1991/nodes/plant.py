@@ -39,7 +39,6 @@ from ilc_ros.core.models.puma560 import build_model
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.kuc1991 import SYSTEM
@@ -125,9 +124,6 @@ class Kuc1991PlantNode(TrialPlantNode):
 
 def main(args=None):
     """Console script ``kuc1991_plant``."""
-    # A 1 kHz trial's reference (672 KB) does not fit the default shared-memory segment:
-    # the verdict sent before it was lost (ilc_ros.ros.dds).
-    use_large_message_profile()     # before rclpy creates the participant
     return run(Kuc1991PlantNode, args)
 
 

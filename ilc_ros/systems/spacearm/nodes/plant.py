@@ -37,7 +37,6 @@ from sensor_msgs.msg import JointState
 from ilc_ros.ros import cdr
 from ilc_ros.ros import conversions as conv
 from ilc_ros.ros import qos
-from ilc_ros.ros.dds import use_large_message_profile
 from ilc_ros.ros.node import run
 from ilc_ros.ros.trial_plant import TrialPlantNode
 from ilc_ros.systems.spacearm import SYSTEM
@@ -133,9 +132,6 @@ class SpaceArmPlantNode(TrialPlantNode):
 
 def main(args=None):
     """Console script ``spacearm_plant``."""
-    # A per-trial reference over 512 KB does not fit the default shared-memory segment: the
-    # verdict sent before it can be lost (ilc_ros.ros.dds).
-    use_large_message_profile()     # before rclpy creates the participant
     return run(SpaceArmPlantNode, args)
 
 
