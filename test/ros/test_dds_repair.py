@@ -30,6 +30,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 PEER = HERE.parent / 'dds_repair_peer.py'
 N = 1000
+ENV_AT_IMPORT = os.environ.get(dds.ENV)
 NS = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
 
@@ -108,7 +109,11 @@ def test_every_node_executable_applies_its_profile_before_rclpy(executable, entr
     from rclpy.impl.implementation_singleton import rclpy_implementation as impl
     import ilc_ros.ros.node as node
     for name in (dds.ENV, dds.ENV_FASTDDS, dds.ENV_OFF, 'RMW_IMPLEMENTATION'):
-        monkeypatch.delenv(name, raising=False)
+        # set, then deleted: monkeypatch records the variable, so the profile that run() puts
+        # into this process's environment is removed after the test (the later tests' node
+        # processes inherit the environment and must choose their own profile)
+        monkeypatch.setenv(name, 'x')
+        monkeypatch.delenv(name)
     seen = []
 
     def init(**kwargs):              # what rclpy.init would start with; then stop the start
@@ -121,6 +126,10 @@ def test_every_node_executable_applies_its_profile_before_rclpy(executable, entr
     assert getattr(importlib.import_module(module), func)([]) == 1
     assert seen == [dds.profile_path(large)] and os.path.isfile(seen[0])
     assert (seen[0].endswith(dds.PROFILE) if large else seen[0].endswith(dds.BASE_PROFILE))
+
+
+def test_the_environment_is_clean_after_the_node_executables_ran():
+    assert dds.ENV not in os.environ or os.environ[dds.ENV] == ENV_AT_IMPORT
 
 
 def test_a_profile_or_rmw_the_user_chose_is_kept():
