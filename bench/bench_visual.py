@@ -16,8 +16,9 @@ features: median >= 0.8). Then each route runs once in realtime mode (the plant 
 timer at the servo rate, 50 Hz, holding the latest command; ``--realtime-trials``): printed, the
 trials complete and the ticks without a fresh command. A route whose trials abort is reported as
 such (with the plant's reason) and the bench goes on; it never ends in a traceback.
-The node executables apply the camera route's Fast DDS profile themselves
-(``ilc_ros/ros/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
+The node executables apply the shipped Fast DDS profiles themselves (the camera route's nodes
+the large-message one, with its 8 MB segment; every profile the writers' 100 ms heartbeat;
+``ilc_ros/ros/dds.py``) unless FASTRTPS_DEFAULT_PROFILES_FILE names another file.
 """
 
 import argparse

@@ -1,11 +1,12 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- Fast DDS profile of the nodes that send messages larger than 512 KB: the camera route
      (jiang2002_plant publishing 640x480 bgr8 images, 921 KB each, to jiang2002_features on the
-     same machine) and the joint-space plants (at 1 kHz a kuc1991 trial's reference on
-     ilc/reference is 672 KB). Those executables apply it themselves (ilc_ros/ros/dds.py; the
-     other nodes apply config/fastdds.xml) unless FASTRTPS_DEFAULT_PROFILES_FILE (or
-     FASTDDS_DEFAULT_PROFILES_FILE) is set; elsewhere use FASTRTPS_DEFAULT_PROFILES_FILE=<this
-     file>.
+     same machine; its features and controller nodes keep it too) and every trial plant (at
+     1 kHz a kuc1991 trial's reference on ilc/reference is 672 KB; tseng1991_scene's camera
+     images). Those executables apply it themselves (ilc_ros/ros/dds.py; the other nodes apply
+     config/fastdds.xml) unless FASTRTPS_DEFAULT_PROFILES_FILE (or
+     FASTDDS_DEFAULT_PROFILES_FILE) names another file, another RMW is chosen, or
+     ILC_ROS_DDS_PROFILE=none; elsewhere use FASTRTPS_DEFAULT_PROFILES_FILE=<this file>.
 
      Why: a writer's shared-memory transport copies every fragment it sends (at most 64 KB,
      the UDP transport's message size, so 15 per image) into one segment of its participant,
@@ -42,7 +43,7 @@
     </rtps>
   </participant>
   <!-- Every writer: a heartbeat every 100 ms (Fast DDS default 3 s) while a reader has not
-       acknowledged a message, so a lost one is repaired within about 0.1 s instead of stalling
+       acknowledged a message, so a lost one is repaired in a fraction of a second instead of stalling
        a lockstep loop past the plant's 2 s command_timeout (as in config/fastdds.xml). -->
   <data_writer profile_name="ilc_ros_writers" is_default_profile="true">
     <times>

@@ -1,19 +1,22 @@
 """The two processes of ``test_dds_repair.py``: a reader made to lose messages, and their writer.
 
 ``python test/dds_repair_peer.py read N TIMEOUT``: subscribes ``dds_repair`` (std_msgs/UInt32,
-reliable, keep-last 10000, as the package's sample topics) and prints ``complete T`` (T on
-``time.monotonic``, one clock for every process on Linux) once it holds all of 0..N-1, or
-``incomplete K`` after TIMEOUT s.
+reliable, keep-last 10000, as the package's sample topics) and prints ``complete T stall G
+after K`` (T on ``time.monotonic``, one clock for every process on Linux) once it holds all of
+0..N-1, or ``incomplete K' stall G after K`` after TIMEOUT s; G is the longest time between two
+arrivals and K how many had arrived before it (a lost message shows as a stall: a reliable
+reader delivers in order, so what follows a gap waits for its repair).
 
 ``python test/dds_repair_peer.py write N PID``: waits until the reader matched, stops the reader's
 process (SIGSTOP), publishes 0..N-1 at once (more than its receive queue holds: Fast DDS drops
 what does not fit, and the reliable writer repairs it when its heartbeat tells the reader what it
 missed), waits 0.3 s, lets the reader go on (SIGCONT) and prints ``continued T``; then it spins
-(answering the reader's requests for what it lost) for 8 s.
+(answering the reader's requests for what it lost) until the reader has gone, at most 8 s.
+Exit code 3 if no reader matched within 20 s.
 
 Both apply the Fast DDS profile as the package's node executables do
-(:func:`ilc_ros.ros.node.apply_dds_profile` of a controller, or of a plant with ``large``), or
-none with ``ILC_ROS_DDS_PROFILE=none``.
+(:func:`ilc_ros.ros.node.apply_dds_profile` of a controller, or of a plant with
+``DDS_REPAIR_LARGE=1``), or the one ``FASTRTPS_DEFAULT_PROFILES_FILE`` names.
 """
 
 import os
@@ -47,12 +50,22 @@ def read(n, timeout):
     from std_msgs.msg import UInt32
     rclpy, node, qos = _node('reader')
     got = set()
-    node.create_subscription(UInt32, 'dds_repair', lambda m: got.add(m.data), qos)
+    times = []                          # arrival of each message (the largest gap: a stall)
+
+    def take(msg):
+        got.add(msg.data)
+        times.append(time.monotonic())
+
+    node.create_subscription(UInt32, 'dds_repair', take, qos)
     t0 = time.monotonic()
     while len(got) < n and time.monotonic() - t0 < timeout:
         rclpy.spin_once(node, timeout_sec=0.005)
     done = time.monotonic()
-    print(f'complete {done!r}' if len(got) >= n else f'incomplete {len(got)}', flush=True)
+    gaps = [b - a for a, b in zip(times, times[1:])] or [0.0]
+    i = max(range(len(gaps)), key=gaps.__getitem__)
+    stall = f'stall {gaps[i]!r} after {i + 1}'
+    print(f'complete {done!r} {stall}' if len(got) >= n else f'incomplete {len(got)} {stall}',
+          flush=True)
     node.destroy_node()
     rclpy.shutdown()
 
@@ -65,6 +78,9 @@ def write(n, pid):
     t0 = time.monotonic()
     while pub.get_subscription_count() == 0 and time.monotonic() - t0 < 20:
         rclpy.spin_once(node, timeout_sec=0.05)
+    if pub.get_subscription_count() == 0:
+        print('no reader matched within 20 s', file=sys.stderr, flush=True)
+        sys.exit(3)
     time.sleep(1.0)                     # the reader's side of the match settles too
     os.kill(pid, signal.SIGSTOP)
     try:
@@ -75,8 +91,8 @@ def write(n, pid):
         os.kill(pid, signal.SIGCONT)
     print(f'continued {time.monotonic()!r}', flush=True)
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 8.0:
-        rclpy.spin_once(node, timeout_sec=0.05)
+    while time.monotonic() - t0 < 8.0 and pub.get_subscription_count() > 0:
+        rclpy.spin_once(node, timeout_sec=0.05)     # until the reader is done and gone
     node.destroy_node()
     rclpy.shutdown()
 

@@ -380,9 +380,10 @@ def usage(name):
 def apply_dds_profile(node_class, environ=None):
     """Point Fast DDS at the shipped profile for ``node_class``'s process (see ilc_ros.ros.dds).
 
-    The large-message profile for a class with ``LARGE_MESSAGES`` true (it publishes messages
-    over 512 KB), the base one (the writers' 100 ms heartbeat) for every other; a profile or
-    RMW the user chose is kept. Returns the path applied, or None.
+    The large-message profile for a class with ``LARGE_MESSAGES`` true (the trial plants, which
+    publish messages over 512 KB, and the camera route's nodes), the base one (the writers'
+    100 ms heartbeat) for every other; a profile or RMW the user chose is kept. Returns the
+    path applied, or None.
     """
     from ilc_ros.ros.dds import use_shipped_profile
     return use_shipped_profile(environ, bool(getattr(node_class, 'LARGE_MESSAGES', False)))

@@ -25,7 +25,8 @@ IMAGE_BYTES = 640 * 480 * 3
 def test_shipped_profile_is_applied_unless_the_user_chose_one():
     env = {}
     path = dds.use_large_message_profile(env)
-    assert path is not None and env == {dds.ENV: path} and os.path.isfile(path)
+    assert path is not None and env == {dds.ENV: path, dds.ENV_FASTDDS: path} \
+        and os.path.isfile(path)
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     shm = [t for t in ET.parse(path).getroot().iterfind('.//p:transport_descriptor', ns)
            if t.findtext('p:type', namespaces=ns) == 'SHM']
