@@ -100,7 +100,8 @@ def main():
     parser.add_argument('--executor', choices=('events', 'single'), default=None,
                         help='executor kind of both processes (default: $ILC_ROS_EXECUTOR)')
     parser.add_argument('--no-dds-profile', action='store_true',
-                        help="the Fast DDS default profile (not the kuc1991_plant executable's)")
+                        help='both processes on Fast DDS defaults, not the shipped profiles '
+                        '(ILC_ROS_DDS_PROFILE=none)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one of $ILC_TEST_DOMAINS, '
                         'locked against test runs; test/domain_ids.py)')
@@ -118,10 +119,10 @@ def main():
     if args.executor:
         os.environ['ILC_ROS_EXECUTOR'] = args.executor
     plant_cpus, _, ctrl_cpus = args.cpus.partition(':')
-    from ilc_ros.ros.dds import ENV_OFF, use_large_message_profile
+    from ilc_ros.ros.dds import ENV_OFF, use_shipped_profile
     if args.no_dds_profile:
         os.environ[ENV_OFF] = 'none'     # the controller's process applies none either
-    profile = use_large_message_profile()
+    profile = use_shipped_profile(large_messages=True)     # the plant's, as kuc1991_plant
     import rclpy
     from rclpy.parameter import Parameter
     from ilc_ros.ros.node import (freeze_gc, make_executor, own_gc, set_cpu_affinity,

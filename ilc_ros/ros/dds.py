@@ -23,12 +23,12 @@ Two things in Fast DDS's defaults cost a trial on this package's graphs:
   * the camera route (jiang2002): a 640x480 bgr8 image is 921 KB, a lockstep plant timed out
     (its features and controller nodes keep the profile they were measured with, though they
     publish small messages);
-  * tseng1991's scene (its camera images) and every other trial plant (the reference);
   * kuc1991 at 1 kHz: the trial's reference (``ilc/reference``, 6001 points) is 672 KB; the
     plant publishes it right after the previous trial's verdict (``ilc/trial_status``), which
     the controller needs before it answers the new trial's first sample. Losing the verdict
     cost a realtime trial 3 s without commands (issue 17: about 1.07 s of stale ticks once the
-    plant's ``command_timeout`` started the trial without them).
+    plant's ``command_timeout`` started the trial without them);
+  * so every trial plant (a reference of many joints or samples; tseng1991's scene images).
 
   Their profile (``config/fastdds_large_messages.xml``) adds an 8 MB segment; each process
   touches its segment whole, so only the nodes that need it get it (a container's /dev/shm is
@@ -120,8 +120,3 @@ def use_shipped_profile(environ=None, large_messages=False):
         for name in (ENV, ENV_FASTDDS):
             environ.pop(name, None)  # not installed: Fast DDS's defaults, not another's choice
     return path
-
-
-def use_large_message_profile(environ=None):
-    """Apply the large-message profile (:func:`use_shipped_profile` with ``large_messages``)."""
-    return use_shipped_profile(environ, large_messages=True)

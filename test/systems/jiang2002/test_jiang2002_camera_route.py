@@ -24,7 +24,7 @@ IMAGE_BYTES = 640 * 480 * 3
 
 def test_shipped_profile_is_applied_unless_the_user_chose_one():
     env = {}
-    path = dds.use_large_message_profile(env)
+    path = dds.use_shipped_profile(env, large_messages=True)
     assert path is not None and env == {dds.ENV: path, dds.ENV_FASTDDS: path} \
         and os.path.isfile(path)
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -37,7 +37,7 @@ def test_shipped_profile_is_applied_unless_the_user_chose_one():
                    {dds.ENV_FASTDDS: '/my/profile.xml'},
                    {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}):
         env = dict(chosen)
-        assert dds.use_large_message_profile(env) is None and env == chosen
+        assert dds.use_shipped_profile(env, large_messages=True) is None and env == chosen
 
 
 def test_rendered_images_through_the_extractor_hold_every_trial(ros):
